@@ -1,0 +1,28 @@
+# Progress of one MO-IRL iteration.
+std_msgs/Header header
+
+uint32 iteration
+
+# True when the step was accepted (weights changed and were published).
+bool step_accepted
+
+# Step size alpha of the accepted (or last tried) step.
+float64 alpha
+
+# Merit values after the iteration: m1 cost gap (eq. m1), m2 feature distance (eq. m2).
+float64 m1
+float64 m2
+
+# Number of sampled trajectories in the partition function (moving window size L in use).
+uint32 window_size
+
+# Number of demonstrations learned from.
+uint32 demonstrations
+
+bool converged
+
+# Human-readable note (e.g. why learning stopped).
+string message
+
+# Wall time of the iteration, s.
+float64 wall_time_s
