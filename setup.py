@@ -1,5 +1,6 @@
 """Build of the moirl_ros ament_python package (colcon) and of its console scripts (pip)."""
 
+import glob
 import os
 
 from setuptools import find_packages, setup
@@ -76,14 +77,22 @@ def native_cmdclass():
     from setuptools.command.build_ext import build_ext
 
     class BuildExt(build_ext):
+        def finalize_options(self):
+            super().finalize_options()
+            # Two translation units of heavy templates: compile them side by side unless
+            # told otherwise (-j N); about 0.9-1.3 GB of memory each.
+            if self.parallel is None:
+                self.parallel = min(2, os.cpu_count() or 1)
+
         def build_extensions(self):
-            cxx = getattr(self.compiler, 'compiler_cxx', None) or \
-                getattr(self.compiler, 'compiler_so', None) or ['c++']
-            if self.extensions and shutil.which(cxx[0]) is None:
-                raise SystemExit(
-                    f'moirl_ros: no C++ compiler found ({cxx[0]!r} is not on PATH): install '
-                    'g++ (apt-get install g++) to build the compiled capsule-box residual, or '
-                    'set MOIRL_ROS_NO_NATIVE=1 to use the pure-Python fallback')
+            # distutils compiles .cpp with compiler_so (CC) and links with compiler_cxx (CXX).
+            for attr in ('compiler_so', 'compiler_cxx'):
+                cmd = getattr(self.compiler, attr, None) or ['c++']
+                if self.extensions and shutil.which(cmd[0]) is None:
+                    raise SystemExit(
+                        f'moirl_ros: no C++ compiler found ({cmd[0]!r} is not on PATH): '
+                        'install g++ (apt-get install g++) to build the compiled capsule-box '
+                        'residual, or set MOIRL_ROS_NO_NATIVE=1 to use the pure-Python fallback')
             # The C-only flag makes g++ warn on every file.
             for flag in ('-Wstrict-prototypes',):
                 if flag in self.compiler.compiler_so:
@@ -101,8 +110,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config',
-         sorted(os.path.join('config', f) for f in os.listdir(os.path.join(HERE, 'config'))
-                if f.endswith('.yaml'))),
+         sorted(os.path.relpath(f, HERE)
+                for f in glob.glob(os.path.join(HERE, 'config', '*.yaml')))),
     ],
     package_data={'moirl_ros': ['robots/*.yaml', 'msg/*.msg']},
     ext_modules=native_extensions(),

@@ -21,6 +21,9 @@ uint32 demonstrations
 
 bool converged
 
+# Learning stopped (converged, or no acceptable step): it resumes when a demonstration arrives.
+bool finished
+
 # Human-readable note (e.g. why learning stopped).
 string message
 

@@ -1,0 +1,45 @@
+"""Task registry: ``get_task(name, **options) -> Task``.
+
+Tasks register by import path and are imported lazily, so a task module may be added (e.g.
+'moirl_ros.core.tasks.kuka' defining ``make_task(name, **options)``) without this file
+changing, and a task whose dependencies are missing does not break the others.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from moirl_ros.core.errors import InvalidSceneError
+
+#: name -> module path; the module defines ``make_task(name, **options) -> Task``.
+TASKS: dict[str, str] = {
+    'pm1': 'moirl_ros.core.tasks.pointmass',
+    'pm2': 'moirl_ros.core.tasks.pointmass',
+    'pm3': 'moirl_ros.core.tasks.pointmass',
+    'kuka': 'moirl_ros.core.tasks.kuka',
+    'kuka_changed': 'moirl_ros.core.tasks.kuka',
+}
+
+
+def task_names() -> list[str]:
+    """Registered task names."""
+    return list(TASKS)
+
+
+def get_task(name: str, **options):
+    """Build a registered task.
+
+    Args:
+        name: one of task_names().
+        **options: passed to the task module's ``make_task``.
+
+    Raises:
+        InvalidSceneError: unknown name, or the task module is not available.
+    """
+    if name not in TASKS:
+        raise InvalidSceneError(f'unknown task {name!r}; known: {", ".join(TASKS)}')
+    try:
+        module = importlib.import_module(TASKS[name])
+    except ModuleNotFoundError as exc:
+        raise InvalidSceneError(f'task {name!r} is not available: {exc}') from exc
+    return module.make_task(name, **options)

@@ -1,0 +1,572 @@
+"""The Kuka iiwa14 reach task with box obstacles (paper Section IV-B): 'kuka', 'kuka_changed'.
+
+State x = (q, v) in R^14, control u = joint torques in R^7, T = 100, dt = 0.01 s. Features:
+
+  goal                   0.5 ||p_ee(q) - goal||^2
+  xreg                   0.5 ||x - x_start||^2
+  ureg                   0.5 ||u - g(q)||^2                   running only (gravity-compensated)
+  obstacle_<link>_<box>  0.5 min(d(q) - margin, 0)^2          one per (wrist capsule, box)
+
+d is the exact capsule-box signed distance of moirl_ros.core.residuals (compiled when built)
+under ActivationModelQuadraticBarrier: zero beyond the activation margin. With the last four
+links and four boxes: 3 + 16 = 19 running and 2 + 16 = 18 terminal features, 37 in all.
+
+'kuka_changed' moves the obstacles into a window (four boxes framing an opening) and the goal
+behind it, so that the arm must thread its wrist through the opening.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Mapping
+
+import numpy as np
+
+import pinocchio as pin
+import crocoddyl
+
+from moirl_ros.core import residuals
+from moirl_ros.core.demo import Trajectory, validate_trajectory
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
+                                   InvalidWeightsError, UnknownRobotError)
+from moirl_ros.core.ocp import Feature, FeatureOCP
+from moirl_ros.core.tasks.base import Task
+from moirl_ros.robots import Box, RobotModel, load_robot
+
+#: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
+#: relative to the cost; with weights <= 1 costs are small).
+DEMO_TOL = 1e-8
+DEMO_MAX_ITER = 300
+#: Capsules that get obstacle features: the last four links (paper).
+N_FEATURE_CAPSULES = 4
+#: Joint perturbation (rad, uniform) of the generalisation starts.
+ROLLOUT_NOISE = 0.15
+
+
+@dataclasses.dataclass(frozen=True)
+class KukaScene:
+    """A reach scene.
+
+    Attributes:
+        name: scene name.
+        robot: robot name for :func:`moirl_ros.robots.load_robot`.
+        start: (nq,) start configuration (rad); the start velocity is zero.
+        goal: (3,) end-effector goal (m).
+        boxes: obstacle boxes.
+        margin: activation margin of the obstacle features (m): zero beyond it.
+        horizon: T.
+        dt: s.
+        expert_weights: {'running/goal': w, ...} for every feature, or None (unknown).
+    """
+
+    name: str
+    start: np.ndarray
+    goal: np.ndarray
+    boxes: tuple[Box, ...]
+    robot: str = 'iiwa14'
+    margin: float = 0.05
+    horizon: int = 100
+    dt: float = 0.01
+    expert_weights: dict | None = None
+
+    def without_expert(self) -> 'KukaScene':
+        """The same scene with the expert weights removed (what a learner may see)."""
+        return dataclasses.replace(self, expert_weights=None)
+
+
+# ---------------------------------------------------------------------------- parsing
+def _vector(value, n: int, what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSceneError(f'{what} is not numeric: {value!r}') from exc
+    if arr.shape != (n,) or not np.isfinite(arr).all():
+        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {value!r}')
+    return arr
+
+
+def _positive(value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSceneError(f'{what} is not a number: {value!r}') from exc
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidSceneError(f'{what} must be positive and finite, got {value!r}')
+    return v
+
+
+def _quat_matrix(quat, what: str) -> np.ndarray:
+    w, x, y, z = _vector(quat, 4, f'{what} quaternion (w x y z)')
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if norm < 1e-9:
+        raise InvalidSceneError(f'{what}: quaternion is zero')
+    return pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
+
+
+def _box_from_dict(i: int, data) -> Box:
+    """One box of the scene layout shared with sim_bridge/scene.py."""
+    if not isinstance(data, Mapping):
+        raise InvalidSceneError(f'box {i} must be a mapping, got {data!r}')
+    name = str(data.get('name', f'box_{i}'))
+    what = f'box {i} ({name!r})'
+    pose = data.get('pose', {}) or {}
+    merged = {**pose, **{k: v for k, v in data.items() if k != 'pose'}}
+    known = {'name', 'position', 'centre', 'center', 'pos', 'size', 'half_extents',
+             'quaternion', 'orientation', 'rpy'}
+    unknown = sorted(set(merged) - known)
+    if unknown:
+        raise InvalidSceneError(f'{what}: unknown keys {unknown}; known {sorted(known)}')
+    pos = next((merged[k] for k in ('position', 'centre', 'center', 'pos') if k in merged), None)
+    if pos is None:
+        raise InvalidSceneError(f'{what} has no position')
+    if 'size' in merged:
+        half = 0.5 * _vector(merged['size'], 3, f'{what} size')
+    elif 'half_extents' in merged:
+        half = _vector(merged['half_extents'], 3, f'{what} half_extents')
+    else:
+        raise InvalidSceneError(f'{what} has no size (full edge lengths) or half_extents')
+    quat = merged.get('quaternion', merged.get('orientation'))
+    rotation = np.eye(3)
+    if quat is not None and 'rpy' in merged:
+        raise InvalidSceneError(f'{what}: give a quaternion or rpy, not both')
+    if quat is not None:
+        rotation = _quat_matrix(quat, what)
+    elif 'rpy' in merged:
+        rotation = pin.rpy.rpyToMatrix(*_vector(merged['rpy'], 3, f'{what} rpy'))
+    return Box(name, _vector(pos, 3, f'{what} position'), half, rotation)
+
+
+def feature_names(robot: RobotModel, boxes) -> tuple[str, ...]:
+    """Feature order of a scene: running goal, xreg, ureg, pairs; terminal goal, xreg, pairs."""
+    pairs = [f'obstacle_{c.link}_{b.name}' for c in robot.capsules[-N_FEATURE_CAPSULES:]
+             for b in boxes]
+    return tuple(f'running/{n}' for n in ['goal', 'xreg', 'ureg'] + pairs) + tuple(
+        f'terminal/{n}' for n in ['goal', 'xreg'] + pairs)
+
+
+def _expand_weights(ew, names: tuple[str, ...]) -> dict:
+    """{'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
+
+    'obstacle' sets every obstacle pair of its phase that is not given explicitly. A flat
+    {'running/goal': ..} mapping is accepted too.
+    """
+    if not isinstance(ew, Mapping):
+        raise InvalidSceneError(f'expert_weights must be a mapping, got {ew!r}')
+    if set(ew) <= {'running', 'terminal'}:
+        out = {}
+        for phase in ('running', 'terminal'):
+            given = dict(ew.get(phase) or {})
+            shared = given.pop('obstacle', None)
+            for n in names:
+                ph, short = n.split('/', 1)
+                if ph == phase and short.startswith('obstacle_'):
+                    given.setdefault(short, shared)
+            out.update({f'{phase}/{k}': v for k, v in given.items()})
+    else:
+        out = dict(ew)
+    unknown = sorted(set(out) - set(names))
+    missing = [n for n in names if out.get(n) is None]
+    if unknown or missing:
+        raise InvalidSceneError(f'expert_weights: unknown {unknown}, missing {missing}')
+    for key, value in out.items():
+        try:
+            v = float(value)
+        except (TypeError, ValueError) as exc:
+            raise InvalidWeightsError(f'expert weight {key} is not a number') from exc
+        if not (math.isfinite(v) and v >= 0):
+            raise InvalidWeightsError(f'expert weight {key} must be >= 0, got {value!r}')
+        out[key] = v
+    return {n: out[n] for n in names}
+
+
+_SCENE_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',
+               'start_configuration', 'boxes', 'obstacles', 'margin', 'horizon', 'dt',
+               'expert_weights'}
+
+
+def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
+    """Build and validate a scene from the YAML layout (config/kuka.yaml).
+
+    The geometry keys are those of sim_bridge/scene.py (goal, start, boxes with position and
+    size or half_extents, quaternion w x y z or rpy), so one file serves both.
+
+    Raises:
+        InvalidSceneError: naming the offending field; see :func:`check_scene` for the
+            physical checks (obstacle in the base, goal out of reach, start in collision).
+    """
+    if not isinstance(data, Mapping):
+        raise InvalidSceneError(f'a scene must be a mapping, got {type(data).__name__}')
+    unknown = sorted(set(data) - _SCENE_KEYS)
+    if unknown:
+        raise InvalidSceneError(f'unknown scene keys {unknown}; known {sorted(_SCENE_KEYS)}')
+    robot_name = str(data.get('robot', data.get('robot_name', 'iiwa14')))
+    try:
+        robot = load_robot(robot_name)
+    except UnknownRobotError as exc:
+        raise InvalidSceneError(str(exc)) from exc
+    start = next((data[k] for k in ('start', 'q0', 'start_configuration') if k in data), None)
+    q0 = robot.q_home.copy() if start is None else _vector(
+        start, robot.nq, f'start configuration ({", ".join(robot.joint_names)})')
+    if 'goal' not in data:
+        raise InvalidSceneError('scene is missing the end-effector goal')
+    boxes_data = data.get('boxes', data.get('obstacles', []))
+    if not isinstance(boxes_data, (list, tuple)):
+        raise InvalidSceneError(f'boxes must be a list, got {boxes_data!r}')
+    boxes = tuple(_box_from_dict(i, b) for i, b in enumerate(boxes_data))
+    horizon = data.get('horizon', 100)
+    if not isinstance(horizon, int) or horizon < 2:
+        raise InvalidSceneError(f'horizon must be an integer >= 2, got {horizon!r}')
+    scene = KukaScene(name=str(data.get('name', name)), robot=robot.name, start=q0,
+                      goal=_vector(data['goal'], 3, 'goal'), boxes=boxes,
+                      margin=_positive(data.get('margin', 0.05), 'margin'), horizon=horizon,
+                      dt=_positive(data.get('dt', 0.01), 'dt'))
+    if data.get('expert_weights') is not None:
+        scene = dataclasses.replace(scene, expert_weights=_expand_weights(
+            data['expert_weights'], feature_names(robot, boxes)))
+    check_scene(scene, robot)
+    return scene
+
+
+def scene_from_yaml(path) -> KukaScene:
+    """Load a scene file. Raises InvalidSceneError if unreadable or malformed."""
+    import yaml
+    try:
+        with open(path, encoding='utf-8') as fh:
+            data = yaml.safe_load(fh)
+    except (OSError, yaml.YAMLError) as exc:
+        raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: {exc}') from exc
+    stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
+    try:
+        return scene_from_dict(data, name=stem)
+    except InvalidSceneError as exc:
+        raise InvalidSceneError(f'{os.fspath(path)}: {exc}') from exc
+
+
+def scene_to_dict(scene: KukaScene) -> dict:
+    """The YAML layout (inverse of scene_from_dict)."""
+    data = {'name': scene.name, 'robot': scene.robot, 'start': scene.start.tolist(),
+            'goal': scene.goal.tolist(), 'margin': scene.margin, 'horizon': scene.horizon,
+            'dt': scene.dt,
+            'boxes': [{'name': b.name, 'position': b.position.tolist(),
+                       'size': (2.0 * b.half_extents).tolist(),
+                       'quaternion': b.quaternion_wxyz.tolist()} for b in scene.boxes]}
+    if scene.expert_weights is not None:
+        data['expert_weights'] = dict(scene.expert_weights)
+    return data
+
+
+# ---------------------------------------------------------------------------- geometry
+def _capsule_box_distances(robot: RobotModel, data: pin.Data, boxes, capsules) -> np.ndarray:
+    """(len(capsules), len(boxes)) signed distances at the kinematics held in data (m)."""
+    dist_fn = (residuals._native.segment_box_distance if residuals.native_available()
+               else residuals.segment_box_distance)
+    out = np.empty((len(capsules), len(boxes)))
+    for i, cap in enumerate(capsules):
+        a, b = cap.segment(data.oMi[cap.parent_joint])
+        for j, box in enumerate(boxes):
+            R, c = box.rotation, box.position
+            out[i, j] = dist_fn(R.T @ (a - c), R.T @ (b - c), box.half_extents)[0] - cap.radius
+    return out
+
+
+def arm_reach(robot: RobotModel) -> tuple[np.ndarray, float]:
+    """Shoulder position (first joint whose origin moves the arm, world, m) and the reach (m).
+
+    The reach is the sum of the joint offsets from the second joint to the end-effector, an
+    upper bound of how far the end effector gets from the shoulder.
+    """
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, robot.q_home)
+    shoulder = data.oMi[2].translation.copy() if model.njoints > 2 else np.zeros(3)
+    reach = sum(np.linalg.norm(model.jointPlacements[j].translation)
+                for j in range(3, model.njoints))
+    frame = model.frames[robot.ee_frame_id]
+    return shoulder, float(reach + np.linalg.norm(frame.placement.translation))
+
+
+def check_scene(scene: KukaScene, robot: RobotModel | None = None) -> None:
+    """Physical checks of a scene.
+
+    Raises:
+        InvalidSceneError: an obstacle intersects the robot's base (the capsules that joint 1
+            cannot move away), the goal is out of reach or below the floor, the start is
+            outside the joint limits or in collision, or box names repeat.
+    """
+    robot = robot or load_robot(scene.robot)
+    model = robot.model
+    names = [b.name for b in scene.boxes]
+    if len(set(names)) != len(names):
+        raise InvalidSceneError(f'duplicate box names in {names}')
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, scene.start)
+    # Base: the fixed capsule (joint 0) and the first link's, which joint 1 only spins.
+    base = [c for c in robot.capsules if c.parent_joint in (0, 1)]
+    d_base = _capsule_box_distances(robot, data, scene.boxes, base)
+    for j, box in enumerate(scene.boxes):
+        if (d_base[:, j] < 0).any():
+            raise InvalidSceneError(
+                f'obstacle {box.name!r} at {box.position.tolist()} is inside the robot base '
+                f'({", ".join(c.link for c, d in zip(base, d_base[:, j]) if d < 0)})')
+    shoulder, reach = arm_reach(robot)
+    dist = float(np.linalg.norm(scene.goal - shoulder))
+    if dist > reach:
+        raise InvalidSceneError(
+            f'goal {scene.goal.tolist()} is out of reach: {dist:.3f} m from the shoulder, '
+            f'the arm reaches {reach:.3f} m')
+    if scene.goal[2] < 0.0:
+        raise InvalidSceneError(f'goal {scene.goal.tolist()} is below the floor (z < 0)')
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    bad = [robot.joint_names[i] for i in np.flatnonzero((scene.start < lo) | (scene.start > hi))]
+    if bad:
+        raise InvalidSceneError(f'start configuration is outside the joint limits of {bad}')
+    d_all = _capsule_box_distances(robot, data, scene.boxes, robot.capsules)
+    if (d_all < 0).any():
+        i, j = np.argwhere(d_all < 0)[0]
+        raise InvalidSceneError(f'start configuration collides: {robot.capsules[i].link} '
+                                f'with obstacle {scene.boxes[j].name!r}')
+    for box in scene.boxes:
+        if np.all(np.abs(box.rotation.T @ (scene.goal - box.position)) <= box.half_extents):
+            raise InvalidSceneError(f'goal {scene.goal.tolist()} is inside obstacle '
+                                    f'{box.name!r}')
+
+
+# ---------------------------------------------------------------------------- the task
+class KukaTask(Task):
+    """A reach scene as a Task.
+
+    Args:
+        scene: the scene; its expert_weights may be None for a learner-only task.
+        name: registry name (default the scene's).
+        residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
+    """
+
+    goal_tolerance = 0.02
+
+    def __init__(self, scene: KukaScene, *, name: str | None = None, residual: str = 'auto'):
+        if residual not in residuals.BACKENDS:
+            raise ValueError(f'unknown residual backend {residual!r}; use one of '
+                             f'{residuals.BACKENDS}')
+        self.scene = scene
+        self.name = name or scene.name
+        self.residual = residual
+        self.robot = load_robot(scene.robot)
+        check_scene(scene, self.robot)
+        self.model = self.robot.model
+        self.nq = self.model.nq
+        self.feature_names = feature_names(self.robot, scene.boxes)
+        self.expert_weights = (None if scene.expert_weights is None else
+                               np.array([scene.expert_weights[n] for n in self.feature_names]))
+        self._demo: Trajectory | None = None
+        self._data = self.model.createData()
+
+    @property
+    def x0(self) -> np.ndarray:
+        """(2 nq,) start state: the scene's start configuration at rest."""
+        return np.concatenate([self.scene.start, np.zeros(self.model.nv)])
+
+    @property
+    def feature_capsules(self):
+        """The capsules that have obstacle features (the last four links)."""
+        return self.robot.capsules[-N_FEATURE_CAPSULES:]
+
+    def make_ocp(self, *, x0=None, horizon: int | None = None) -> FeatureOCP:
+        """A new FeatureOCP of the scene with neutral weights (all 1).
+
+        Args:
+            x0: (2 nq,) start state; default :attr:`x0`.
+            horizon: T; default the scene's (an MPC may use a shorter one).
+        """
+        sc = self.scene
+        state = crocoddyl.StateMultibody(self.model)
+        actuation = crocoddyl.ActuationModelFull(state)
+        nu = actuation.nu
+        ee = self.robot.ee_frame_id
+        x_start = self.x0
+        # Zero beyond the margin, 0.5 (d - margin)^2 inside it; 1e10: no upper bound (an
+        # infinite bound would put inf - inf in crocoddyl's bound arithmetic).
+        bounds = crocoddyl.ActivationBounds(np.array([sc.margin]), np.array([1e10]))
+
+        def features(terminal: bool):
+            feats = [
+                Feature('goal', crocoddyl.CostModelResidual(
+                    state, crocoddyl.ResidualModelFrameTranslation(state, ee, sc.goal, nu))),
+                Feature('xreg', crocoddyl.CostModelResidual(
+                    state, crocoddyl.ResidualModelState(state, x_start, nu)))]
+            if not terminal:
+                feats.append(Feature('ureg', crocoddyl.CostModelResidual(
+                    state, crocoddyl.ResidualModelControlGrav(state, nu))))
+            for cap in self.feature_capsules:
+                for box in sc.boxes:
+                    res = residuals.capsule_box_residual(state, cap, box, nu=nu,
+                                                         backend=self.residual)
+                    act = crocoddyl.ActivationModelQuadraticBarrier(bounds)
+                    # unit: one knot at the obstacle surface, 0.5 margin^2.
+                    feats.append(Feature(f'obstacle_{cap.link}_{box.name}',
+                                         crocoddyl.CostModelResidual(state, act, res),
+                                         unit=0.5 * sc.margin ** 2))
+            return feats
+
+        def make_differential(costs):
+            return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
+
+        return FeatureOCP(state=state, nu=nu, x0=self.x0 if x0 is None else x0,
+                          horizon=sc.horizon if horizon is None else int(horizon), dt=sc.dt,
+                          running=features(False), terminal=features(True),
+                          make_differential=make_differential)
+
+    def check_demonstration(self, traj: Trajectory) -> Trajectory:
+        """Validate a demonstration against the robot and the problem.
+
+        Raises:
+            InvalidDemonstrationError: the joint count does not match the robot (named), or
+                any problem :func:`validate_trajectory` finds (dt, T, NaN).
+        """
+        if not isinstance(traj, Trajectory):
+            raise InvalidDemonstrationError(f'expected a Trajectory, got {type(traj).__name__}')
+        nx = 2 * self.nq
+        if traj.xs.shape[1] != nx or traj.us.shape[1] != self.model.nv:
+            raise InvalidDemonstrationError(
+                f'demonstration has {traj.xs.shape[1]} state values and {traj.us.shape[1]} '
+                f'controls, i.e. {traj.xs.shape[1] / 2:g} joints; robot {self.robot.name!r} has '
+                f'{self.nq} joints ({", ".join(self.robot.joint_names)}): expected '
+                f'{nx} state values (q, v) and {self.model.nv} torques')
+        return validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
+                                   horizon=self.scene.horizon)
+
+    def demonstration(self) -> Trajectory:
+        if self.expert_weights is None:
+            raise InvalidWeightsError(
+                f'task {self.name} has no expert weights: it cannot make a demonstration')
+        if self._demo is None:
+            sol = self.make_ocp().solve(self.expert_weights, max_iter=DEMO_MAX_ITER,
+                                        tol=DEMO_TOL)
+            self._demo = sol.trajectory
+        return self._demo
+
+    def ee_positions(self, traj: Trajectory) -> np.ndarray:
+        """(T+1, 3) end-effector positions (m)."""
+        out = np.empty((traj.xs.shape[0], 3))
+        for k, x in enumerate(traj.xs):
+            pin.framesForwardKinematics(self.model, self._data, x[:self.nq])
+            out[k] = self._data.oMf[self.robot.ee_frame_id].translation
+        return out
+
+    def goal_distance(self, traj: Trajectory) -> float:
+        pin.framesForwardKinematics(self.model, self._data, traj.xs[-1, :self.nq])
+        return float(np.linalg.norm(self._data.oMf[self.robot.ee_frame_id].translation
+                                    - self.scene.goal))
+
+    def clearance(self, traj: Trajectory) -> np.ndarray:
+        """(T+1, n_capsules, n_boxes) signed capsule-box distances of every knot (m)."""
+        out = np.empty((traj.xs.shape[0], len(self.robot.capsules), len(self.scene.boxes)))
+        for k, x in enumerate(traj.xs):
+            pin.forwardKinematics(self.model, self._data, x[:self.nq])
+            out[k] = _capsule_box_distances(self.robot, self._data, self.scene.boxes,
+                                            self.robot.capsules)
+        return out
+
+    def collisions(self, traj: Trajectory) -> int:
+        """Knots where any link capsule penetrates any box."""
+        if not self.scene.boxes:
+            return 0
+        return int((self.clearance(traj) < 0).any(axis=(1, 2)).sum())
+
+    def rollout_starts(self, rng: np.random.Generator, n: int) -> list[np.ndarray]:
+        """n starts: the start configuration perturbed by up to ROLLOUT_NOISE rad per joint,
+        inside the limits and collision-free, at rest."""
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        starts: list[np.ndarray] = []
+        for _ in range(1000 * max(n, 1)):
+            if len(starts) == n:
+                break
+            q = np.clip(self.scene.start + rng.uniform(-ROLLOUT_NOISE, ROLLOUT_NOISE, self.nq),
+                        lo, hi)
+            pin.forwardKinematics(self.model, self._data, q)
+            d = _capsule_box_distances(self.robot, self._data, self.scene.boxes,
+                                       self.robot.capsules)
+            if d.size and d.min() < self.scene.margin:
+                continue
+            starts.append(np.concatenate([q, np.zeros(self.model.nv)]))
+        if len(starts) < n:
+            raise InvalidSceneError(f'could not draw {n} collision-free starts around the start')
+        return starts
+
+
+# ---------------------------------------------------------------------------- built-ins
+def _weights(goal, xreg, ureg, obstacle, t_goal, t_xreg, t_obstacle) -> dict:
+    return {'running': {'goal': goal, 'xreg': xreg, 'ureg': ureg, 'obstacle': obstacle},
+            'terminal': {'goal': t_goal, 'xreg': t_xreg, 'obstacle': t_obstacle}}
+
+
+#: Expert weights within the paper's bounds 0 <= w <= 1.
+EXPERT = _weights(goal=1e-2, xreg=1e-3, ureg=1e-4, obstacle=1.0,
+                  t_goal=1.0, t_xreg=1e-3, t_obstacle=1.0)
+
+#: Start: end effector front right at (0.45, -0.35, 0.45), elbow up, wrist bent down.
+_START = [-0.66, 0.41, 0.0, 1.97, 0.0, -0.78, 0.0]
+
+SCENES = {
+    # The end effector swings from front right to front left (joint 1 turns ~1.3 rad); the
+    # direct arc runs through a pillar, a beam overhead limits going over it, a block and a
+    # shelf sit near the goal.
+    'kuka': dict(
+        name='kuka', start=_START, goal=[0.45, 0.35, 0.45], margin=0.05,
+        boxes=[dict(name='pillar', position=[0.55, 0.0, 0.25], size=[0.12, 0.12, 0.5]),
+               dict(name='beam', position=[0.45, 0.0, 0.85], size=[0.3, 0.4, 0.06]),
+               dict(name='block', position=[0.75, 0.25, 0.35], size=[0.15, 0.15, 0.3]),
+               dict(name='shelf', position=[0.45, 0.4, 0.25], size=[0.2, 0.2, 0.1])],
+        expert_weights=EXPERT),
+    # A wall in the plane y = 0 with a slot (sill below, lintel above, a post outside) and a
+    # box behind it: the goal moved so the wrist must thread through the slot.
+    'kuka_changed': dict(
+        name='kuka_changed', start=_START, goal=[0.5, 0.3, 0.5], margin=0.05,
+        boxes=[dict(name='sill', position=[0.55, 0.0, 0.175], size=[0.6, 0.06, 0.35]),
+               dict(name='lintel', position=[0.6, 0.0, 0.8], size=[0.5, 0.06, 0.2]),
+               dict(name='post', position=[0.85, 0.0, 0.5], size=[0.1, 0.06, 0.7]),
+               dict(name='back', position=[0.75, 0.45, 0.5], size=[0.1, 0.2, 0.4])],
+        expert_weights=EXPERT),
+}
+
+
+def builtin_scene(name: str) -> KukaScene:
+    if name not in SCENES:
+        raise InvalidSceneError(f'unknown Kuka scene {name!r}; known {list(SCENES)}')
+    return scene_from_dict(SCENES[name])
+
+
+def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
+    """A learner-side scene (no expert weights) from an object with the attributes of
+    moirl_ros.conversions.SceneSpec: name, robot_name, boxes, goal, start."""
+    if spec.goal is None:
+        raise InvalidSceneError('the scene has no goal: the reach task needs one')
+    scene = KukaScene(name=name or spec.name or 'kuka', robot=spec.robot_name,
+                      start=np.asarray(spec.start, dtype=float), goal=np.asarray(spec.goal),
+                      boxes=tuple(spec.boxes))
+    robot = load_robot(scene.robot)
+    if scene.start.shape != (robot.nq,):
+        raise InvalidSceneError(f'start has {scene.start.size} values, robot {robot.name!r} '
+                                f'has {robot.nq} joints')
+    check_scene(scene, robot)
+    return scene
+
+
+def make_task(name: str, *, scene=None, residual: str = 'auto') -> KukaTask:
+    """Registry hook: 'kuka' | 'kuka_changed'.
+
+    Args:
+        name: registry name; picks the built-in scene when ``scene`` is None.
+        scene: a KukaScene, a YAML path, a mapping in the YAML layout, or a SceneSpec.
+        residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
+    """
+    if scene is None:
+        scene = builtin_scene(name)
+    elif isinstance(scene, Mapping):
+        scene = scene_from_dict(scene, name=name)
+    elif isinstance(scene, (str, os.PathLike)):
+        scene = scene_from_yaml(scene)
+    elif not isinstance(scene, KukaScene):
+        scene = scene_from_spec(scene, name=name)
+    return KukaTask(scene, name=name, residual=residual)

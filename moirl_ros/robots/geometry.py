@@ -1,0 +1,156 @@
+"""Collision primitives (robot capsules, obstacle boxes) and the MJCF scene writer."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from moirl_ros.core.errors import InvalidSceneError
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule rigidly attached to a Pinocchio joint.
+
+    The capsule is the set of points within ``radius`` of the segment of length ``length``
+    centred on the origin of ``placement`` along its local z axis.
+
+    Attributes:
+        name: unique name, e.g. ``'iiwa_link_7_capsule'``.
+        link: name of the link (body) it covers.
+        parent_joint: Pinocchio joint index the capsule moves with (0 = universe).
+        parent_frame: Pinocchio frame index of the link's body frame.
+        placement: capsule frame relative to the parent joint frame.
+        radius: m.
+        length: segment length (m); the capsule's total length is ``length + 2 radius``.
+    """
+
+    name: str
+    link: str
+    parent_joint: int
+    parent_frame: int
+    placement: pin.SE3
+    radius: float
+    length: float
+
+    def segment(self, oMi: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """End points of the segment in the world, given the parent joint placement.
+
+        Args:
+            oMi: world placement of ``parent_joint`` (``data.oMi[parent_joint]``).
+
+        Returns:
+            Two (3,) points.
+        """
+        oMc = oMi * self.placement
+        half = 0.5 * self.length * oMc.rotation[:, 2]
+        return oMc.translation - half, oMc.translation + half
+
+
+@dataclass(frozen=True)
+class Box:
+    """A fixed box obstacle.
+
+    Attributes:
+        name: unique name within a scene.
+        position: (3,) centre in the world (m).
+        half_extents: (3,) half edge lengths along the box axes (m), all > 0.
+        rotation: (3, 3) box axes in the world (columns), a rotation matrix.
+    """
+
+    name: str
+    position: np.ndarray
+    half_extents: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self) -> None:
+        # Frozen dataclass: normalise the arrays through object.__setattr__.
+        pos = np.asarray(self.position, dtype=float).reshape(-1)
+        half = np.asarray(self.half_extents, dtype=float).reshape(-1)
+        rot = np.asarray(self.rotation, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise InvalidSceneError(f'box {self.name!r}: position must be 3 finite numbers, '
+                                    f'got {self.position!r}')
+        if half.shape != (3,) or not np.all(np.isfinite(half)) or np.any(half <= 0.0):
+            raise InvalidSceneError(f'box {self.name!r}: half_extents must be 3 positive '
+                                    f'numbers, got {self.half_extents!r}')
+        if rot.shape != (3, 3) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) \
+                or np.linalg.det(rot) < 0.0:
+            raise InvalidSceneError(f'box {self.name!r}: rotation must be a 3x3 rotation '
+                                    'matrix')
+        object.__setattr__(self, 'position', pos)
+        object.__setattr__(self, 'half_extents', half)
+        object.__setattr__(self, 'rotation', rot)
+
+    @property
+    def placement(self) -> pin.SE3:
+        """World placement of the box frame."""
+        return pin.SE3(self.rotation, self.position)
+
+    @property
+    def quaternion_wxyz(self) -> np.ndarray:
+        """(4,) orientation as MuJoCo writes it (w, x, y, z)."""
+        q = pin.Quaternion(self.rotation).coeffs()  # x, y, z, w
+        return np.array([q[3], q[0], q[1], q[2]])
+
+
+def _fmt(values) -> str:
+    return ' '.join(repr(float(v)) for v in np.asarray(values).reshape(-1))
+
+
+def add_scene(mjcf: str, *, boxes=(), goal=None, goal_radius: float = 0.02) -> str:
+    """Add obstacle boxes and a goal site to an MJCF document.
+
+    Boxes collide with robot geoms that have ``contype`` 1 (see
+    :func:`moirl_ros.robots.iiwa14.mjcf`); the goal is a visual-only site.
+
+    Args:
+        mjcf: an MJCF document with a ``<worldbody>``.
+        boxes: iterable of :class:`Box`; geoms are named ``obstacle_<box.name>``.
+        goal: (3,) goal position of the end effector, or None; the site is named ``goal``.
+        goal_radius: radius of the goal marker (m).
+
+    Returns:
+        The new MJCF document.
+
+    Raises:
+        InvalidSceneError: duplicate box names, or a document without ``<worldbody>``.
+    """
+    root = ET.fromstring(mjcf)
+    world = root.find('worldbody')
+    if world is None:
+        raise InvalidSceneError('MJCF has no <worldbody> to add a scene to')
+    seen = set()
+    for box in boxes:
+        if box.name in seen:
+            raise InvalidSceneError(f'duplicate obstacle name {box.name!r}')
+        seen.add(box.name)
+        ET.SubElement(world, 'geom', {
+            'name': f'obstacle_{box.name}', 'type': 'box',
+            'pos': _fmt(box.position), 'quat': _fmt(box.quaternion_wxyz),
+            'size': _fmt(box.half_extents), 'contype': '0', 'conaffinity': '1',
+            'rgba': '0.3 0.3 0.8 0.6'})
+    if goal is not None:
+        g = np.asarray(goal, dtype=float).reshape(-1)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise InvalidSceneError(f'goal must be 3 finite numbers, got {goal!r}')
+        ET.SubElement(world, 'site', {'name': 'goal', 'pos': _fmt(g),
+                                      'size': repr(float(goal_radius)),
+                                      'rgba': '0 0.8 0 0.5'})
+    return ET.tostring(root, encoding='unicode')
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What :meth:`moirl_ros.robots.RobotModel.mjcf` adds around the robot.
+
+    Attributes:
+        boxes: obstacle boxes.
+        goal: (3,) end-effector goal position (m), or None.
+    """
+
+    boxes: tuple[Box, ...] = ()
+    goal: np.ndarray | None = None

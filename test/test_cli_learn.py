@@ -1,0 +1,72 @@
+"""`moirl learn`: output, --json keys, --png, --scene, errors; config YAML = built-in scenes."""
+
+import json
+import os
+
+import pytest
+import yaml
+
+from moirl_ros import cli
+from moirl_ros.core.errors import InvalidSceneError
+from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
+
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
+KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',
+        'goal_distance', 'collisions', 'generalization_success_rate', 'weights'}
+
+
+def test_learn_pm1_json_png_and_table(tmp_path, capsys):
+    out_json, out_png = tmp_path / 'pm1.json', tmp_path / 'pm1.png'
+    assert cli.main(['learn', 'pm1', '--json', str(out_json), '--png', str(out_png),
+                     '--seed', '1']) == 0
+    text = capsys.readouterr().out
+    assert text.splitlines()[0].startswith('iter   1')
+    for label in ('iterations', 'OC solves', 'cost ratio', 'feature distance', 'collisions',
+                  'generalisation:'):
+        assert label in text
+    data = json.loads(out_json.read_text())
+    assert KEYS <= set(data)
+    assert data['task'] == 'pm1' and data['collisions'] == 0
+    assert data['cost_ratio'] <= 1.02
+    assert set(data['weights']) == set(builtin_scene('pm1').feature_names())
+    assert 0.0 <= data['generalization_success_rate'] <= 1.0
+    assert out_png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_learn_with_a_scene_file(tmp_path, capsys):
+    data = yaml.safe_load(open(os.path.join(CONFIG, 'pm1.yaml')))
+    data['obstacles'][0]['centre'] = [5.0, 5.3]
+    scene = tmp_path / 'scene.yaml'
+    scene.write_text(yaml.safe_dump(data))
+    out_json = tmp_path / 'out.json'
+    assert cli.main(['learn', 'pm1', '--scene', str(scene), '--json', str(out_json),
+                     '--rollouts', '0']) == 0
+    assert json.loads(out_json.read_text())['collisions'] == 0
+
+
+@pytest.mark.parametrize('change, words', [
+    (lambda d: d.pop('goal'), 'missing'),
+    (lambda d: d['obstacles'][0].__setitem__('radius', -1), 'radius must be positive'),
+    (lambda d: d.__setitem__('start', [5.0, 4.8]), 'inside obstacle 0'),
+    (lambda d: d['expert_weights']['running'].__setitem__('ureg', -2), 'must be >= 0'),
+    (lambda d: d.__setitem__('colour', 'red'), 'unknown scene keys'),
+])
+def test_bad_scenes_raise_and_exit_2(tmp_path, capsys, change, words):
+    data = yaml.safe_load(open(os.path.join(CONFIG, 'pm1.yaml')))
+    change(data)
+    with pytest.raises(InvalidSceneError, match=words):
+        PointMassScene.from_dict(data)
+    scene = tmp_path / 'bad.yaml'
+    scene.write_text(yaml.safe_dump(data))
+    assert cli.main(['learn', 'pm1', '--scene', str(scene)]) == 2
+    assert words.split()[0] in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('name', ['pm1', 'pm2', 'pm3'])
+def test_config_files_are_the_builtin_scenes(name):
+    assert PointMassScene.from_yaml(os.path.join(CONFIG, f'{name}.yaml')) == builtin_scene(name)
+
+
+def test_unknown_task_exits_2(capsys):
+    assert cli.main(['learn', 'pm9']) == 2
+    assert 'unknown task' in capsys.readouterr().err

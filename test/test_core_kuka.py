@@ -1,0 +1,168 @@
+"""The Kuka reach task: features, demonstrations that reach without collision, bad input."""
+
+import dataclasses
+import os
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from moirl_ros.core import residuals
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidSceneError
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks import kuka
+from moirl_ros.robots import Scene
+
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
+
+
+@pytest.fixture(scope='module', params=['kuka', 'kuka_changed'])
+def task(request):
+    return get_task(request.param)
+
+
+@pytest.fixture(scope='module')
+def demo(task):
+    return task.demonstration()
+
+
+def test_features_as_in_the_paper(task):
+    ocp = task.make_ocp()
+    assert (ocp.n_running, ocp.n_features) == (19, 37)
+    assert ocp.feature_names == task.feature_names
+    run = [n for n in ocp.feature_names if n.startswith('running/')]
+    term = [n for n in ocp.feature_names if n.startswith('terminal/')]
+    assert run[:3] == ['running/goal', 'running/xreg', 'running/ureg']
+    assert term[:2] == ['terminal/goal', 'terminal/xreg'] and len(term) == 18
+    assert sum(n.startswith('running/obstacle_') for n in run) == 16
+    links = {n.split('/')[1].rsplit('_', 1)[0] for n in run[3:]}
+    assert links == {f'obstacle_iiwa_link_{i}' for i in (4, 5, 6, 7)}
+    assert np.all((task.expert_weights >= 0) & (task.expert_weights <= 1))  # paper's bounds
+    np.testing.assert_allclose(ocp.weights, 1.0)  # neutral, not the expert's
+
+
+def test_demonstration_reaches_without_collision(task, demo):
+    assert demo.xs.shape == (101, 14) and demo.us.shape == (100, 7)
+    np.testing.assert_allclose(demo.xs[0], task.x0)
+    assert task.goal_distance(demo) < task.goal_tolerance == 0.02
+    assert task.collisions(demo) == 0
+    assert task.success(demo)
+    # Some obstacle feature is active: the obstacles shape the demonstration.
+    ocp = task.make_ocp()
+    phi = ocp.features(demo)
+    obstacle = [i for i, n in enumerate(ocp.feature_names) if 'obstacle_' in n]
+    assert phi[obstacle].max() > 0
+    assert ocp.cost(demo, task.expert_weights) == pytest.approx(task.expert_weights @ phi,
+                                                                rel=1e-9)
+
+
+def test_demonstration_has_no_mujoco_contact(task, demo):
+    """The same trajectory in the MuJoCo scene of the task touches nothing."""
+    robot = task.robot
+    m = mujoco.MjModel.from_xml_string(
+        robot.mjcf(Scene(boxes=task.scene.boxes, goal=task.scene.goal)))
+    d = mujoco.MjData(m)
+    for x in demo.xs[::5]:
+        d.qpos[:] = x[:7]
+        mujoco.mj_forward(m, d)
+        assert d.ncon == 0
+
+
+def test_collisions_agree_with_mujoco():
+    """Sweeping joint 1 at the start posture drives the wrist through the pillar: the task's
+    count and MuJoCo's contacts agree knot by knot."""
+    task = get_task('kuka')
+    q = np.tile(task.scene.start, (101, 1))
+    q[:, 0] = np.linspace(task.scene.start[0], -task.scene.start[0], 101)
+    sweep = Trajectory(xs=np.hstack([q, np.zeros_like(q)]), us=np.zeros((100, 7)), dt=0.01)
+    hits = (task.clearance(sweep) < 0).any(axis=(1, 2))
+    assert task.collisions(sweep) == hits.sum() > 5
+    m = mujoco.MjModel.from_xml_string(task.robot.mjcf(Scene(boxes=task.scene.boxes)))
+    d = mujoco.MjData(m)
+    contact = []
+    for qk in q:
+        d.qpos[:] = qk
+        mujoco.mj_forward(m, d)
+        contact.append(any(c.dist < 0 for c in d.contact[:d.ncon]))
+    assert np.array_equal(np.array(contact), hits)
+
+
+def test_start_in_collision_is_rejected():
+    task = get_task('kuka')
+    data = task.model.createData()
+    pin.framesForwardKinematics(task.model, data, task.scene.start)
+    ee = data.oMf[task.robot.ee_frame_id].translation
+    boxes = (dataclasses.replace(task.scene.boxes[0], position=ee.copy()),) + \
+        task.scene.boxes[1:]
+    with pytest.raises(InvalidSceneError,
+                       match=r"start configuration collides: iiwa_link_\d with obstacle 'pillar'"):
+        kuka.check_scene(dataclasses.replace(task.scene, boxes=boxes))
+
+
+@pytest.mark.skipif(not residuals.native_available(), reason='extension not built')
+def test_native_and_python_residuals_give_the_same_features(task, demo):
+    phi_c = get_task(task.name, residual='native').make_ocp().features(demo)
+    phi_p = get_task(task.name, residual='python').make_ocp().features(demo)
+    np.testing.assert_allclose(phi_c, phi_p, rtol=1e-10, atol=1e-14)
+
+
+def test_scene_files_match_builtins():
+    for name in ('kuka', 'kuka_changed'):
+        a = kuka.scene_from_yaml(os.path.join(CONFIG, f'{name}.yaml'))
+        b = kuka.builtin_scene(name)
+        assert a.expert_weights == b.expert_weights
+        np.testing.assert_allclose(a.start, b.start)
+        np.testing.assert_allclose(a.goal, b.goal)
+        assert [x.name for x in a.boxes] == [x.name for x in b.boxes]
+        c = kuka.scene_from_dict(kuka.scene_to_dict(b))
+        np.testing.assert_allclose([x.half_extents for x in c.boxes],
+                                   [x.half_extents for x in b.boxes])
+
+
+def _scene_dict(**changes):
+    data = dict(kuka.SCENES['kuka'])
+    data.update(changes)
+    return data
+
+
+def test_obstacle_inside_the_base_is_rejected():
+    boxes = list(kuka.SCENES['kuka']['boxes'])
+    boxes[2] = dict(name='crate', position=[0.05, 0.0, 0.1], size=[0.1, 0.1, 0.1])
+    with pytest.raises(InvalidSceneError, match="obstacle 'crate'.*inside the robot base"):
+        get_task('kuka', scene=_scene_dict(boxes=boxes))
+
+
+def test_goal_out_of_reach_is_rejected():
+    with pytest.raises(InvalidSceneError, match='goal .* out of reach.*reaches 0.946 m'):
+        get_task('kuka', scene=_scene_dict(goal=[1.5, 0.0, 0.4]))
+    with pytest.raises(InvalidSceneError, match='below the floor'):
+        get_task('kuka', scene=_scene_dict(goal=[0.5, 0.0, -0.1]))
+
+
+def test_malformed_scenes_are_rejected():
+    with pytest.raises(InvalidSceneError, match='start configuration'):
+        get_task('kuka', scene=_scene_dict(start=[0.0] * 6))
+    with pytest.raises(InvalidSceneError, match='unknown robot'):
+        get_task('kuka', scene=_scene_dict(robot='r2d2'))
+    with pytest.raises(InvalidSceneError, match='unknown scene keys'):
+        get_task('kuka', scene=_scene_dict(colour='red'))
+    with pytest.raises(InvalidSceneError, match='outside the joint limits'):
+        get_task('kuka', scene=_scene_dict(start=[0.0, 2.5, 0, 1.0, 0, 0, 0]))
+
+
+def test_demonstration_with_wrong_joint_count_is_rejected(task):
+    six = Trajectory(xs=np.zeros((101, 12)), us=np.zeros((100, 6)), dt=0.01)
+    with pytest.raises(InvalidDemonstrationError, match='6 joints.*has 7 joints'):
+        task.check_demonstration(six)
+    with pytest.raises(InvalidDemonstrationError):
+        task.make_ocp().features(six)
+
+
+def test_rollout_starts_are_free_and_at_rest(task):
+    starts = task.rollout_starts(np.random.default_rng(0), 4)
+    assert len(starts) == 4
+    for x in starts:
+        assert x.shape == (14,) and np.all(x[7:] == 0)
+        assert np.abs(x[:7] - task.scene.start).max() <= kuka.ROLLOUT_NOISE

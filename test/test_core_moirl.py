@@ -1,0 +1,158 @@
+"""MO-IRL on real Crocoddyl: the step objective, PM1 learned, blind learner, bad inputs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   InvalidWeightsError, LearningFinishedError,
+                                   SolverDivergedError)
+from moirl_ros.core.irl import MoIrl, MoIrlOptions, moirl
+from moirl_ros.core.irl.metrics import cost_ratio, evaluate
+from moirl_ros.core.irl.moirl import step_objective, subset_starts, subset_weights
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks.pointmass import PointMassTask
+
+
+@pytest.fixture(scope='module')
+def task():
+    return get_task('pm1')
+
+
+@pytest.fixture(scope='module')
+def demo(task):
+    return task.demonstration()
+
+
+@pytest.fixture(scope='module')
+def learned(task, demo):
+    return moirl(demo, features=task.make_ocp(), rng=np.random.default_rng(0))
+
+
+def test_step_objective_gradient_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    diffs = rng.normal(scale=5.0, size=(4, 3, 6))
+    mask = np.ones((4, 3), dtype=bool)
+    mask[1, 2] = False
+    theta = rng.uniform(0.2, 1.0, 4)
+    v = rng.uniform(0, 1, 6)
+    value, grad = step_objective(v, diffs, mask, theta)
+    eps = 1e-6
+    fd = [(step_objective(v + eps * e, diffs, mask, theta)[0]
+           - step_objective(v - eps * e, diffs, mask, theta)[0]) / (2 * eps) for e in np.eye(6)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8)
+    # log-sum-exp: huge gamma (w . A << 0) neither overflows nor loses the value.
+    big, _ = step_objective(np.full(6, 1e3), -np.abs(diffs), mask, theta)
+    assert np.isfinite(big) and big > 1e3
+
+
+def test_subsets_and_theta():
+    starts = subset_starts(30, 3)
+    np.testing.assert_array_equal(starts, [0, 10, 20])
+    np.testing.assert_allclose(subset_weights(30, starts), [1.0, 21 / 31, 11 / 31])
+    assert subset_starts(30, 1).tolist() == [0]
+
+
+def test_pm1_learned_to_target(task, demo, learned):
+    assert learned.converged, learned.message
+    ev = evaluate(task, learned.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=demo)
+    assert ev.cost_ratio <= 1.02
+    assert ev.collisions == 0 and ev.goal_distance < 0.5
+    rec = learned.history[-1]
+    assert rec.iteration == learned.iterations and rec.oc_solves == learned.oc_solves
+    assert set(learned.weights_by_name()) == set(task.make_ocp().feature_names)
+    assert max(learned.normalized_weights().values()) == 1.0
+    assert len(learned.samples[0]) == learned.iterations + 1      # tau_0 and one per step
+
+
+def test_learner_inputs_hold_only_the_demonstration(task, demo, learned):
+    """The learner run from a scene WITHOUT expert weights gives the identical result."""
+    blind = PointMassTask(task.scene.without_expert())
+    assert blind.expert_weights is None
+    with pytest.raises(InvalidWeightsError):
+        blind.demonstration()
+    ocp = blind.make_ocp()
+    assert not np.allclose(ocp.weights, task.expert_weights)
+    plain = Trajectory(xs=np.array(demo.xs), us=np.array(demo.us), dt=demo.dt)
+    res = moirl(plain, features=ocp, rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(res.weights, learned.weights)
+    assert res.oc_solves == learned.oc_solves
+
+
+def test_stepper_continues_with_a_second_demonstration(task, demo, learned):
+    records = []
+    irl = MoIrl(learned.feature_names, rng=np.random.default_rng(0), callback=records.append)
+    ocp = task.make_ocp()
+    irl.add_demonstration(demo, features=ocp)
+    while not irl.done:
+        irl.step()
+    np.testing.assert_array_equal(irl.weights, learned.weights)
+    assert len(records) == learned.iterations
+    with pytest.raises(LearningFinishedError):
+        irl.step()
+    # A second demonstration from another start: learning continues from current weights.
+    other = task.make_ocp().solve(task.expert_weights, x0=[0.0, 6.0, 0.0, 0.0],
+                                  tol=1e-8, max_iter=500).trajectory
+    w_before = irl.weights
+    irl.add_demonstration(other, features=ocp)
+    assert not irl.done and irl.n_demonstrations == 2
+    first = irl.step()
+    np.testing.assert_allclose(first.weights - first.step, w_before)   # not restarted at w0
+    res = irl.run()
+    assert len(res.trajectories) == 2
+    for d, traj in ((demo, res.trajectories[0]), (other, res.trajectories[1])):
+        assert cost_ratio(ocp, task.expert_weights, traj, d) < 1.05
+
+
+def test_same_seed_same_result(task, demo):
+    opts = MoIrlOptions(w0_jitter=0.2)
+    a = moirl(demo, features=task.make_ocp(), options=opts, rng=np.random.default_rng(5))
+    b = moirl(demo, features=task.make_ocp(), options=opts, rng=np.random.default_rng(5))
+    np.testing.assert_array_equal(a.weights, b.weights)
+
+
+def test_options_variants_and_validation():
+    paper = MoIrlOptions.paper()
+    assert (paper.window, paper.shrink_floor, paper.n_subsets) == (1, 0.0, 20)
+    assert MoIrlOptions().ablation('no_subsampling').n_subsets == 1
+    assert MoIrlOptions().ablation('no_regularization').l2 == 0.0
+    none = MoIrlOptions().ablation('none')
+    assert (none.n_subsets, none.l1, none.step_acceptance) == (1, 0.0, False)
+    with pytest.raises(InvalidOptionsError, match='shrink_floor'):
+        MoIrlOptions(shrink_floor=1.5)
+    with pytest.raises(InvalidOptionsError, match='c1'):
+        MoIrlOptions(c1=0.95)
+    with pytest.raises(InvalidOptionsError, match='ablation'):
+        MoIrlOptions().ablation('nothing')
+
+
+def test_bad_inputs_raise_package_errors(task, demo):
+    ocp = task.make_ocp()
+    names = ocp.feature_names
+    with pytest.raises(InvalidWeightsError, match='negative'):
+        MoIrl(names, weights0=-np.ones(len(names)))
+    with pytest.raises(InvalidWeightsError, match='NaN'):
+        MoIrl(names, weights0=np.full(len(names), np.nan))
+    irl = MoIrl(names)
+    xs = np.array(demo.xs)
+    xs[4, 0] = np.nan
+    with pytest.raises(InvalidDemonstrationError, match='NaN'):
+        irl.add_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt), features=ocp)
+    with pytest.raises(InvalidDemonstrationError, match='state dimension'):
+        irl.add_demonstration(Trajectory(xs=demo.xs[:, :2], us=demo.us, dt=demo.dt),
+                              features=ocp)
+    with pytest.raises(InvalidDemonstrationError, match='control dimension'):
+        irl.add_demonstration(Trajectory(xs=demo.xs, us=demo.us[:, :1], dt=demo.dt),
+                              features=ocp)
+    with pytest.raises(InvalidDemonstrationError, match='knots'):
+        irl.add_demonstration(Trajectory(xs=demo.xs[:2], us=demo.us[:1], dt=demo.dt),
+                              features=ocp)
+    with pytest.raises(InvalidDemonstrationError, match='dt'):
+        irl.add_demonstration(dataclasses.replace(demo, dt=0.1), features=ocp)
+
+    def diverging(w, init):
+        return Trajectory(xs=np.full(demo.xs.shape, np.nan), us=demo.us, dt=demo.dt)
+    with pytest.raises(SolverDivergedError, match='diverged'):
+        irl.add_demonstration(demo, features=ocp, oc=diverging)

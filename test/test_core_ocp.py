@@ -1,0 +1,114 @@
+"""FeatureOCP on real Crocoddyl (PM1): features, the cost invariant, weights in place."""
+
+import numpy as np
+import pytest
+
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
+                                   SolverDivergedError)
+from moirl_ros.core.tasks import get_task
+
+
+@pytest.fixture(scope='module')
+def task():
+    return get_task('pm1')
+
+
+@pytest.fixture()
+def ocp(task):
+    return task.make_ocp()
+
+
+def test_feature_names_in_explicit_order(ocp):
+    assert ocp.feature_names == (
+        'running/goal', 'running/xreg', 'running/ureg', 'running/obstacle_0',
+        'terminal/goal', 'terminal/xreg', 'terminal/obstacle_0')
+    assert ocp.n_features == 7
+
+
+def test_invariant_w_dot_phi_equals_problem_cost(task, ocp):
+    rng = np.random.default_rng(1)
+    traj = task.demonstration()
+    for _ in range(5):
+        w = rng.uniform(0, 2, ocp.n_features)
+        phi = ocp.features(traj)
+        assert w @ phi == pytest.approx(ocp.cost(traj, w), rel=1e-10, abs=1e-12)
+    sol = ocp.solve(w)
+    assert sol.cost == pytest.approx(w @ ocp.features(sol.trajectory), rel=1e-10)
+
+
+def test_running_features_are_dt_scaled_sums(task, ocp):
+    traj = task.demonstration()
+    phi = dict(zip(ocp.feature_names, ocp.features(traj)))
+    x_ref = np.array([0.0, 5.0, 0.0, 0.0])
+    expect_xreg = 0.05 * 0.5 * np.sum((traj.xs[:-1] - x_ref) ** 2)
+    assert phi['running/xreg'] == pytest.approx(expect_xreg, rel=1e-12)
+    assert phi['running/ureg'] == pytest.approx(0.05 * 0.5 * np.sum(traj.us ** 2), rel=1e-12)
+    assert phi['terminal/xreg'] == pytest.approx(0.5 * np.sum((traj.xs[-1] - x_ref) ** 2))
+
+
+def test_truncated_features(task, ocp):
+    traj = task.demonstration()
+    starts = [0, 10, 20]
+    trunc = ocp.truncated_features(traj, starts)
+    assert trunc.shape == (3, ocp.n_features)
+    np.testing.assert_allclose(trunc[0], ocp.features(traj))
+    run = slice(0, ocp.n_running)
+    assert (np.diff(trunc[:, run], axis=0) <= 1e-15).all()      # suffixes only lose terms
+    np.testing.assert_allclose(trunc[:, ocp.n_running:],
+                               np.tile(trunc[0, ocp.n_running:], (3, 1)))
+
+
+def test_weights_are_set_in_place(ocp, task):
+    problem, model = ocp.problem, ocp.problem.runningModels[0]
+    traj = task.demonstration()
+    w = np.ones(ocp.n_features)
+    w[2] = 3.0
+    ocp.set_weights(w)
+    assert ocp.problem is problem and ocp.problem.runningModels[0] is model
+    assert model.differential.costs.costs['ureg'].weight == 3.0
+    np.testing.assert_array_equal(ocp.weights, w)
+    assert problem.calc(list(traj.xs), list(traj.us)) == pytest.approx(
+        w @ ocp.features(traj), rel=1e-10)
+
+
+def test_warm_start_needs_fewer_iterations(ocp, task):
+    w = task.expert_weights                 # the obstacle is active: a nonlinear problem
+    cold = ocp.solve(w, tol=1e-6)
+    w2 = w * np.linspace(0.8, 1.2, w.size)
+    warm = ocp.solve(w2, init=cold.trajectory, tol=1e-6)
+    ocp.reset_warm_start()
+    cold2 = ocp.solve(w2, tol=1e-6)
+    assert warm.converged and cold2.converged
+    assert warm.iterations < cold2.iterations
+    assert warm.feedback_gains.shape == (ocp.horizon, ocp.nu, ocp.ndx)
+
+
+@pytest.mark.parametrize('w, words', [
+    (np.array([1, 1, 1, -1, 1, 1, 1.0]), 'negative for .*running/obstacle_0'),
+    (np.array([1, np.nan, 1, 1, 1, 1, 1.0]), 'NaN or infinite for .*running/xreg'),
+    (np.ones(3), 'expected 7 weights'),
+])
+def test_bad_weights_raise(ocp, w, words):
+    with pytest.raises(InvalidWeightsError, match=words):
+        ocp.set_weights(w)
+
+
+def test_weights_by_name(ocp):
+    named = dict(zip(ocp.feature_names, range(7)))
+    np.testing.assert_array_equal(ocp.weights_from_dict(named), np.arange(7.0))
+    with pytest.raises(InvalidWeightsError, match='missing'):
+        ocp.weights_from_dict({'running/goal': 1.0})
+
+
+def test_diverging_solver_raises(ocp):
+    w = np.ones(ocp.n_features)
+    w[0] = np.finfo(float).max
+    with pytest.raises(SolverDivergedError, match='non-finite'):
+        ocp.solve(w)
+
+
+def test_features_reject_foreign_trajectories(ocp, task):
+    traj = task.demonstration()
+    from moirl_ros.core.demo import Trajectory
+    with pytest.raises(InvalidDemonstrationError, match='dt'):
+        ocp.features(Trajectory(xs=traj.xs, us=traj.us, dt=0.01))
