@@ -1,0 +1,28 @@
+# demo_recorder parameters (every one, at its default unless noted; see `demo_recorder --help`).
+#   demo_recorder --ros-args --params-file config/demo_recorder.yaml
+demo_recorder:
+  ros__parameters:
+    # auto: cut each motion out of the stream (the arm is still, moves, is still again);
+    # service: record between ~/start and ~/stop (std_srvs/Trigger).
+    mode: auto
+    joint_states_topic: /joint_states
+    # The optimal control time step (s) the learner's problem uses; knots 0..T at k * dt.
+    dt: 0.01
+    # Robot for joint names and inverse dynamics when the Scene names none.
+    robot_name: iiwa14
+    # auto mode: a joint faster than this (rad/s) means the arm moves; still for still_time (s)
+    # ends the motion. Above the speed noise of the joint state source, below the motion's.
+    velocity_threshold: 0.05
+    still_time: 0.25
+    # Validation of a recording: enough samples, none lost, not endless.
+    min_samples: 10
+    max_gap: 0.1
+    max_duration: 60.0
+    # auto: measured efforts when every sample has them, else Pinocchio RNEA; rnea; measured.
+    effort_source: auto
+    # true for sources that leave header.stamp at zero.
+    use_receive_time: false
+    # Demonstration ids '<id_prefix>-0001', ...; '' = 'demo-<UTC start time>'.
+    id_prefix: ''
+    # rosbag2 directory (must not exist) for accepted demonstrations; '' = no bag.
+    bag_path: ''

@@ -1,0 +1,410 @@
+"""demo_recorder: records demonstrations from a JointState stream.
+
+Subscribes sensor_msgs/JointState (``joint_states_topic``) and the scene on ``/moirl/scene``
+(moirl_msgs/Scene, transient_local). It records either between the ``~/start`` and
+``~/stop`` services (std_srvs/Trigger, ``mode: service``) or one motion at a time, cut out
+of the stream when the arm starts and stops moving (``mode: auto``: the expert's arm is
+still, moves, and is still again). Each recording is validated, resampled onto the optimal
+control time step ``dt``, completed (velocities by differentiation, efforts by Pinocchio RNEA
+when the stream has none) and published with the latest scene as moirl_msgs/Demonstration on
+``/moirl/demonstration``. A malformed JointState is rejected and logged (rate-limited per
+kind of problem); a recording that fails validation is rejected with its reason. Neither
+stops the node nor touches what was published before.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import re
+import sys
+import time
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from moirl_msgs.msg import Demonstration, Scene
+from moirl_ros import conversions
+from moirl_ros.core import recording
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
+                                   InvalidOptionsError, MoirlError)
+from moirl_ros.robots import load_robot
+
+NODE_NAME = 'demo_recorder'
+SCENE_TOPIC = '/moirl/scene'
+DEMONSTRATION_TOPIC = '/moirl/demonstration'
+MODES = ('auto', 'service')
+
+#: name: (default, description). Declared in this order; also the --help text and README.
+PARAMETERS = {
+    'mode': ('auto', "'auto': segment each motion (still, move, still); "
+                     "'service': record between ~/start and ~/stop"),
+    'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic to record'),
+    'dt': (0.01, 'time step (s) of the demonstration: the optimal control time step'),
+    'robot_name': ('iiwa14', "robot for joint names and RNEA when the Scene names none"),
+    'velocity_threshold': (0.05, 'auto mode: joint speed (rad/s) above which the arm moves'),
+    'still_time': (0.25, 'auto mode: time (s) below the threshold that ends a motion'),
+    'min_samples': (10, 'fewest JointState samples a demonstration may have (>= 4)'),
+    'max_gap': (0.1, 'largest time (s) between samples of a demonstration (lost samples)'),
+    'max_duration': (60.0, 'longest recording (s); a longer one is discarded'),
+    'effort_source': ('auto', "'auto': measured efforts if every sample has them, else RNEA; "
+                              "'rnea': always RNEA; 'measured': require measured efforts"),
+    'use_receive_time': (False, 'stamp samples with the arrival time instead of header.stamp'),
+    'id_prefix': ('', "demonstration ids are '<id_prefix>-0001', ...; '' = "
+                      "'demo-<UTC start time>', unique across recorder runs"),
+    'bag_path': ('', "rosbag2 directory to record accepted demonstrations to; '' = off"),
+}
+
+#: Demonstrations are few and each one matters: reliable, and transient_local with a deep
+#: history so that an irl_node (or a bag recorder) started after the expert demonstrated
+#: still receives every demonstration published so far (up to this depth).
+DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
+                               reliability=QoSReliabilityPolicy.RELIABLE,
+                               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: The scene is latched state (the sim publishes it once, transient_local): only the latest.
+SCENE_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: Reliable like the usual /joint_states publishers; 100 samples (0.4 s at 250 Hz) absorb a
+#: callback stalled by processing a finished demonstration without losing samples.
+JOINT_STATE_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
+#: Seconds between two log lines about the same kind of rejected JointState.
+REJECT_LOG_PERIOD_S = 2.0
+#: Consecutive samples with stamps going backwards after which the source's clock is taken
+#: to have restarted (e.g. a restarted simulator) and recording starts over.
+CLOCK_RESTART_SAMPLES = 50
+
+
+class DemoRecorder(Node):
+    """Records demonstrations from joint states and publishes them with their scene."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._check_parameters(p)
+        self._mode = p['mode']
+        self._dt = float(p['dt'])
+        self._min_samples = int(p['min_samples'])
+        self._max_gap = float(p['max_gap'])
+        self._max_duration = float(p['max_duration'])
+        self._effort_source = p['effort_source']
+        self._use_receive_time = bool(p['use_receive_time'])
+        self._default_robot = p['robot_name']
+        self._id_prefix = p['id_prefix'] or 'demo-' + datetime.datetime.now(
+            datetime.timezone.utc).strftime('%Y%m%dT%H%M%S')
+        self._robots = {}
+        self._robot = self._load_robot(self._default_robot)  # fails early on a bad name
+        self._joint_names = tuple(self._robot.joint_names)
+
+        self._scene: Scene | None = None
+        self._pending: list[tuple[tuple[str, ...], recording.Samples, str]] = []
+        self._segmenter = recording.MotionSegmenter(
+            velocity_threshold=float(p['velocity_threshold']), still_time=float(p['still_time']))
+        self._buffer = recording.SampleBuffer()
+        self._recording = False  # service mode: between ~/start and ~/stop
+        self._last_stamp: float | None = None
+        self._backwards = 0
+        self._n_rejected_samples = 0
+        self._reject_log: dict[str, float] = {}
+        self._n_published = 0
+
+        self._pub = self.create_publisher(Demonstration, DEMONSTRATION_TOPIC, DEMONSTRATION_QOS)
+        self.create_subscription(Scene, SCENE_TOPIC, self._on_scene, SCENE_QOS)
+        joint_states = self.create_subscription(
+            JointState, p['joint_states_topic'], self._on_joint_state, JOINT_STATE_QOS)
+        self._bag = None
+        self._typestore = None  # rosbags' decoder, for _cdr
+        if p['bag_path']:
+            # Opened last: a node that fails to start leaves no empty bag behind.
+            from moirl_ros.bags import DemonstrationBag  # rosbags only when bags are wanted
+            self._bag = DemonstrationBag(p['bag_path'], joint_states_topic=joint_states.topic_name,
+                                         demonstration_topic=self._pub.topic_name,
+                                         scene_topic=SCENE_TOPIC).open()
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        how = ('segmenting motions (speed > %g rad/s, still for %g s)'
+               % (self._segmenter.velocity_threshold, self._segmenter.still_time)
+               if self._mode == 'auto' else 'recording between ~/start and ~/stop')
+        self.get_logger().info(
+            f"{how} on {p['joint_states_topic']}; demonstrations at dt={self._dt} s on "
+            f'{DEMONSTRATION_TOPIC}; waiting for a scene on {SCENE_TOPIC}')
+
+    @staticmethod
+    def _check_parameters(p: dict) -> None:
+        if p['mode'] not in MODES:
+            raise InvalidOptionsError(f"mode must be one of {MODES}, got {p['mode']!r}")
+        if p['effort_source'] not in recording.EFFORT_SOURCES:
+            raise InvalidOptionsError(f'effort_source must be one of '
+                                      f"{recording.EFFORT_SOURCES}, got {p['effort_source']!r}")
+        for name in ('dt', 'velocity_threshold', 'still_time', 'max_gap', 'max_duration'):
+            value = p[name]
+            if not (isinstance(value, (int, float)) and 0.0 < value < float('inf')):
+                raise InvalidOptionsError(f'{name} must be a positive number, got {value!r}')
+        if p['max_gap'] < p['dt'] / 100.0:
+            raise InvalidOptionsError(f"max_gap ({p['max_gap']} s) is far below dt")
+        if p['min_samples'] < recording.MIN_SAMPLES:
+            raise InvalidOptionsError(
+                f'min_samples must be >= {recording.MIN_SAMPLES}, got {p["min_samples"]}')
+        if not p['joint_states_topic']:
+            raise InvalidOptionsError('joint_states_topic must not be empty')
+        if not re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']):
+            raise InvalidOptionsError(
+                f"id_prefix may hold letters, digits, '_', '.', '-': got {p['id_prefix']!r}")
+
+    def _load_robot(self, name: str):
+        if name not in self._robots:
+            self._robots[name] = load_robot(name)
+        return self._robots[name]
+
+    # ------------------------------------------------------------------ scene
+    def _on_scene(self, msg: Scene) -> None:
+        name = msg.robot_name or self._default_robot
+        try:
+            robot = self._load_robot(name)
+        except MoirlError as exc:
+            self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
+            return
+        if msg.joint_names and set(msg.joint_names) != set(robot.joint_names):
+            self.get_logger().error(
+                f'Scene {msg.name!r} ignored: its joint names {list(msg.joint_names)} are not '
+                f"those of robot {name!r} {list(robot.joint_names)}")
+            return
+        names = tuple(robot.joint_names)
+        if names != self._joint_names:
+            if self._segmenter.recording or self._recording:
+                self.get_logger().warning(
+                    f'Scene {msg.name!r} changes the robot to {name!r}: the recording in '
+                    'progress is discarded')
+            self._segmenter.abort()
+            self._buffer.clear()
+            self._recording = False
+        self._robot, self._joint_names, self._scene = robot, names, msg
+        self.get_logger().info(f'scene {msg.name!r} (robot {name!r}) received')
+        pending, self._pending = self._pending, []
+        for names_then, samples, how in pending:
+            if names_then != names:
+                self.get_logger().error(
+                    f'demonstration rejected ({how}): recorded for joints {list(names_then)}, '
+                    f'but the scene\'s robot has {list(names)}')
+                continue
+            self._finish(samples, how)
+
+    # ------------------------------------------------------------------ samples
+    def _reject_sample(self, reason: str) -> None:
+        """Count and log a rejected JointState; each kind of problem at most every 2 s."""
+        self._n_rejected_samples += 1
+        kind = re.sub(r'\d+(\.\d+)?', '#', reason)
+        now = time.monotonic()
+        if now - self._reject_log.get(kind, -float('inf')) >= REJECT_LOG_PERIOD_S:
+            self._reject_log[kind] = now
+            self.get_logger().warning(
+                f'rejected JointState ({self._n_rejected_samples} rejected so far): {reason}')
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self._use_receive_time:
+            stamp = self.get_clock().now().nanoseconds * 1e-9
+        else:
+            stamp = conversions.time_to_seconds(msg.header.stamp)
+        try:
+            if stamp <= 0.0:
+                raise InvalidJointStateError(
+                    'JointState header.stamp is zero (set use_receive_time for unstamped '
+                    'sources)')
+            q, v, tau = conversions.joint_state_arrays(msg, joint_names=self._joint_names,
+                                                       require_velocity=False)
+            if stamp == self._last_stamp:
+                # A republished sample (e.g. the sim's start state before the first command,
+                # sent again with its stamp): nothing new, and nothing wrong either.
+                return
+            if self._last_stamp is not None and stamp < self._last_stamp:
+                self._backwards += 1
+                raise InvalidJointStateError(
+                    f'stamp {stamp:.6f} s goes back in time: the previous sample was at '
+                    f'{self._last_stamp:.6f} s')
+        except InvalidJointStateError as exc:
+            self._reject_sample(str(exc))
+            if self._backwards >= CLOCK_RESTART_SAMPLES:
+                self.get_logger().warning(
+                    f'{self._backwards} samples in a row went back in time: the source\'s '
+                    'clock restarted; discarding any recording in progress')
+                self._last_stamp = None
+                self._backwards = 0
+                self._segmenter.abort()
+                self._buffer.clear()
+            return
+        self._backwards = 0
+        self._last_stamp = stamp
+        # Only a bag needs the raw messages (with their arrival time), so only keep them then.
+        payload = (self.get_clock().now().nanoseconds, msg) if self._bag is not None else None
+        if self._mode == 'auto':
+            samples = self._segmenter.update(stamp, q, v, tau, payload)
+            if self._segmenter.duration > self._max_duration:
+                self.get_logger().error(
+                    f'recording discarded: the arm has moved for more than max_duration '
+                    f'({self._max_duration} s) without stopping')
+                self._segmenter.abort()
+            if samples is not None:
+                self._finish(samples, 'motion')
+        elif self._recording:
+            self._buffer.append(stamp, q, v, tau, payload)
+            if self._buffer.duration > self._max_duration:
+                self.get_logger().error(
+                    f'recording discarded: longer than max_duration ({self._max_duration} s) '
+                    'without ~/stop')
+                self._recording = False
+                self._buffer.clear()
+
+    # ------------------------------------------------------------------ services
+    def _on_start(self, request, response):
+        if self._mode != 'service':
+            response.success = False
+            response.message = "mode is 'auto': motions are recorded when the arm moves"
+        elif self._recording:
+            response.success = False
+            response.message = f'already recording ({len(self._buffer)} samples)'
+        else:
+            self._buffer.clear()
+            self._recording = True
+            response.success = True
+            response.message = 'recording'
+            self.get_logger().info('recording started (~/start)')
+        return response
+
+    def _on_stop(self, request, response):
+        if self._mode != 'service' or not self._recording:
+            response.success = False
+            response.message = ('not recording: call ~/start first' if self._mode == 'service'
+                                else "mode is 'auto': there is nothing to stop")
+            return response
+        self._recording = False
+        samples = self._buffer.samples()
+        self._buffer.clear()
+        response.success, response.message = self._finish(samples, '~/stop')
+        return response
+
+    # ------------------------------------------------------------------ demonstrations
+    def _finish(self, samples: recording.Samples, how: str) -> tuple[bool, str]:
+        """Validate, resample and publish one recording; returns (published, message)."""
+        what = f'{len(samples)} samples over {samples.duration:.3f} s ({how})'
+        try:
+            # What needs no robot model first: a bad recording is rejected even without a scene.
+            recording.validate_samples(samples.times, samples.q, samples.v, samples.tau,
+                                       min_samples=self._min_samples, max_gap=self._max_gap)
+            recording.knot_times(samples.times[0], samples.times[-1], self._dt)
+            if self._scene is None:
+                self._pending.append((self._joint_names, samples, how))
+                text = (f'recording of {what} held: no scene on {SCENE_TOPIC} yet; it is '
+                        'published when one arrives')
+                self.get_logger().warning(text)
+                return True, text
+            traj = recording.samples_to_trajectory(
+                samples.times, samples.q, samples.v, samples.tau, dt=self._dt,
+                model=self._robot.model, effort_source=self._effort_source,
+                min_samples=self._min_samples, max_gap=self._max_gap)
+        except (InvalidDemonstrationError, InvalidOptionsError) as exc:
+            text = f'demonstration rejected, {what}: {exc}'
+            self.get_logger().error(text)
+            return False, text
+        self._n_published += 1
+        demo_id = f'{self._id_prefix}-{self._n_published:04d}'
+        msg = conversions.demonstration_to_msg(
+            traj, scene_msg=self._scene, joint_names=self._joint_names, demo_id=demo_id,
+            stamp=self.get_clock().now().to_msg())
+        # Bag first: once a subscriber has the demonstration, it is also durable in the bag.
+        self._record_to_bag(samples, msg)
+        self._pub.publish(msg)
+        efforts = ('measured' if samples.tau is not None and self._effort_source != 'rnea'
+                   else 'RNEA')
+        velocities = 'measured' if samples.v is not None else 'differentiated'
+        text = (f'published {demo_id}: {traj.horizon + 1} knots at dt={self._dt} s '
+                f'({traj.horizon * self._dt:.2f} s) from {what}; velocities {velocities}, '
+                f'efforts {efforts}')
+        self.get_logger().info(text)
+        return True, text
+
+    def _record_to_bag(self, samples: recording.Samples, msg: Demonstration) -> None:
+        """Append the raw JointState stream, the Scene and the Demonstration to the bag."""
+        if self._bag is None:
+            return
+        try:
+            self._bag.append([(ns, self._cdr(js)) for ns, js in samples.payloads],
+                             self._cdr(msg), self._cdr(msg.scene))
+        except Exception as exc:  # noqa: BLE001 -- a failing bag must not cost the demonstration
+            self.get_logger().error(f'could not write {msg.id} to {self._bag.path} (it is '
+                                    f'published all the same): {type(exc).__name__}: {exc}')
+            return
+        self.get_logger().info(f'{msg.id} written to {self._bag.path} '
+                               f'({self._bag.count} demonstration(s) there)')
+
+    def _cdr(self, message) -> bytes:
+        """CDR bytes of a message, cut to their true length.
+
+        rclpy's serialize_message (rmw_fastrtps, Jazzy) returns a buffer of the *estimated*
+        size: up to tens of bytes of uninitialised memory follow the message. rclpy reads such
+        bytes back, rosbags (the bag reader) rejects them ("CDR message size mismatch"); so
+        decode with rosbags once to find where the message really ends.
+        """
+        raw = bytes(serialize_message(message))
+        if self._typestore is None:
+            from moirl_ros.bags import make_typestore
+            self._typestore = make_typestore()
+        module = type(message).__module__.split('.')[0]
+        msgdef = self._typestore.get_msgdef(f'{module}/msg/{type(message).__name__}')
+        decode = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+        _, end = decode(raw[4:], 0, msgdef.cls, self._typestore)
+        return raw[:4 + end]
+
+    def destroy_node(self) -> None:
+        if self._bag is not None:
+            try:
+                self._bag.close()
+            except (MoirlError, OSError) as exc:
+                self.get_logger().error(f'could not close the bag: {exc}')
+            self._bag = None
+        super().destroy_node()
+
+
+def _parser() -> argparse.ArgumentParser:
+    lines = [f'  {name} (default {default!r}): {text}'
+             for name, (default, text) in PARAMETERS.items()]
+    return argparse.ArgumentParser(
+        prog=NODE_NAME, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Record demonstrations from sensor_msgs/JointState and publish them as '
+        f'moirl_msgs/Demonstration on {DEMONSTRATION_TOPIC} with the scene from {SCENE_TOPIC}.',
+        epilog='ROS parameters (--ros-args -p NAME:=VALUE or --params-file FILE):\n'
+        + '\n'.join(lines) + '\nServices: ~/start, ~/stop (std_srvs/Trigger, mode service).')
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
+    argv = sys.argv if argv is None else argv
+    _parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    status = 0
+    try:
+        node = DemoRecorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (MoirlError, ParameterException) as exc:
+        print(f'{NODE_NAME}: invalid parameters: {exc}', file=sys.stderr)
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

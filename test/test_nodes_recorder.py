@@ -1,0 +1,332 @@
+"""demo_recorder as a real process over real DDS: auto segmentation, service mode, bad input."""
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from scipy.interpolate import CubicSpline
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from moirl_msgs.msg import Demonstration, Scene
+from moirl_ros.robots import load_robot
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+
+RATE_HZ = 250.0
+DT = 0.01
+THRESHOLD = 0.05
+STILL_TIME = 0.2
+LATCHED = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def recorder_argv(params_file):
+    script = os.path.join(os.path.dirname(sys.executable), 'demo_recorder')
+    argv = [script] if os.path.exists(script) else [sys.executable, '-m',
+                                                     'moirl_ros.nodes.demo_recorder']
+    return argv + ['--ros-args', '--params-file', str(params_file)]
+
+
+def write_params(path, **params):
+    lines = ['demo_recorder:', '  ros__parameters:']
+    for name, value in params.items():
+        text = str(value).lower() if isinstance(value, bool) else repr(value)
+        lines.append(f'    {name}: {text}')
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def min_jerk(s):
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+class Teacher:
+    """The test's side: a Scene, a JointState stream (paced at 250 Hz), received demos."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.names = list(robot.joint_names)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('recorder_teacher', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.scene_pub = self.node.create_publisher(Scene, '/moirl/scene', LATCHED)
+        self.js_pub = self.node.create_publisher(JointState, '/joint_states', 100)
+        self.demos = []
+        self.demo_sub = self.node.create_subscription(
+            Demonstration, '/moirl/demonstration', self.demos.append, LATCHED)
+        self.k = 0  # global sample counter: stamps never go back across the test
+        self.q = robot.q_home.copy()
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def spin(self, timeout=0.02):
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def publish_scene(self):
+        scene = Scene(robot_name='iiwa14', name='kuka_test', joint_names=self.names,
+                      start_positions=self.q.tolist())
+        scene.header.frame_id = 'world'
+        scene.goal.x, scene.goal.y, scene.goal.z = 0.5, 0.1, 0.5
+        self.scene_pub.publish(scene)
+
+    def wait_for_recorder(self):
+        wait_for(lambda: (self.js_pub.get_subscription_count() > 0
+                          and self.scene_pub.get_subscription_count() > 0
+                          and self.demo_sub.get_publisher_count() > 0),
+                 timeout=DISCOVERY_TIMEOUT_S, what='demo_recorder to match the test topics',
+                 spin=self.spin)
+
+    def stamp(self, k):
+        return 1000.0 + k / RATE_HZ
+
+    def joint_state(self, q, *, stamp=None, names=None):
+        """A JointState without velocities or efforts, joints in REVERSED order."""
+        msg = JointState(name=(names or self.names)[::-1], position=list(q[::-1]))
+        t = self.stamp(self.k) if stamp is None else stamp
+        msg.header.stamp.sec = int(t)
+        msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
+        return msg
+
+    def stream(self, positions, *, bad=None):
+        """Publish one sample per row at 250 Hz; returns their stamps (s). bad: {row: msg}."""
+        start = time.monotonic()
+        stamps = []
+        for i, q in enumerate(positions):
+            if bad and i in bad:
+                self.js_pub.publish(bad[i])
+            else:
+                self.js_pub.publish(self.joint_state(q))
+                stamps.append(self.stamp(self.k))
+                self.q = np.array(q)
+            self.k += 1
+            deadline = start + (i + 1) / RATE_HZ  # pacing, not synchronisation
+            while (now := time.monotonic()) < deadline:
+                self.spin(deadline - now)
+        return np.array(stamps)
+
+    def still_move_still(self, *, still=0.3, move=0.8, tail=0.35, delta=None):
+        """Rows of a still-move-still motion from the current position."""
+        delta = np.linspace(0.3, -0.2, len(self.names)) if delta is None else delta
+        n_move = int(round(move * RATE_HZ))
+        s = np.r_[np.zeros(int(round(still * RATE_HZ))), np.arange(n_move) / n_move,
+                  np.ones(int(round(tail * RATE_HZ)))]
+        return self.q + np.outer(min_jerk(s), delta)
+
+    def wait_for_demos(self, count, what):
+        wait_for(lambda: len(self.demos) >= count, timeout=DISCOVERY_TIMEOUT_S, what=what,
+                 spin=self.spin)
+
+
+def expected_segment(stamps, q):
+    """The segmentation rule written out: last still sample before, first still after."""
+    speed = np.r_[0.0, np.abs(np.diff(q, axis=0)).max(axis=1) / np.diff(stamps)]
+    moving = np.flatnonzero(speed > THRESHOLD)
+    return stamps[moving[0] - 1], stamps[moving[-1] + 1]
+
+
+def check_demonstration(msg, robot, *, t0, t1, q_of_t):
+    """Knots 0..T at DT over [t0, t1], positions on the motion, RNEA efforts, scene."""
+    n = robot.nq
+    knots = int(math.floor((t1 - t0) / DT + 1e-9)) + 1
+    points = msg.trajectory.points
+    assert len(points) == knots
+    assert [p.time_from_start.sec * 10**9 + p.time_from_start.nanosec for p in points] \
+        == [k * 10_000_000 for k in range(knots)]
+    assert list(msg.joint_names) == list(robot.joint_names)  # reordered from the stream's
+    assert msg.scene.name == 'kuka_test' and msg.scene.robot_name == 'iiwa14'
+    q = np.array([p.positions for p in points])
+    v = np.array([p.velocities for p in points])
+    tau = np.array([p.effort for p in points])
+    assert q.shape == v.shape == tau.shape == (knots, n)
+    assert np.isfinite(v).all() and np.isfinite(tau).all()
+    np.testing.assert_allclose(q, q_of_t(t0 + DT * np.arange(knots)), atol=1e-5)
+    assert np.abs(v).max() > 0.3  # the motion is there, not zeros
+    data = robot.model.createData()
+    for k in range(knots - 1):
+        expected = pin.rnea(robot.model, data, q[k], v[k], (v[k + 1] - v[k]) / DT)
+        np.testing.assert_allclose(tau[k], expected, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(tau[-1], tau[-2])
+
+
+@pytest.fixture(scope='module')
+def robot():
+    return load_robot('iiwa14')
+
+
+@pytest.fixture
+def teacher(robot):
+    t = Teacher(robot)
+    yield t
+    t.close()
+
+
+def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, robot):
+    params = write_params(tmp_path / 'recorder.yaml', mode='auto', dt=DT,
+                          velocity_threshold=THRESHOLD, still_time=STILL_TIME, id_prefix='test')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log) as proc:
+        teacher.publish_scene()
+        teacher.wait_for_recorder()
+
+        # 1: a good demonstration.
+        rows = teacher.still_move_still()
+        stamps = teacher.stream(rows)
+        teacher.wait_for_demos(1, 'the first demonstration')
+        t0, t1 = expected_segment(stamps, rows)
+        first = teacher.demos[0]
+        assert first.id == 'test-0001'
+        # Knots fall between samples (every 2.5 rows): compare with a spline of the samples.
+        check_demonstration(first, robot, t0=t0, t1=t1,
+                            q_of_t=CubicSpline(stamps, rows, axis=0))
+
+        # 2: malformed samples while still: each rejected and logged, the node keeps going.
+        q = teacher.q
+        nan = teacher.joint_state(np.r_[q[:-1], np.nan])
+        short = teacher.joint_state(q)
+        short.position = short.position[:-1]
+        unknown = teacher.joint_state(q, names=teacher.names[:-1] + ['gripper_joint'])
+        backwards = teacher.joint_state(q, stamp=teacher.stamp(0))
+        repeated = teacher.joint_state(q, stamp=teacher.stamp(teacher.k - 1))  # not an error
+        still = np.repeat(q[None], int(0.3 * RATE_HZ), axis=0)
+        teacher.stream(still, bad={0: repeated, 10: nan, 20: short, 30: unknown, 40: backwards})
+        # 3: a blip of motion too short to be a demonstration: rejected with its reason.
+        blip = np.vstack([still[-1] + 0.02 * i for i in (1, 2, 3)])
+        teacher.stream(np.vstack([blip, np.repeat(blip[-1:], int(0.3 * RATE_HZ), axis=0)]))
+        # 4: a later good demonstration still arrives, with a NaN sample inside its motion
+        # (dropped; the recording goes on), and the first one is still there for late joiners.
+        rows = teacher.still_move_still(delta=np.linspace(-0.2, 0.25, 7))
+        mid = len(rows) // 2
+        nan_mid = teacher.joint_state(np.full(7, np.nan))
+        stamps = teacher.stream(rows, bad={mid: nan_mid})
+        teacher.wait_for_demos(2, 'the second demonstration')
+        kept = np.r_[np.arange(mid), np.arange(mid + 1, len(rows))]
+        t0, t1 = expected_segment(stamps, rows[kept])
+        second = teacher.demos[1]
+        assert second.id == 'test-0002'
+        check_demonstration(second, robot, t0=t0, t1=t1,
+                            q_of_t=CubicSpline(stamps, rows[kept], axis=0))
+        assert proc.poll() is None
+
+        late = []
+        late_sub = teacher.node.create_subscription(Demonstration, '/moirl/demonstration',
+                                                    late.append, LATCHED)
+        wait_for(lambda: len(late) >= 2, timeout=DISCOVERY_TIMEOUT_S,
+                 what='a late subscriber to get both demonstrations', spin=teacher.spin)
+        assert [d.id for d in late] == ['test-0001', 'test-0002']
+        teacher.node.destroy_subscription(late_sub)
+
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    text = log.read_text()
+    rejected = [line for line in text.splitlines() if 'rejected JointState' in line]
+    assert any('NaN' in line for line in rejected), text
+    assert any('7 names but 6 position values' in line for line in rejected), text
+    assert any("unknown ['gripper_joint']" in line for line in rejected), text
+    assert any('(4 rejected so far): stamp 1000.000000 s goes back in time' in line
+               for line in rejected), text
+    assert len(rejected) == 5, text  # the repeated sample is not one
+    assert re.search(r'demonstration rejected, 5 samples .*at least 10 are needed', text), text
+    assert len(re.findall(r'published test-000\d', text)) == 2, text
+
+
+def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teacher, robot):
+    bag = tmp_path / 'demos_bag'
+    params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='svc',
+                          bag_path=str(bag))
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log) as proc:
+        start = teacher.node.create_client(Trigger, '/demo_recorder/start')
+        stop = teacher.node.create_client(Trigger, '/demo_recorder/stop')
+
+        def call(client):
+            future = client.call_async(Trigger.Request())
+            wait_for(future.done, timeout=DISCOVERY_TIMEOUT_S, what=f'{client.srv_name}',
+                     spin=teacher.spin)
+            return future.result()
+
+        teacher.wait_for_recorder()  # the scene comes later: the recording waits for it
+        wait_for(lambda: start.service_is_ready() and stop.service_is_ready(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder services', spin=teacher.spin)
+        assert not call(stop).success  # nothing to stop
+
+        def wait_until_recorded(count):
+            # ~/start while recording answers with the number of samples recorded so far:
+            # that, not a sleep, says every sample published has been taken in.
+            wait_for(lambda: f'already recording ({count} samples)' in call(start).message,
+                     timeout=DISCOVERY_TIMEOUT_S, what=f'the recorder to hold {count} samples')
+
+        # A 3-sample demonstration is rejected, with the reason in the response.
+        assert call(start).success
+        teacher.stream(teacher.q + np.outer([0.01, 0.02, 0.03], np.ones(7)))
+        wait_until_recorded(3)
+        response = call(stop)
+        assert not response.success
+        assert 'recording has 3 samples; at least 10 are needed' in response.message
+        # A real one: everything between ~/start and ~/stop, whatever the motion. Recorded
+        # before any scene arrived, it is held until one does.
+        assert call(start).success
+        rows = teacher.still_move_still(still=0.1, move=0.5, tail=0.1)
+        stamps = teacher.stream(rows)
+        wait_until_recorded(len(rows))
+        response = call(stop)
+        assert response.success and 'held: no scene' in response.message, response.message
+        assert f'{len(rows)} samples' in response.message
+        assert teacher.demos == []
+        teacher.publish_scene()
+        teacher.wait_for_demos(1, 'the demonstration of ~/start .. ~/stop')
+        demo = teacher.demos[0]
+        assert demo.id == 'svc-0001'
+        check_demonstration(demo, robot, t0=stamps[0], t1=stamps[-1],
+                            q_of_t=CubicSpline(stamps, rows, axis=0))
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0, log.read_text()
+
+    from moirl_ros import conversions
+    from moirl_ros.bags import DEMONSTRATION_TOPIC, open_bag, read_demonstrations
+    with open_bag(bag) as reader:
+        counts = {name: topic.count for name, topic in reader.topics.items()}
+        joint_states = [m.message for m in reader.messages(topics=['/joint_states'])]
+    assert counts == {'/joint_states': len(rows), '/moirl/scene': 1, DEMONSTRATION_TOPIC: 1}
+    np.testing.assert_array_equal([js.position[::-1] for js in joint_states], rows)
+    (stored,) = read_demonstrations(bag)
+    traj, names, scene = conversions.demonstration_from_msg(stored)
+    assert stored.id == 'svc-0001' and scene.name == 'kuka_test'
+    assert traj.horizon + 1 == len(demo.trajectory.points)
+    np.testing.assert_array_equal(traj.xs[:, :7], [p.positions for p in demo.trajectory.points])
+
+
+def test_help_and_bad_parameters(tmp_path):
+    argv = recorder_argv(tmp_path / 'unused.yaml')[:-3]
+    done = subprocess.run(argv + ['--help'], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0 and 'velocity_threshold' in done.stdout
+    params = write_params(tmp_path / 'bad.yaml', mode='sometimes')
+    done = subprocess.run(argv + ['--ros-args', '--params-file', str(params)],
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2, done.stderr
+    assert "mode must be one of ('auto', 'service'), got 'sometimes'" in done.stderr
+
+
+def test_example_params_file_lists_every_parameter_at_its_default():
+    import yaml
+
+    from moirl_ros.nodes.demo_recorder import PARAMETERS
+
+    path = os.path.join(os.path.dirname(__file__), '..', 'config', 'demo_recorder.yaml')
+    with open(path) as stream:
+        params = yaml.safe_load(stream)['demo_recorder']['ros__parameters']
+    assert params == {name: default for name, (default, _) in PARAMETERS.items()}

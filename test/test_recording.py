@@ -1,0 +1,253 @@
+"""moirl_ros.core.recording: segmentation, resampling, velocities and RNEA torques (no ROS)."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
+from moirl_ros.core.recording import (MotionSegmenter, SampleBuffer, knot_times,
+                                      samples_to_trajectory, validate_samples,
+                                      zoh_interval_means)
+from moirl_ros.robots import load_robot
+
+RATE_HZ = 250.0
+N = 7
+
+
+@pytest.fixture(scope='module')
+def robot():
+    return load_robot('iiwa14')
+
+
+def min_jerk(t, t0, duration, q0, q1):
+    """(K, n) positions and velocities of a minimum-jerk move q0 -> q1 over [t0, t0 + T]."""
+    s = np.clip((t - t0) / duration, 0.0, 1.0)[:, None]
+    q = q0 + (q1 - q0) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = (q1 - q0) * (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+    return q, v
+
+
+def still_move_still(*, still=0.5, move=1.0, tail=0.6, t0=100.0, seed=0):
+    rng = np.random.default_rng(seed)
+    q0 = rng.uniform(-0.5, 0.5, N)
+    q1 = q0 + rng.uniform(-0.8, 0.8, N)
+    t = t0 + np.arange(int(round((still + move + tail) * RATE_HZ))) / RATE_HZ
+    q, v = min_jerk(t, t0 + still, move, q0, q1)
+    return t, q, v
+
+
+def run_segmenter(seg, t, q, v=None):
+    found = []
+    for k in range(len(t)):
+        out = seg.update(t[k], q[k], None if v is None else v[k], payload=k)
+        if out is not None:
+            found.append(out)
+    return found
+
+
+@pytest.mark.parametrize('with_velocity', [True, False])
+def test_segmenter_finds_start_and_stop_of_a_still_move_still_signal(with_velocity):
+    t, q, v = still_move_still()
+    thr, still_time = 0.05, 0.25
+    seg = MotionSegmenter(velocity_threshold=thr, still_time=still_time)
+    found = run_segmenter(seg, t, q, v if with_velocity else None)
+    assert len(found) == 1
+    motion = found[0]
+    # The same rule, written out: speed per sample, first moving one, first still one after.
+    if with_velocity:
+        speed = np.abs(v).max(axis=1)
+    else:
+        speed = np.r_[0.0, np.abs(np.diff(q, axis=0)).max(axis=1) * RATE_HZ]
+    first_moving = int(np.argmax(speed > thr))
+    last_moving = len(t) - 1 - int(np.argmax(speed[::-1] > thr))
+    assert motion.payloads[0] == first_moving - 1  # the last still sample before the motion
+    assert motion.payloads[-1] == last_moving + 1  # the first still sample after it
+    assert list(motion.payloads) == list(range(first_moving - 1, last_moving + 2))
+    # Close to the true motion [0.5, 1.5] s: the threshold is crossed near both ends.
+    assert abs(motion.times[0] - 100.5) < 0.1 and abs(motion.times[-1] - 101.5) < 0.1
+    np.testing.assert_array_equal(motion.q, q[first_moving - 1:last_moving + 2])
+    assert (motion.v is not None) == with_velocity and motion.tau is None
+    assert seg.state == MotionSegmenter.ARMED
+
+
+def test_segmenter_waits_for_stillness_and_separates_two_motions():
+    t, q, v = still_move_still()
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25)
+    # Started mid-motion: that motion is not recorded (it would be half a demonstration).
+    mid = int(0.9 * RATE_HZ)
+    assert run_segmenter(seg, t[mid:], q[mid:], v[mid:]) == []
+    assert seg.state == MotionSegmenter.ARMED
+    # Two full motions back to back (the second starts from where the first ended).
+    t2 = t + t[-1] - t[0] + 1 / RATE_HZ
+    q2 = q - q[0] + q[-1]
+    found = run_segmenter(seg, np.r_[t, t2], np.vstack([q, q2]), np.vstack([v, v]))
+    assert len(found) == 2
+    assert found[0].times[-1] < found[1].times[0]
+
+
+def test_segmenter_pause_shorter_than_still_time_does_not_split():
+    t = np.arange(int(2.4 * RATE_HZ)) / RATE_HZ
+    q0, qm, q1 = np.zeros(N), np.full(N, 0.3), np.full(N, 0.6)
+    qa, va = min_jerk(t, 0.5, 0.6, q0, qm)  # moves until 1.1 s ...
+    qb, vb = min_jerk(t, 1.25, 0.6, np.zeros(N), q1 - qm)  # ... pauses 0.15 s, moves again
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.3)
+    found = run_segmenter(seg, t, qa + qb, va + vb)
+    assert len(found) == 1
+    assert found[0].times[0] < 0.6 and found[0].times[-1] > 1.75
+
+
+def test_segmenter_abort_and_bad_options():
+    t, q, v = still_move_still()
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25)
+    run_segmenter(seg, t[:int(1.0 * RATE_HZ)], q[:int(1.0 * RATE_HZ)], v[:int(1.0 * RATE_HZ)])
+    assert seg.recording and seg.duration > 0.4
+    seg.abort()
+    assert seg.state == MotionSegmenter.SETTLING and seg.duration == 0.0
+    for kwargs in ({'velocity_threshold': 0.0, 'still_time': 0.2},
+                   {'velocity_threshold': 0.1, 'still_time': float('nan')}):
+        with pytest.raises(InvalidOptionsError, match=next(iter(
+                k for k, val in kwargs.items() if not val > 0))):
+            MotionSegmenter(**kwargs)
+
+
+def cubic(t, coeffs):
+    """(K, n) values and derivatives of per-joint cubics sum_i c_i t^i."""
+    powers = np.stack([t**i for i in range(4)], axis=1)
+    dpowers = np.stack([i * t**max(i - 1, 0) for i in range(4)], axis=1)
+    return powers @ coeffs, dpowers @ coeffs
+
+
+@pytest.mark.parametrize('with_velocity', [True, False])
+def test_resampling_is_exact_on_a_cubic(with_velocity, robot):
+    rng = np.random.default_rng(1)
+    coeffs = rng.normal(size=(4, N))
+    # Jittered, non-uniform stamps starting at an odd time.
+    t = 3.0007 + np.cumsum(rng.uniform(0.002, 0.006, 300))
+    q, v = cubic(t - 3.0, coeffs)
+    tau = np.zeros_like(q)
+    traj = samples_to_trajectory(t, q, v if with_velocity else None, tau, dt=0.01)
+    k = np.arange(traj.xs.shape[0])
+    assert traj.xs.shape[0] == int(np.floor((t[-1] - t[0]) / 0.01 + 1e-9)) + 1
+    q_true, v_true = cubic(t[0] + k * 0.01 - 3.0, coeffs)
+    np.testing.assert_allclose(traj.xs[:, :N], q_true, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(traj.xs[:, N:], v_true, rtol=0, atol=1e-8)
+    assert traj.dt == 0.01 and traj.us.shape == (traj.horizon, N)
+
+
+def test_knot_grid():
+    np.testing.assert_allclose(knot_times(2.0, 2.05, 0.01), 2.0 + 0.01 * np.arange(6))
+    assert knot_times(0.0, 0.0299999999999, 0.01).size == 4  # round-off does not drop a knot
+    with pytest.raises(InvalidDemonstrationError, match='2 knots'):
+        knot_times(0.0, 0.015, 0.01)
+
+
+def test_rnea_efforts_equal_pinocchio_rnea_on_the_samples(robot):
+    t, q, v = still_move_still(still=0.1, tail=0.1)
+    traj = samples_to_trajectory(t, q, v, dt=0.01, model=robot.model)
+    data = robot.model.createData()
+    xs = traj.xs
+    for k in range(traj.horizon):
+        a = (xs[k + 1, N:] - xs[k, N:]) / traj.dt
+        expected = pin.rnea(robot.model, data, xs[k, :N], xs[k, N:], a)
+        np.testing.assert_allclose(traj.us[k], expected, rtol=0, atol=1e-9)
+    # At rest the torque is gravity compensation, not zero.
+    np.testing.assert_allclose(
+        traj.us[0], pin.computeGeneralizedGravity(robot.model, data, xs[0, :N]), atol=1e-2)
+    # Measured efforts win in 'auto', unless RNEA is asked for.
+    tau = np.tile(np.arange(N, dtype=float), (len(t), 1))
+    measured = samples_to_trajectory(t, q, v, tau, dt=0.01, model=robot.model)
+    np.testing.assert_allclose(measured.us, np.tile(np.arange(N), (measured.horizon, 1)))
+    forced = samples_to_trajectory(t, q, v, tau, dt=0.01, model=robot.model,
+                                   effort_source='rnea')
+    np.testing.assert_allclose(forced.us, traj.us)
+
+
+def test_measured_efforts_keep_each_intervals_impulse():
+    t = np.array([0.0, 0.004, 0.008, 0.012, 0.016, 0.020, 0.024])
+    tau = np.array([[1.0], [1.0], [3.0], [3.0], [3.0], [5.0], [5.0]])
+    means = zoh_interval_means(t, tau, np.array([0.0, 0.01, 0.02]))
+    # [0, 0.01): 1 for 8 ms, 3 for 2 ms; [0.01, 0.02): 3 for 10 ms.
+    np.testing.assert_allclose(means, [[1.4], [3.0]])
+
+
+def test_sample_buffer_keeps_velocities_only_when_every_sample_has_them():
+    buf = SampleBuffer()
+    for k in range(5):
+        buf.append(0.01 * k, np.zeros(2), np.zeros(2) if k != 2 else None, np.ones(2), k)
+    s = buf.samples()
+    assert s.v is None and s.tau.shape == (5, 2) and s.payloads == (0, 1, 2, 3, 4)
+    assert len(s) == 5 and s.duration == pytest.approx(0.04)
+    assert len(buf.samples(stop=3)) == 3
+
+
+def good_samples(k=50):
+    t = 0.004 * np.arange(k)
+    q = np.sin(np.outer(t, np.arange(1, N + 1)))
+    return t, q
+
+
+@pytest.mark.parametrize('case, match', [
+    ('nan_position', 'positions hold NaN'),
+    ('inf_velocity', 'velocities hold NaN or infinite'),
+    ('nan_effort', 'efforts hold NaN'),
+    ('backwards', 'not strictly increasing'),
+    ('repeated_stamp', 'not strictly increasing'),
+    ('nan_time', 'sample times hold NaN'),
+    ('few_samples', 'has 3 samples; at least 10'),
+    ('short', 'knots at dt'),
+    ('gap', 'gap of 0.504 s between samples 24 and 25'),
+    ('wrong_q_shape', r'positions must be \(50, n\)'),
+    ('wrong_v_shape', r'velocities have shape \(50, 6\)'),
+    ('rnea_without_model', 'no robot model'),
+    ('wrong_model', 'nq=7'),
+    ('effort_source', 'effort_source must be one of'),
+    ('measured_missing', "'measured' but the samples carry no efforts"),
+])
+def test_each_bad_recording_raises_naming_the_problem(case, match, robot):
+    t, q = good_samples()
+    v, tau, kwargs = None, np.zeros_like(q), {'dt': 0.01, 'min_samples': 10,
+                                               'max_gap': 0.1, 'model': robot.model}
+    if case == 'nan_position':
+        q[7, 2] = np.nan
+    elif case == 'inf_velocity':
+        v = np.zeros_like(q)
+        v[3, 0] = np.inf
+    elif case == 'nan_effort':
+        tau[1, 1] = np.nan
+    elif case == 'backwards':
+        t[20] = t[18]
+    elif case == 'repeated_stamp':
+        t[21] = t[20]
+    elif case == 'nan_time':
+        t[5] = np.nan
+    elif case == 'few_samples':
+        t, q, tau = t[:3], q[:3], tau[:3]
+    elif case == 'short':
+        kwargs['dt'] = 0.1
+    elif case == 'gap':
+        t[25:] += 0.5
+    elif case == 'wrong_q_shape':
+        q = q[:-1]
+    elif case == 'wrong_v_shape':
+        v = np.zeros((50, 6))
+    elif case == 'rnea_without_model':
+        tau, kwargs['model'] = None, None
+    elif case == 'wrong_model':
+        tau, q = None, q[:, :6]
+    elif case == 'effort_source':
+        kwargs['effort_source'] = 'guess'
+    elif case == 'measured_missing':
+        tau, kwargs['effort_source'] = None, 'measured'
+    error = InvalidOptionsError if case in ('rnea_without_model', 'effort_source') \
+        else InvalidDemonstrationError
+    with pytest.raises(error, match=match):
+        samples_to_trajectory(t, q, v, tau, **kwargs)
+
+
+def test_validate_samples_returns_float_arrays():
+    t, q = good_samples()
+    times, qq, v, tau = validate_samples(t.tolist(), q.tolist())
+    assert times.dtype == float and qq.shape == (50, N) and v is None and tau is None
+    traj = samples_to_trajectory(t, q, None, np.zeros_like(q), dt=0.01)
+    assert isinstance(traj, Trajectory) and traj.nx == 2 * N and traj.nu == N
