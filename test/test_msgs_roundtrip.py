@@ -30,6 +30,7 @@ def make_scene() -> Scene:
     pose.position.x = 0.4
     pose.orientation.w = 1.0
     scene.obstacle_poses = [pose, Pose()]
+    scene.obstacle_names = ['pillar', 'shelf']
     scene.joint_names = [f'A{i}' for i in range(1, 8)]
     scene.start_positions = [0.1 * i + 1e-12 for i in range(7)]
     return scene

@@ -188,6 +188,17 @@ class FeatureOCP:
         self._x0 = self._check_x0(x0)
         self.problem.x0 = self._x0.copy()
 
+    def set_dt(self, dt: float) -> None:
+        """Change the knot spacing in place (one running model serves every knot).
+
+        Running features are dt-scaled integrals (eq. 'feat'), so the same weights keep
+        their meaning when the spacing changes; the last solution is kept for warm starts.
+        """
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f'dt must be positive and finite, got {dt}')
+        self.dt = float(dt)
+        self._run_model.dt = self.dt
+
     # ------------------------------------------------------------------ solving
     def solve(self, w=None, *, x0=None, init: Trajectory | None = None,
               max_iter: int = 100, tol: float = 1e-4) -> OCPSolution:

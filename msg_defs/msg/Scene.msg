@@ -14,6 +14,9 @@ geometry_msgs/Point goal
 # Obstacles: obstacles[i] is placed at obstacle_poses[i]; both arrays have the same length.
 shape_msgs/SolidPrimitive[] obstacles
 geometry_msgs/Pose[] obstacle_poses
+# Names of the obstacles (they name the cost features, e.g. obstacle_<link>_<name>): empty, or
+# one per obstacle.
+string[] obstacle_names
 
 # Joint names and start joint positions (rad), same order and length.
 string[] joint_names

@@ -1,0 +1,168 @@
+"""Model-predictive control on a FeatureOCP: warm-started real-time SQP, weights in place.
+
+The controller solves the problem the IRL learns on: the same features and weights over the
+same task duration T dt, ending at the same terminal time. It is a shrinking-horizon MPC: at
+time t after the task started, the N knots of the problem span the time left, T dt - t
+(never less than ``min_horizon_s``, after which it recedes with that span). Running features
+are dt-scaled integrals (eq. 'feat'), so changing the knot spacing keeps the learned
+trade-off between running and terminal terms; a receding window of fixed length would pay
+the running terms (obstacles, regularisation) for a whole window at the goal, which the
+demonstration never did, and settles centimetres short of it.
+
+Each tick warm-starts from the previous plan interpolated to the new knot times and runs a
+few SQP iterations (real-time iteration); between ticks the first knot's feedback gains give
+the torque for the latest measured state, u = u_0 - K_0 (x - x_0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, SolverDivergedError
+from moirl_ros.core.ocp import FeatureOCP
+
+
+@dataclasses.dataclass(frozen=True)
+class MpcStep:
+    """One solve of the model-predictive problem.
+
+    Attributes:
+        x0: (nx,) the measured state the problem started from.
+        plan: the planned trajectory, xs (N+1, nx), us (N, nu), at spacing plan.dt.
+        gains: (nu, ndx) feedback gains of the first knot.
+        iterations: SQP iterations run.
+        solve_time_s: wall time of the solve.
+        time_left_s: the span of the plan (time to the task's terminal time, or the minimum).
+    """
+
+    x0: np.ndarray
+    plan: Trajectory
+    gains: np.ndarray
+    iterations: int
+    solve_time_s: float
+    time_left_s: float
+
+    def torque(self, x: np.ndarray) -> np.ndarray:
+        """(nu,) feedback torque for the measured state x (nx,), from the first knot's gains."""
+        dx = np.asarray(x, dtype=float) - self.x0  # Euclidean state (q, v): dx = x - x0
+        return self.plan.us[0] - self.gains @ dx
+
+
+def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """States at ``times`` (N+1,) and controls at ``times[:-1]``, held beyond the plan's end."""
+    t_x = np.arange(plan.xs.shape[0]) * plan.dt
+    t_u = np.arange(plan.us.shape[0]) * plan.dt
+    xs = np.column_stack([np.interp(times, t_x, col) for col in plan.xs.T])
+    us = np.column_stack([np.interp(times[:-1], t_u, col) for col in plan.us.T])
+    return xs, us
+
+
+class ModelPredictiveController:
+    """Shrinking-horizon SQP on a FeatureOCP (receding once the task time is over).
+
+    Args:
+        ocp: the feature-based problem with N knots, built once; its dt is reset every tick.
+        duration_s: the task duration T dt the weights were learned for.
+        min_horizon_s: the shortest span the plan may have (after the task time it recedes).
+        sqp_iterations: SQP iterations per tick (1 = real-time iteration).
+        first_iterations: SQP iterations of the first (cold) solve.
+        tol: SQP termination tolerance.
+    """
+
+    def __init__(self, ocp: FeatureOCP, *, duration_s: float, min_horizon_s: float = 0.2,
+                 sqp_iterations: int = 1, first_iterations: int = 50, tol: float = 1e-6):
+        if sqp_iterations < 1 or first_iterations < 1:
+            raise ValueError('SQP iteration counts must be >= 1')
+        if not (duration_s > 0 and 0 < min_horizon_s <= duration_s):
+            raise ValueError(f'need 0 < min_horizon_s <= duration_s, got {min_horizon_s}, '
+                             f'{duration_s}')
+        self.ocp = ocp
+        self.duration_s = float(duration_s)
+        self.min_horizon_s = float(min_horizon_s)
+        self.sqp_iterations = int(sqp_iterations)
+        self.first_iterations = int(first_iterations)
+        self.tol = float(tol)
+        self._last: MpcStep | None = None
+        self._last_time: float | None = None
+        self._start_time: float | None = None
+
+    @property
+    def last(self) -> MpcStep | None:
+        """The latest solve, or None before the first."""
+        return self._last
+
+    def set_weights(self, w) -> None:
+        """Apply new weights in place; the next tick starts from the current plan."""
+        self.ocp.set_weights(w)
+
+    def restart(self) -> None:
+        """Start the task again from the next tick: full duration, cold solve."""
+        self._last = None
+        self._last_time = None
+        self._start_time = None
+        self.ocp.reset_warm_start()
+
+    def prepare(self, x: np.ndarray) -> MpcStep:
+        """Solve the whole task cold from x without starting the task clock.
+
+        The first tick then warm-starts from this plan, so a slow cold solve does not eat
+        into the task's time (call it when scene, state and weights are known).
+        """
+        self.restart()
+        return self._solve(x, init=None, iterations=self.first_iterations,
+                           time_left=self.duration_s, now_s=None)
+
+    def step(self, x: np.ndarray, *, now_s: float | None = None) -> MpcStep:
+        """Solve from the measured state.
+
+        Args:
+            x: (nx,) measured state.
+            now_s: time of the measurement (s, any monotonic clock); default time.monotonic().
+                The first call starts the task clock.
+
+        Returns:
+            The new plan and its first-knot gains.
+
+        Raises:
+            InvalidDemonstrationError: x has the wrong size or is not finite.
+            SolverDivergedError: the solve diverged (the next tick then starts cold).
+        """
+        now_s = time.monotonic() if now_s is None else float(now_s)
+        if self._start_time is None:
+            self._start_time = now_s
+        time_left = max(self.duration_s - (now_s - self._start_time), self.min_horizon_s)
+        if self._last is None:
+            return self._solve(x, init=None, iterations=self.first_iterations,
+                               time_left=time_left, now_s=now_s)
+        dt = time_left / self.ocp.horizon
+        # A prepared plan starts now; a ticked one is shifted by the time since it was made.
+        shift = 0.0 if self._last_time is None else now_s - self._last_time
+        xs, us = _interpolate(self._last.plan, shift + dt * np.arange(self.ocp.horizon + 1))
+        return self._solve(x, init=Trajectory(xs=xs, us=us, dt=dt),
+                           iterations=self.sqp_iterations, time_left=time_left, now_s=now_s)
+
+    def _solve(self, x, *, init: Trajectory | None, iterations: int, time_left: float,
+               now_s: float | None) -> MpcStep:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (self.ocp.nx,) or not np.isfinite(x).all():
+            raise InvalidDemonstrationError(
+                f'MPC state must be {self.ocp.nx} finite numbers, got {x.size}: {x}')
+        self.ocp.set_dt(time_left / self.ocp.horizon)
+        if init is None:
+            self.ocp.reset_warm_start()
+        start = time.perf_counter()
+        try:
+            solution = self.ocp.solve(x0=x, init=init, max_iter=iterations, tol=self.tol)
+        except SolverDivergedError:
+            self._last = None
+            raise
+        elapsed = time.perf_counter() - start
+        self._last = MpcStep(x0=x, plan=solution.trajectory, gains=solution.feedback_gains[0],
+                             iterations=solution.iterations, solve_time_s=elapsed,
+                             time_left_s=time_left)
+        self._last_time = now_s
+        return self._last

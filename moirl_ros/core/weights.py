@@ -1,0 +1,46 @@
+"""Weights files: YAML maps {feature name: weight}, e.g. ``running/goal: 0.01``."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from moirl_ros.core.errors import InvalidWeightsError
+
+
+def load_weights_file(path: str | os.PathLike) -> dict[str, float]:
+    """Read a weights file.
+
+    Raises:
+        InvalidWeightsError: the file is missing, not a YAML map of names to finite
+            non-negative numbers.
+    """
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as exc:
+        raise InvalidWeightsError(f'weights file {path}: {exc}') from exc
+    if not isinstance(data, Mapping) or not data:
+        raise InvalidWeightsError(f'weights file {path}: expected a map of feature name to '
+                                  f'weight, got {type(data).__name__}')
+    weights = {}
+    for name, value in data.items():
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise InvalidWeightsError(f'weights file {path}: {name}: {value!r} is not a '
+                                      'number') from None
+        if not np.isfinite(value) or value < 0:
+            raise InvalidWeightsError(f'weights file {path}: {name}: {value} must be finite '
+                                      'and >= 0')
+        weights[str(name)] = value
+    return weights
+
+
+def save_weights_file(path: str | os.PathLike, names: Sequence[str], values) -> None:
+    """Write weights in the layout :func:`load_weights_file` reads, in feature order."""
+    with open(path, 'w') as f:
+        yaml.safe_dump({str(n): float(v) for n, v in zip(names, values)}, f, sort_keys=False)

@@ -1,0 +1,97 @@
+"""Durable state of the IRL node: learned weights and received demonstrations.
+
+Every write goes to a temporary file in the same directory, is flushed to disk and renamed into
+place, so a node killed at any moment leaves either the previous or the new file, never a torn
+one. Layout of ``state_dir``::
+
+    weights.json                       {"iteration": n, "feature_names": [...], "values": [...]}
+    demonstrations/<index>-<id>.cdr    the serialised moirl_msgs/Demonstration, as received
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import re
+import tempfile
+from collections.abc import Sequence
+
+from moirl_ros.core.errors import MoirlError
+
+
+class StateError(MoirlError, OSError):
+    """The IRL state directory cannot be read or written."""
+
+
+def atomic_write(path: pathlib.Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.', suffix='.tmp')
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class LearningState:
+    """The state directory of one irl_node.
+
+    Args:
+        state_dir: directory; created if missing.
+    """
+
+    def __init__(self, state_dir: str | os.PathLike):
+        self.root = pathlib.Path(state_dir).expanduser()
+        self.demo_dir = self.root / 'demonstrations'
+        try:
+            self.demo_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StateError(f'cannot create IRL state directory {self.root}: {exc}') from exc
+
+    @property
+    def weights_path(self) -> pathlib.Path:
+        return self.root / 'weights.json'
+
+    def save_weights(self, *, iteration: int, feature_names: Sequence[str],
+                     values: Sequence[float]) -> None:
+        """Persist the latest accepted weights."""
+        record = {'iteration': int(iteration), 'feature_names': list(feature_names),
+                  'values': [float(v) for v in values]}
+        atomic_write(self.weights_path, json.dumps(record, indent=1).encode())
+
+    def load_weights(self) -> dict | None:
+        """The saved weights record, or None if there is none.
+
+        Raises:
+            StateError: the file exists but is not a valid weights record.
+        """
+        if not self.weights_path.exists():
+            return None
+        try:
+            record = json.loads(self.weights_path.read_text())
+            if len(record['feature_names']) != len(record['values']):
+                raise ValueError('feature_names and values differ in length')
+            return record
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StateError(f'{self.weights_path}: not a weights record ({exc})') from exc
+
+    def save_demonstration(self, index: int, demo_id: str, serialized: bytes) -> None:
+        """Persist one received demonstration (its CDR bytes)."""
+        safe = re.sub(r'[^A-Za-z0-9_.-]', '_', demo_id) or 'demo'
+        atomic_write(self.demo_dir / f'{index:04d}-{safe}.cdr', serialized)
+
+    def load_demonstrations(self) -> list[bytes]:
+        """The saved demonstrations' CDR bytes, in the order they were received."""
+        return [p.read_bytes() for p in sorted(self.demo_dir.glob('[0-9]*.cdr'))]
+
+    def clear(self) -> None:
+        """Forget weights and demonstrations (the node's ~/reset)."""
+        self.weights_path.unlink(missing_ok=True)
+        for path in self.demo_dir.glob('*.cdr'):
+            path.unlink()

@@ -1,0 +1,230 @@
+"""mpc_node: model-predictive control with the current cost weights.
+
+Solves the task's feature-based OC problem (the one the IRL learns on: same features, same
+duration, same terminal time; see moirl_ros.core.mpc) from the measured joint state at
+``rate_hz``, in ``knots`` knots over the time left of the task (shrinking horizon, then
+receding with ``min_horizon_s``), warm-started from the previous plan; between solves every
+JointState gets the feedback torque u_0 - K_0 (x - x_0) of the latest plan. The task clock
+starts at the first solve (when scene, state and weights are there); ``~/restart`` starts it
+again. New weights on
+``/moirl/weights`` are applied in place (no rebuild). Publishes torques on
+``/effort_controller/commands`` (std_msgs/Float64MultiArray) and the plan on
+``/moirl/planned_trajectory`` (trajectory_msgs/JointTrajectory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from moirl_msgs.msg import CostWeights, Scene
+from moirl_ros import conversions
+from moirl_ros.core.errors import MoirlError
+from moirl_ros.core.mpc import ModelPredictiveController
+from moirl_ros.core.weights import load_weights_file
+
+LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: Sensor and command streams: the newest sample is what matters.
+STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+
+
+class MpcNode(Node):
+    """Model-predictive controller of the scene's robot."""
+
+    def __init__(self) -> None:
+        super().__init__('mpc_node')
+        self.declare_parameter('task', 'kuka', ParameterDescriptor(
+            description='task whose features define the cost (its scene comes on /moirl/scene)'))
+        self.declare_parameter('knots', 20, ParameterDescriptor(
+            description='knots of the problem over the time left of the task'))
+        self.declare_parameter('duration_s', 0.0, ParameterDescriptor(
+            description='task duration; 0 = the task\'s T dt (the learned weights then keep '
+                        'their meaning, see README)'))
+        self.declare_parameter('min_horizon_s', 0.2, ParameterDescriptor(
+            description='shortest span of the plan; after the task time it recedes with it'))
+        self.declare_parameter('rate_hz', 100.0)
+        self.declare_parameter('sqp_iterations', 1)
+        self.declare_parameter('weights_file', '', ParameterDescriptor(
+            description="YAML {feature name: weight}; '' waits for /moirl/weights"))
+        self.declare_parameter('listen_weights', True, ParameterDescriptor(
+            description='apply weights from /moirl/weights (false for the expert teacher)'))
+        self.declare_parameter('joint_states_topic', '/joint_states')
+        self.declare_parameter('command_topic', '/effort_controller/commands')
+        self._task_name = self.get_parameter('task').value
+        self._knots = int(self.get_parameter('knots').value)
+        self._duration = float(self.get_parameter('duration_s').value)
+        self._min_horizon = float(self.get_parameter('min_horizon_s').value)
+        self._rate = float(self.get_parameter('rate_hz').value)
+        self._sqp_iterations = int(self.get_parameter('sqp_iterations').value)
+        if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
+                or not self._rate > 0 or self._sqp_iterations < 1):
+            raise SystemExit('mpc_node: need knots >= 2, duration_s >= 0, min_horizon_s > 0, '
+                             'rate_hz > 0, sqp_iterations >= 1')
+        weights_file = self.get_parameter('weights_file').value
+        self._weights = load_weights_file(weights_file) if weights_file else None
+
+        self._controller: ModelPredictiveController | None = None
+        self._joint_names: list[str] = []
+        self._x: np.ndarray | None = None
+        self._solve_ms: list[float] = []
+        self._ticks = 0
+        self._command_pub = self.create_publisher(
+            Float64MultiArray, self.get_parameter('command_topic').value, STREAM)
+        self._plan_pub = self.create_publisher(JointTrajectory, '/moirl/planned_trajectory',
+                                               STREAM)
+        self.create_subscription(Scene, '/moirl/scene', self._on_scene, LATCHED)
+        self.create_subscription(JointState, self.get_parameter('joint_states_topic').value,
+                                 self._on_joint_state, STREAM)
+        if self.get_parameter('listen_weights').value:
+            self.create_subscription(CostWeights, '/moirl/weights', self._on_weights, LATCHED)
+        self.create_service(Trigger, '~/restart', self._on_restart)
+        self.create_timer(1.0 / self._rate, self._on_tick)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._report_period = 1.0
+        self.create_timer(self._report_period, self._report)
+
+    def _on_scene(self, msg: Scene) -> None:
+        try:
+            task = conversions.task_from_scene_msg(msg, task=self._task_name)
+            duration = self._duration or task.duration_s
+            ocp = task.make_ocp(x0=task.x0, horizon=self._knots, dt=duration / self._knots)
+            controller = ModelPredictiveController(
+                ocp, duration_s=duration, min_horizon_s=min(self._min_horizon, duration),
+                sqp_iterations=self._sqp_iterations)
+        except (MoirlError, ValueError) as exc:
+            self.get_logger().error(f'scene rejected: {exc}')
+            return
+        self._controller = controller
+        self._joint_names = list(msg.joint_names)
+        self.get_logger().info(
+            f'scene {msg.name!r}: {ocp.horizon} knots over {duration:g} s, {ocp.n_features} '
+            f'features, {self._rate:g} Hz')
+        if self._weights is not None:
+            self._apply(self._weights, 'file')
+
+    def _on_restart(self, request, response):
+        response.success = self._controller is not None
+        if self._controller is not None:
+            self._controller.restart()
+        response.message = 'task clock restarted' if response.success else 'no scene yet'
+        return response
+
+    def _apply(self, weights: dict[str, float], source: str) -> None:
+        try:
+            self._controller.set_weights(self._controller.ocp.weights_from_dict(weights))
+        except MoirlError as exc:
+            self.get_logger().error(f'weights from {source} rejected: {exc}')
+            return
+        self._weights = weights
+        self.get_logger().info(f'weights from {source} applied')
+
+    def _on_weights(self, msg: CostWeights) -> None:
+        try:
+            weights = conversions.weights_from_msg(msg)
+        except MoirlError as exc:
+            self.get_logger().error(f'CostWeights rejected: {exc}')
+            return
+        if self._controller is None:
+            self._weights = weights  # applied when the scene arrives
+            return
+        self._apply(weights, f'{msg.source} iteration {msg.iteration}')
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if not self._joint_names:
+            return
+        try:
+            q, v, _ = conversions.joint_state_arrays(msg, joint_names=self._joint_names)
+        except MoirlError as exc:
+            self.get_logger().error(f'JointState rejected: {exc}', throttle_duration_sec=1.0)
+            return
+        self._x = np.concatenate([q, v])
+        last = self._controller.last if self._controller is not None else None
+        if last is not None and self._weights is not None:
+            self._publish_torque(last.torque(self._x))
+
+    def _on_tick(self) -> None:
+        if self._controller is None or self._x is None or self._weights is None:
+            return
+        try:
+            if self._controller.last is None:
+                # Cold solve first, outside the task clock; the next tick starts the task.
+                step = self._controller.prepare(self._x)
+                self.get_logger().info(f'task planned cold in {step.solve_time_s:.2f} s '
+                                       f'({step.iterations} SQP iterations); starting')
+                return
+            step = self._controller.step(self._x)
+        except MoirlError as exc:
+            self.get_logger().error(f'MPC solve failed: {exc}', throttle_duration_sec=1.0)
+            return
+        self._solve_ms.append(step.solve_time_s * 1e3)
+        self._ticks += 1
+        self._publish_torque(step.plan.us[0])
+        self._plan_pub.publish(conversions.plan_to_msg(
+            step.plan, joint_names=self._joint_names, stamp=self.get_clock().now().to_msg()))
+
+    def _publish_torque(self, tau: np.ndarray) -> None:
+        if not self.context.ok():
+            return  # Ctrl-C arrived while a callback ran: nothing may be published now
+        self._command_pub.publish(Float64MultiArray(data=[float(t) for t in tau]))
+
+    def _report(self) -> None:
+        """Solve statistics of the last period on /diagnostics (the ROS convention)."""
+        status = DiagnosticStatus(name=f'{self.get_name()}: solver', hardware_id='mpc')
+        if self._solve_ms:
+            median = statistics.median(self._solve_ms)
+            status.level = DiagnosticStatus.OK if median <= 1e3 / self._rate else \
+                DiagnosticStatus.WARN
+            status.message = f'{self._ticks / self._report_period:.0f} Hz, median {median:.1f} ms'
+            status.values = [
+                KeyValue(key='solves', value=str(self._ticks)),
+                KeyValue(key='rate_hz', value=f'{self._ticks / self._report_period:.3f}'),
+                KeyValue(key='median_solve_ms', value=f'{median:.4f}'),
+                KeyValue(key='max_solve_ms', value=f'{max(self._solve_ms):.4f}')]
+            self._solve_ms.clear()
+            self._ticks = 0
+        else:
+            status.level = DiagnosticStatus.WARN
+            status.message = 'waiting for ' + ('scene' if self._controller is None else
+                                               'joint states' if self._x is None else 'weights')
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog='mpc_node', description='Model-predictive OC with the current cost weights. '
+        'Parameters (ROS): task, knots, duration_s, min_horizon_s, rate_hz, sqp_iterations, '
+        'weights_file, '
+        'listen_weights, joint_states_topic, command_topic.')
+    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = MpcNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
