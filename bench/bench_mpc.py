@@ -4,8 +4,8 @@ MuJoCo simulates the arm at 1 kHz; the shrinking-horizon controller solves at ``
 (simulated time, so the figure is the controller's own cost, not the machine's scheduling)
 and the first knot's feedback gains act between solves. Prints, per horizon: median / p90 /
 max solve time, the rate the solve time allows, final end-effector distance to the goal,
-collisions (MuJoCo contacts) and the cost of the executed motion under the expert weights
-against the open-loop optimum's.
+collisions (MuJoCo contact steps and capsule-box knots) and the cost of the executed motion's
+first T knots under the expert weights against the open-loop optimum's (the demonstration).
 
     python bench/bench_mpc.py [--task kuka] [--horizons 100 50] [--seconds 2.0]
 """
@@ -17,37 +17,64 @@ import statistics
 
 import numpy as np
 
+from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import get_task
 from moirl_ros.robots import Scene
 from sim_bridge.mujoco_sim import MujocoSim
 
 
-def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iterations: int):
+def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iterations: int,
+                min_horizon: float):
+    """Run the controller against MuJoCo with its real solve times as latency.
+
+    A solve started at simulated time t acts from t + (its wall time) on; until then the
+    previous plan's feedback law drives the arm, as in mpc_node. The next solve starts at the
+    next tick of the rate, or when the previous one finishes if it overran.
+    """
     # The task's duration in `horizon` knots: dt-scaled running terms keep their meaning.
     span = task.scene.horizon * task.scene.dt
     ocp = task.make_ocp(x0=task.x0, horizon=horizon, dt=span / horizon)
     ocp.set_weights(task.expert_weights)
-    controller = ModelPredictiveController(ocp, duration_s=span, sqp_iterations=sqp_iterations)
+    controller = ModelPredictiveController(ocp, duration_s=span, sqp_iterations=sqp_iterations,
+                                           min_horizon_s=min_horizon)
     sim = MujocoSim(task.robot, Scene(boxes=task.scene.boxes, goal=task.scene.goal),
                     q0=task.scene.start)
-    steps_per_tick = int(round(1.0 / (rate * sim.timestep)))
-    feedback_every = 4  # 250 Hz joint states, as sim_node publishes
-    times, collided = [], 0
-    for tick in range(int(seconds * rate)):
+    feedback_every = 4  # the torque is updated at 250 Hz, the rate sim_node publishes at
+    period = 1.0 / rate
+    x = np.concatenate([sim.state().q, sim.state().v])
+    active, plan_time = controller.prepare(x), 0.0
+    times, contact_steps, samples = [], 0, []
+    next_tick = 0.0
+    while sim.time < seconds:
         state = sim.state()
         x = np.concatenate([state.q, state.v])
         step = controller.step(x, now_s=sim.time)
-        if tick > 0:
-            times.append(step.solve_time_s * 1e3)
-        for k in range(0, steps_per_tick, feedback_every):
+        times.append(step.solve_time_s * 1e3)
+        ready = sim.time + step.solve_time_s
+        next_tick = max(next_tick + period, ready)
+        while sim.time < next_tick - 1e-9:
+            if sim.time >= ready - 1e-9 and active is not step:
+                active, plan_time = step, sim.time - step.solve_time_s
             s = sim.state()
-            sim.apply(step.torque(np.concatenate([s.q, s.v])))
+            tau = active.torque(np.concatenate([s.q, s.v]), s.time - plan_time)
+            samples.append((s.time, s.q, s.v, tau))
+            sim.apply(tau)
             sim.step(feedback_every)
-            collided += sim.in_collision()
+            contact_steps += sim.in_collision()
     final = sim.state()
     goal_distance = float(np.linalg.norm(final.ee_position - task.scene.goal))
-    return times, goal_distance, collided
+    return times, goal_distance, contact_steps, samples
+
+
+def executed_trajectory(samples, dt: float) -> Trajectory:
+    """The closed-loop motion on the task's knots (zero-order hold of the torques)."""
+    t = np.array([s[0] for s in samples])
+    knots = np.arange(0.0, t[-1], dt)
+    idx = np.searchsorted(t, knots, side='right') - 1
+    xs = np.array([np.concatenate([samples[i][1], samples[i][2]]) for i in idx])
+    us = np.array([samples[i][3] for i in idx[:-1]])
+    return Trajectory(xs=xs, us=us, dt=dt)
 
 
 def main() -> None:
@@ -58,21 +85,31 @@ def main() -> None:
     parser.add_argument('--rate', type=float, default=100.0)
     parser.add_argument('--seconds', type=float, default=2.0)
     parser.add_argument('--sqp-iterations', type=int, default=1)
+    parser.add_argument('--min-horizon', type=float, default=0.5)
     args = parser.parse_args()
     task = get_task(args.task)
     print(f'{args.task}: closed-loop MPC at {args.rate:g} Hz for {args.seconds:g} s, '
           f'{args.sqp_iterations} SQP iteration(s) per tick')
-    print(f'{"knots":>6} {"dt s":>6} {"median ms":>10} {"p90 ms":>8} {"max ms":>8} {"max Hz":>7} '
-          f'{"goal dist m":>11} {"contact steps":>13}')
+    demo = task.demonstration()
+    ocp = task.make_ocp(x0=task.x0)
+    demo_cost = float(task.expert_weights @ ocp.features(demo))
+    print(f'{"knots":>6} {"dt s":>6} {"median ms":>10} {"p90 ms":>8} {"max ms":>8} '
+          f'{"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} {"capsule coll.":>13} '
+          f'{"cost ratio":>10}')
     for horizon in args.horizons:
-        times, goal_distance, collided = closed_loop(
+        times, goal_distance, contacts, samples = closed_loop(
             task, horizon=horizon, rate=args.rate, seconds=args.seconds,
-            sqp_iterations=args.sqp_iterations)
+            sqp_iterations=args.sqp_iterations, min_horizon=args.min_horizon)
+        executed = executed_trajectory(samples, task.scene.dt)
+        first = Trajectory(xs=executed.xs[:demo.horizon + 1], us=executed.us[:demo.horizon],
+                           dt=demo.dt)
+        ratio = float(task.expert_weights @ ocp.features(first)) / demo_cost
         median = statistics.median(times)
         p90 = float(np.percentile(times, 90))
         dt = task.scene.horizon * task.scene.dt / horizon  # at the start; it shrinks
         print(f'{horizon:>6} {dt:>6.3f} {median:>10.2f} {p90:>8.2f} {max(times):>8.2f} '
-              f'{1e3 / median:>7.0f} {goal_distance:>11.4f} {collided:>13}')
+              f'{1e3 / median:>7.0f} {goal_distance:>11.4f} {contacts:>11} '
+              f'{task.collisions(executed):>13} {ratio:>10.3f}')
 
 
 if __name__ == '__main__':

@@ -26,3 +26,5 @@ demo_recorder:
     id_prefix: ''
     # rosbag2 directory (must not exist) for accepted demonstrations; '' = no bag.
     bag_path: ''
+    # Stop recording after this many published demonstrations (0 = no limit).
+    max_demonstrations: 0

@@ -15,7 +15,9 @@ import numpy as np
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError
 from moirl_ros.core.irl.metrics import Evaluation, evaluate
+from moirl_ros.core.irl.isirl import IsIrlOptions, isirl
 from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
+from moirl_ros.core.irl.pi2 import Pi2IrlOptions, pi2irl
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.tasks import get_task
 
@@ -24,8 +26,30 @@ def _mo(demo, *, features, rng, callback, options=None):
     return moirl(demo, features=features, rng=rng, callback=callback, options=options)
 
 
+def _pi2(demo, *, features, rng, callback, options=None):
+    return pi2irl(demo, features=features, rng=rng, callback=callback, options=options)
+
+
+def _is(demo, *, features, rng, callback, options=None):
+    return isirl(demo, features=features, rng=rng, callback=callback, options=options)
+
+
 #: name -> learner; every learner sees only the demonstration and a neutral feature OCP.
-ALGORITHMS: dict[str, Callable[..., IrlResult]] = {'mo': _mo}
+ALGORITHMS: dict[str, Callable[..., IrlResult]] = {'mo': _mo, 'pi2': _pi2, 'is': _is}
+
+#: The paper bounds the weights by 1 for all approaches on the Kuka (Sec. IV-B): the
+#: baselines' default there (MO-IRL's options are its own).
+BASELINE_UPPER_BOUNDS = {'kuka': 1.0, 'kuka_changed': 1.0}
+
+
+def baseline_options(algorithm: str, task_name: str):
+    """Default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'."""
+    bound = BASELINE_UPPER_BOUNDS.get(task_name)
+    if algorithm == 'pi2':
+        return Pi2IrlOptions(upper_bound=bound)
+    if algorithm == 'is':
+        return IsIrlOptions(upper_bound=bound)
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +94,8 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
         scene: optional scene file replacing the built-in scene.
         seed: seeds the np.random.Generator (learner and generalisation starts).
         algorithm: a key of ALGORITHMS.
-        options: learner options (MO-IRL: MoIrlOptions).
+        options: learner options (MoIrlOptions, Pi2IrlOptions, IsIrlOptions); default the
+            algorithm's, with the paper's weight bound for the baselines on the Kuka.
         n_rollouts: generalisation rollouts from other starts.
         callback: progress, one IterationRecord per iteration.
     """
@@ -81,6 +106,10 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
     rng = np.random.default_rng(seed)
     # The learner's OCP is a fresh one with neutral weights: the expert's never reach it.
     features = task.make_ocp()
+    if options is None:
+        options = baseline_options(algorithm, task_name)
+    if options is None and algorithm == 'mo':
+        options = task.irl_options()        # the task's measured-best MO-IRL preset
     kwargs = {'options': options} if options is not None else {}
     t0 = time.perf_counter()
     result = ALGORITHMS[algorithm](demo, features=features, rng=rng, callback=callback,
@@ -88,4 +117,44 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
     wall = time.perf_counter() - t0
     ev = evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts, demo=demo)
     return LearnReport(task=task, algorithm=algorithm, demonstration=demo, result=result,
+                       evaluation=ev, wall_time_s=wall)
+
+
+def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuka',
+              scene: str | None = None, seed: int = 0, n_rollouts: int = 8,
+              callback: Callable[[IterationRecord], None] | None = None) -> LearnReport:
+    """Learn from the demonstrations in a rosbag2, offline, exactly as irl_node does online.
+
+    Args:
+        bag: rosbag2 directory (MCAP or sqlite3).
+        topic: the moirl_msgs/Demonstration topic in it.
+        task_name: task whose features and MO-IRL preset apply.
+        scene: scene YAML with the hidden expert weights, to score against; default the
+            bag's scene, whose expert is unknown (the table's cost ratio is then NaN).
+        seed: seeds the learner (same seed, same weights as irl_node's ``seed``).
+        n_rollouts: generalisation rollouts from other starts.
+        callback: progress, one IterationRecord per iteration.
+    """
+    from moirl_ros import bags, conversions
+    from moirl_ros.learning import DemonstrationLearner
+
+    messages = bags.read_demonstrations(bag, topic=topic)
+    learning = DemonstrationLearner(task=task_name, seed=seed, callback=callback)
+    t0 = time.perf_counter()
+    trajectories = [t for t in (learning.add(m) for m in messages) if t is not None]
+    result = learning.run()
+    wall = time.perf_counter() - t0
+    demo = trajectories[-1]
+    task = (get_task(task_name, scene=scene) if scene
+            else conversions.task_from_scene_msg(messages[-1].scene, task=task_name))
+    rng = np.random.default_rng(seed)
+    if task.expert_weights is None:
+        # Score with the learned weights themselves: only the ratio needs the expert.
+        task.expert_weights = result.weights
+        ev = dataclasses.replace(evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts,
+                                          demo=demo), cost_ratio=float('nan'))
+        task.expert_weights = None
+    else:
+        ev = evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts, demo=demo)
+    return LearnReport(task=task, algorithm='mo', demonstration=demo, result=result,
                        evaluation=ev, wall_time_s=wall)

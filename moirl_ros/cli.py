@@ -26,8 +26,16 @@ def _cmd_learn(args) -> int:
     def progress(record):
         print(_fmt_record(record), flush=True)
 
-    report = api.learn(args.task, scene=args.scene, seed=args.seed, algorithm=args.algorithm,
-                       n_rollouts=args.rollouts, callback=progress)
+    if args.bag:
+        report = api.learn_bag(args.bag, topic=args.demo_topic, task_name=args.task or 'kuka',
+                               scene=args.scene, seed=args.seed, n_rollouts=args.rollouts,
+                               callback=progress)
+    elif args.task is None:
+        raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
+    else:
+        report = api.learn(args.task, scene=args.scene, seed=args.seed,
+                           algorithm=args.algorithm, n_rollouts=args.rollouts,
+                           callback=progress)
     data = report.to_json()
     ev = report.evaluation
     print(f'\n{report.result.message}')
@@ -69,18 +77,73 @@ def add_learn(subparsers) -> None:
                               description='Learn the weights of a task from its '
                               'demonstration, then score them (cost ratio, feature distance, '
                               'goal, collisions, generalisation).')
-    p.add_argument('task', help='task name, e.g. pm1, pm2, pm3')
-    p.add_argument('--scene', metavar='FILE', help='YAML scene replacing the built-in one')
+    p.add_argument('task', nargs='?',
+                   help='task name: pm1, pm2, pm3, kuka, kuka_changed (with --bag: whose '
+                   'features apply, default kuka)')
+    p.add_argument('--scene', metavar='FILE', help='YAML scene replacing the built-in one '
+                   '(with --bag: the scene with its expert weights, to score against)')
+    p.add_argument('--bag', metavar='BAG', help='learn from the demonstrations in a rosbag2 '
+                   '(offline, the same code path as irl_node)')
+    p.add_argument('--demo-topic', default='/moirl/demonstration',
+                   help='Demonstration topic in the bag (default /moirl/demonstration)')
     p.add_argument('--json', metavar='FILE', help='write the figures as JSON')
     p.add_argument('--png', metavar='FILE', help='write a figure like the paper\'s Fig. 1')
     p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
-    p.add_argument('--algorithm', default='mo', help='learner (default mo: MO-IRL)')
+    p.add_argument('--algorithm', default='mo',
+                   help='learner: mo (MO-IRL, default), is (IS-IRL) or pi2 (PI2-IRL)')
     p.add_argument('--rollouts', type=int, default=8,
                    help='generalisation rollouts from other starts (default 8)')
     p.set_defaults(func=_cmd_learn)
 
 
-SUBCOMMANDS = [add_learn]
+def _cmd_reproduce(args) -> int:
+    from moirl_ros import reproduce
+
+    reproduce.reproduce(args.out, tasks=args.tasks or reproduce.TASKS,
+                        algorithms=args.algorithms or reproduce.ALGORITHMS, seed=args.seed,
+                        n_rollouts=args.rollouts, render=not args.no_render,
+                        progress=lambda line: print(line, flush=True))
+    print(f'wrote {args.out}/report.md and {args.out}/report.json')
+    return 0
+
+
+def add_reproduce(subparsers) -> None:
+    p = subparsers.add_parser('reproduce', help="re-run the paper's comparison (MO, IS, PI2)",
+                              description='Learn every task with MO-IRL, IS-IRL and PI2-IRL '
+                              "and write report.md (the paper's tables next to ours), "
+                              'report.json and PNGs (Fig. 2-like curves, Kuka renders).')
+    p.add_argument('--out', default='reproduce', metavar='DIR',
+                   help='output directory (default ./reproduce)')
+    p.add_argument('--tasks', nargs='+', metavar='TASK',
+                   help='tasks (default: pm1 pm2 pm3 kuka kuka_changed)')
+    p.add_argument('--algorithms', nargs='+', metavar='ALG',
+                   help='algorithms (default: mo is pi2)')
+    p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
+    p.add_argument('--rollouts', type=int, default=8,
+                   help='generalisation rollouts per run (default 8)')
+    p.add_argument('--no-render', action='store_true', help='skip the MuJoCo renders')
+    p.set_defaults(func=_cmd_reproduce)
+
+
+def _cmd_demo(args) -> int:
+    from moirl_ros import teaching_demo
+
+    return teaching_demo.main(args.args)
+
+
+def add_demo(subparsers) -> None:
+    p = subparsers.add_parser('demo', help='run the teaching loop (what make demo runs)',
+                              add_help=False)  # its own parser: moirl demo --help
+    p.add_argument('args', nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_demo)
+
+
+def add_bag_commands(subparsers) -> None:
+    from moirl_ros.bag_commands import register_commands  # rclpy only for these verbs
+    register_commands(subparsers)
+
+
+SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_bag_commands]
 
 
 def build_parser() -> argparse.ArgumentParser:

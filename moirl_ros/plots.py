@@ -23,6 +23,9 @@ def plot_learning(report, path) -> None:
     (bottom) OC rollouts with the learned weights, the demonstration in green, rollouts that
     collide in red; plus the per-iteration cost gap and m2."""
     task = report.task
+    if hasattr(task, 'ee_positions'):          # an arm: end-effector paths (Kuka)
+        plot_learning_arm(report, path)
+        return
     scene = task.scene
     demo = report.demonstration
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
@@ -58,3 +61,126 @@ def plot_learning(report, path) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
+
+
+def plot_iterations(curves: dict, path, *, title: str = '', labels: dict | None = None) -> None:
+    """Like the paper's Fig. 2: per iteration, (left) the feature deviation of the OC
+    trajectory, (middle) its cost difference to the demonstration under the learned weights,
+    (right) under the hidden weights. Iterative learners are lines with a dashed vertical
+    line where they stop; a one-shot learner (PI2-IRL, a single point) is a red dashed
+    horizontal line, as in the paper.
+
+    Args:
+        curves: algorithm -> {'iteration', 'feature_distance', 'cost_gap',
+            'expert_cost_gap'}, each a (K,) sequence (moirl_ros.reproduce.Curves.to_json).
+        path: PNG file.
+        title: figure title.
+        labels: algorithm -> legend label.
+    """
+    import numpy as np
+    labels = labels or {}
+    keys = (('feature_distance', r'$\|\Phi^\star - \tilde\Phi\| / \|\Phi^\star\|$'),
+            ('cost_gap', r'$|w^T(\Phi^\star - \tilde\Phi)| / w^T\Phi^\star$'),
+            ('expert_cost_gap', r'$w^{\star T}(\tilde\Phi - \Phi^\star) \times 10^4$'))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    colours = {'mo': 'tab:blue', 'is': 'tab:orange', 'pi2': 'tab:red'}
+    for ax, (key, ylabel) in zip(axes, keys):
+        for algo, c in curves.items():
+            it = np.asarray(c['iteration'], dtype=float)
+            y = np.abs(np.asarray(c[key], dtype=float))
+            y = np.where(y > 0, y, np.nan)
+            colour = colours.get(algo)
+            label = labels.get(algo, algo)
+            if it.size == 1:
+                ax.axhline(y[0], ls='--', color=colour or 'tab:red', label=label)
+                continue
+            ax.semilogy(it, y, 'o-', ms=3, color=colour, label=label)
+            ax.axvline(it[-1], ls=':', color=colour or '0.5', lw=1)
+        ax.set_yscale('log')
+        ax.set_xlabel('iteration')
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which='both', alpha=0.3)
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+#: Projections of the arm figure: (title, world axes shown).
+_ARM_VIEWS = (('top view', (0, 1)), ('side view', (0, 2)))
+
+
+def _boxes(ax, boxes, axes) -> None:
+    """Boxes projected on the world axes (i, j): the convex hull of their 8 corners."""
+    import numpy as np
+    from scipy.spatial import ConvexHull
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    for box in boxes:
+        corners = box.position + (signs * box.half_extents) @ box.rotation.T   # (8, 3)
+        pts = corners[:, list(axes)]
+        hull = pts[ConvexHull(pts).vertices]
+        ax.add_patch(plt.Polygon(hull, color='0.6', alpha=0.6, zorder=1))
+        ax.text(*pts.mean(axis=0), box.name, fontsize=7, ha='center', va='center', zorder=2)
+
+
+def plot_learning_arm(report, path) -> None:
+    """Like the paper's Fig. 1 for an arm task (Kuka): end-effector paths in a top (x-y) and
+    a side (x-z) projection with the boxes. Top row: the sampled trajectories and the
+    demonstration (green); bottom row: OC rollouts with the learned weights from the
+    demonstration's start and the generalisation starts (blue, red when colliding) and the
+    demonstration; right: per-iteration cost gap and feature distance, and the learned
+    weights normalised by their maximum."""
+    import numpy as np
+    task = report.task
+    ev = report.evaluation
+    demo_p = task.ee_positions(report.demonstration)
+    goal = np.asarray(task.scene.goal)
+    fig, axes = plt.subplots(2, 3, figsize=(16, 9.5))
+    samples = report.result.samples[0] if report.result.samples else ()
+    for col, (view, ij) in enumerate(_ARM_VIEWS):
+        for row in (0, 1):
+            ax = axes[row, col]
+            _boxes(ax, task.scene.boxes, ij)
+            if row == 0:
+                for k, tr in enumerate(samples):
+                    p = task.ee_positions(tr)
+                    ax.plot(p[:, ij[0]], p[:, ij[1]], '-', lw=1,
+                            color=plt.cm.viridis(k / max(len(samples) - 1, 1)))
+                ax.set_title(f'{task.name}, {view}: sampled trajectories ({len(samples)})')
+            else:
+                for r in (ev.rollout, *ev.generalization):
+                    p = task.ee_positions(r.trajectory)
+                    ax.plot(p[:, ij[0]], p[:, ij[1]], '-', lw=1.2,
+                            color='tab:blue' if r.collisions == 0 else 'tab:red')
+                    ax.plot(p[0, ij[0]], p[0, ij[1]], 'o', color='k', ms=3)
+                ax.set_title(f'{view}: rollouts, learned weights '
+                             f'({100 * ev.generalization_success_rate:.0f} % ok)')
+            ax.plot(demo_p[:, ij[0]], demo_p[:, ij[1]], '--' if row == 0 else '-',
+                    color='tab:green', lw=2.2, label='demonstration')
+            ax.plot(goal[ij[0]], goal[ij[1]], '*', color='tab:green', ms=14, zorder=5)
+            ax.set_aspect('equal', adjustable='datalim')
+            ax.set_xlabel('xyz'[ij[0]] + ' [m]')
+            ax.set_ylabel('xyz'[ij[1]] + ' [m]')
+    axes[0, 0].legend(loc='best', fontsize=8)
+    ax = axes[0, 2]
+    hist = report.result.history
+    it = [r.iteration for r in hist]
+    ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='|cost gap|')
+    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label='feature distance')
+    ax.set_xlabel('iteration')
+    ax.set_title(f'cost ratio {ev.cost_ratio:.4f}, collisions {ev.collisions}')
+    ax.legend(fontsize=8)
+    ax.grid(True, which='both', alpha=0.3)
+    ax = axes[1, 2]
+    w = report.result.normalized_weights()
+    ax.barh(range(len(w)), [max(v, 1e-8) for v in w.values()], color='tab:blue')
+    ax.set_yticks(range(len(w)), [n.replace('obstacle_', 'ob_').replace('iiwa_', '')
+                                  for n in w], fontsize=6)
+    ax.set_xscale('log')
+    ax.invert_yaxis()
+    ax.set_title('learned weights / max')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -11,7 +11,7 @@ demonstration never did, and settles centimetres short of it.
 
 Each tick warm-starts from the previous plan interpolated to the new knot times and runs a
 few SQP iterations (real-time iteration); between ticks the first knot's feedback gains give
-the torque for the latest measured state, u = u_0 - K_0 (x - x_0).
+the torque for the latest measured state, u(t) - K(t) (x - x(t)) along the plan.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ class MpcStep:
     Attributes:
         x0: (nx,) the measured state the problem started from.
         plan: the planned trajectory, xs (N+1, nx), us (N, nu), at spacing plan.dt.
-        gains: (nu, ndx) feedback gains of the first knot.
+        gains: (N, nu, ndx) feedback gains of every knot.
         iterations: SQP iterations run.
         solve_time_s: wall time of the solve.
         time_left_s: the span of the plan (time to the task's terminal time, or the minimum).
@@ -46,10 +46,18 @@ class MpcStep:
     solve_time_s: float
     time_left_s: float
 
-    def torque(self, x: np.ndarray) -> np.ndarray:
-        """(nu,) feedback torque for the measured state x (nx,), from the first knot's gains."""
-        dx = np.asarray(x, dtype=float) - self.x0  # Euclidean state (q, v): dx = x - x0
-        return self.plan.us[0] - self.gains @ dx
+    def torque(self, x: np.ndarray, elapsed_s: float = 0.0) -> np.ndarray:
+        """(nu,) feedback torque u(t) - K(t) (x - x(t)) along the plan.
+
+        Args:
+            x: (nx,) measured state.
+            elapsed_s: time since the plan's first knot; the reference follows the plan
+                (a stale x0 as reference would pull the arm back while the next solve runs).
+        """
+        xs, us = _interpolate(self.plan, np.array([elapsed_s, elapsed_s]))
+        k = min(int(elapsed_s / self.plan.dt), self.gains.shape[0] - 1)
+        # Euclidean state (q, v): the state difference is x - x_ref.
+        return us[0] - self.gains[k] @ (np.asarray(x, dtype=float) - xs[0])
 
 
 def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,7 +169,7 @@ class ModelPredictiveController:
             self._last = None
             raise
         elapsed = time.perf_counter() - start
-        self._last = MpcStep(x0=x, plan=solution.trajectory, gains=solution.feedback_gains[0],
+        self._last = MpcStep(x0=x, plan=solution.trajectory, gains=solution.feedback_gains,
                              iterations=solution.iterations, solve_time_s=elapsed,
                              time_left_s=time_left)
         self._last_time = now_s

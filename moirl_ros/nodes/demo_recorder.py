@@ -60,6 +60,8 @@ PARAMETERS = {
     'id_prefix': ('', "demonstration ids are '<id_prefix>-0001', ...; '' = "
                       "'demo-<UTC start time>', unique across recorder runs"),
     'bag_path': ('', "rosbag2 directory to record accepted demonstrations to; '' = off"),
+    'max_demonstrations': (0, 'stop recording after this many published demonstrations '
+                              '(0 = no limit; 1 for a single teaching take)'),
 }
 
 #: Demonstrations are few and each one matters: reliable, and transient_local with a deep
@@ -121,6 +123,7 @@ class DemoRecorder(Node):
         self.create_subscription(Scene, SCENE_TOPIC, self._on_scene, SCENE_QOS)
         joint_states = self.create_subscription(
             JointState, p['joint_states_topic'], self._on_joint_state, JOINT_STATE_QOS)
+        self._max_demonstrations = int(p['max_demonstrations'])
         self._bag = None
         self._typestore = None  # rosbags' decoder, for _cdr
         if p['bag_path']:
@@ -210,6 +213,8 @@ class DemoRecorder(Node):
                 f'rejected JointState ({self._n_rejected_samples} rejected so far): {reason}')
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if 0 < self._max_demonstrations <= self._n_published:
+            return  # the take is complete: later motion (e.g. the learner's) is not recorded
         if self._use_receive_time:
             stamp = self.get_clock().now().nanoseconds * 1e-9
         else:

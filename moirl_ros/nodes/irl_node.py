@@ -29,13 +29,22 @@ from std_srvs.srv import Trigger
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.errors import MoirlError
-from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
+from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
+from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
 
-#: MO-IRL options that may be unset (None); as ROS parameters, a value <= 0 means unset.
-OPTIONAL_OPTIONS = {'window': int, 'max_growth': float, 'upper_bound': float,
-                    'cost_gap_tol': float}
+#: ROS parameter stand-ins for an unset (None) MO-IRL option, by its annotated type: a
+#: numeric option <= 0 or an empty string means unset.
+UNSET = {'int': 0, 'float': 0.0, 'str': ''}
+
+
+def _base_type(annotation: str) -> str:
+    """'float | None' -> 'float' (the options module uses postponed annotations)."""
+    names = [t.strip() for t in str(annotation).split('|') if t.strip() != 'None']
+    if len(names) != 1 or names[0] not in ('int', 'float', 'str', 'bool'):
+        raise TypeError(f'MO-IRL option type {annotation!r} has no ROS parameter type')
+    return names[0]
 
 #: Demonstrations are few and precious: keep them all for late joiners and never drop one.
 DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
@@ -52,19 +61,27 @@ def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:
     params = {}
     for field in dataclasses.fields(MoIrlOptions):
         value = getattr(defaults, field.name)
-        if field.name in OPTIONAL_OPTIONS:
-            value = OPTIONAL_OPTIONS[field.name](0) if value is None else value
+        kind = _base_type(field.type)
+        if value is None:
+            value = UNSET[kind]
+        elif kind == 'float':
+            value = float(value)  # a ROS double parameter even when the default is 1
         params[f'moirl.{field.name}'] = value
     return params
 
 
 def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
     """MoIrlOptions from 'moirl.<field>' parameter values (validated by MoIrlOptions)."""
+    types = {f.name: f.type for f in dataclasses.fields(MoIrlOptions)}
+    defaults = MoIrlOptions()
     kwargs = {}
     for name, value in values.items():
         field = name.removeprefix('moirl.')
-        if field in OPTIONAL_OPTIONS and value <= 0:
+        optional = 'None' in str(types[field])
+        if optional and (value == '' or (not isinstance(value, (str, bool)) and value <= 0)):
             value = None
+        elif _base_type(types[field]) == 'int' and getattr(defaults, field) is not None:
+            value = int(value)
         kwargs[field] = value
     return MoIrlOptions(**kwargs)
 
@@ -96,7 +113,6 @@ class IrlNode(Node):
         self._oc_tol = float(self.get_parameter('oc_tol').value)
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
             raise SystemExit('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
-        self._rng = np.random.default_rng(int(self.get_parameter('seed').value))
         state_dir = self.get_parameter('state_dir').value
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -108,12 +124,10 @@ class IrlNode(Node):
 
         self._inbox: queue.Queue = queue.Queue()
         self._stop = threading.Event()
-        self._learner: MoIrl | None = None
-        self._seen_ids: set[str] = set()
+        self._seed = int(self.get_parameter('seed').value)
         self._n_saved = 0
-        self._ocps = {}
-        if self._state is not None:
-            self._resume()
+        resumed = self._resume() if self._state is not None else None
+        self._learning = self._new_learning(resumed)
         self._worker = threading.Thread(target=self._work, name='moirl-worker', daemon=True)
         self._worker.start()
 
@@ -129,58 +143,45 @@ class IrlNode(Node):
         return response
 
     # ------------------------------------------------------------------ worker
-    def _resume(self) -> None:
+    def _resume(self) -> np.ndarray | None:
+        """Queue the saved demonstrations; returns the saved weights (or None)."""
         saved = self._state.load_demonstrations()
         record = self._state.load_weights()
         for raw in saved:
             self._inbox.put(('demonstration', deserialize_message(raw, Demonstration), None))
         self._n_saved = len(saved)
-        self._resume_weights = record
         self.get_logger().info(
             f'resuming from {self._state.root}: {len(saved)} demonstration(s), '
             + (f'weights of iteration {record["iteration"]}' if record else 'no weights'))
+        if record is None:
+            return None
+        # A weight at exactly 0 never grows back under multiplicative steps: keep it tiny.
+        return np.maximum(np.asarray(record['values'], dtype=float), 1e-12)
 
-    def _new_learner(self, feature_names) -> MoIrl:
-        weights0 = None
-        record = getattr(self, '_resume_weights', None)
-        if record is not None and tuple(record['feature_names']) == tuple(feature_names):
-            weights0 = np.maximum(np.asarray(record['values']), 1e-12)
-        self._resume_weights = None
-        return MoIrl(feature_names, options=self._options, rng=self._rng, weights0=weights0)
+    def _new_learning(self, weights0=None) -> DemonstrationLearner:
+        return DemonstrationLearner(task=self._task_name, options=self._options,
+                                    seed=self._seed, oc_max_iter=self._oc_max_iter,
+                                    oc_tol=self._oc_tol, weights0=weights0)
 
     def _add(self, msg: Demonstration, arrived: float | None) -> None:
-        if msg.id in self._seen_ids:
-            return  # a transient_local replay of one we already learn from
         try:
-            trajectory, _, scene = conversions.demonstration_from_msg(msg)
-            # One problem per (scene, length), built once and reused by later demonstrations.
-            key = (serialize_message(scene), trajectory.horizon)
-            if key not in self._ocps:
-                task = conversions.task_from_scene_msg(scene, task=self._task_name)
-                task.check_demonstration(trajectory)
-                self._ocps[key] = task.make_ocp(x0=trajectory.xs[0], horizon=trajectory.horizon)
-            ocp = self._ocps[key]
-            if self._learner is None:
-                self._learner = self._new_learner(ocp.feature_names)
-            self._learner.add_demonstration(
-                trajectory, features=ocp,
-                oc=ocp.oc(x0=trajectory.xs[0], max_iter=self._oc_max_iter, tol=self._oc_tol))
+            trajectory = self._learning.add(msg)
         except MoirlError as exc:
             self.get_logger().error(f'demonstration {msg.id!r} rejected: {exc}')
             return
-        self._seen_ids.add(msg.id)
+        if trajectory is None:
+            return  # a transient_local replay of one we already learn from
         if self._state is not None and arrived is not None:
             self._state.save_demonstration(self._n_saved, msg.id, serialize_message(msg))
             self._n_saved += 1
         self.get_logger().info(
             f'demonstration {msg.id!r}: {trajectory.horizon} knots, learning from '
-            f'{self._learner.n_demonstrations} demonstration(s)')
+            f'{self._learning.learner.n_demonstrations} demonstration(s)')
         if arrived is None:
-            self._publish_weights(0)
+            self._publish_weights(0)  # resumed: the saved weights for late joiners
 
     def _reset(self) -> None:
-        self._learner = None
-        self._seen_ids.clear()
+        self._learning = self._new_learning()
         self._n_saved = 0
         if self._state is not None:
             self._state.clear()
@@ -188,7 +189,7 @@ class IrlNode(Node):
 
     def _work(self) -> None:
         while not self._stop.is_set():
-            busy = self._learner is not None and not self._learner.done
+            busy = self._learning.busy
             try:
                 kind, payload, arrived = self._inbox.get(timeout=0.0 if busy else 0.2)
             except queue.Empty:
@@ -202,12 +203,13 @@ class IrlNode(Node):
                 self._add(payload, arrived)
 
     def _iterate(self) -> None:
-        learner = self._learner
+        learner = self._learning.learner
         try:
             record = learner.step()
         except MoirlError as exc:
-            self.get_logger().error(f'MO-IRL iteration failed: {exc}')
-            learner._done = True  # noqa: SLF001 -- stop this run, keep the accepted weights
+            self.get_logger().error(f'MO-IRL iteration failed, learning stops until the next '
+                                    f'demonstration: {exc}')
+            learner.stop(f'iteration failed: {exc}')
             return
         if record.accepted:
             if self._state is not None:
@@ -230,9 +232,11 @@ class IrlNode(Node):
             f'({record.wall_time_s * 1e3:.0f} ms){" - " + learner.message if learner.done else ""}')
 
     def _publish_weights(self, iteration: int) -> None:
-        msg = conversions.weights_to_msg(self._learner.feature_names, self._learner.weights,
+        learner = self._learning.learner
+        msg = conversions.weights_to_msg(learner.feature_names, learner.weights,
                                          iteration=iteration, source=CostWeights.SOURCE_IRL,
-                                         stamp=self.get_clock().now().to_msg())
+                                         stamp=self.get_clock().now().to_msg(),
+                                         duration_s=self._learning.duration_s)
         self._weights_pub.publish(msg)
 
     def destroy_node(self) -> None:

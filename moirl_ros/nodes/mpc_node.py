@@ -4,7 +4,7 @@ Solves the task's feature-based OC problem (the one the IRL learns on: same feat
 duration, same terminal time; see moirl_ros.core.mpc) from the measured joint state at
 ``rate_hz``, in ``knots`` knots over the time left of the task (shrinking horizon, then
 receding with ``min_horizon_s``), warm-started from the previous plan; between solves every
-JointState gets the feedback torque u_0 - K_0 (x - x_0) of the latest plan. The task clock
+JointState gets the feedback torque u(t) - K(t) (x - x(t)) along the latest plan. The task clock
 starts at the first solve (when scene, state and weights are there); ``~/restart`` starts it
 again. New weights on
 ``/moirl/weights`` are applied in place (no rebuild). Publishes torques on
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -78,6 +79,8 @@ class MpcNode(Node):
         self._weights = load_weights_file(weights_file) if weights_file else None
 
         self._controller: ModelPredictiveController | None = None
+        self._weights_duration = 0.0  # duration_s of weights that came before the scene
+        self._plan_time: float | None = None  # monotonic time of the latest plan's first knot
         self._joint_names: list[str] = []
         self._x: np.ndarray | None = None
         self._solve_ms: list[float] = []
@@ -100,7 +103,7 @@ class MpcNode(Node):
     def _on_scene(self, msg: Scene) -> None:
         try:
             task = conversions.task_from_scene_msg(msg, task=self._task_name)
-            duration = self._duration or task.duration_s
+            duration = self._duration or self._weights_duration or task.duration_s
             ocp = task.make_ocp(x0=task.x0, horizon=self._knots, dt=duration / self._knots)
             controller = ModelPredictiveController(
                 ocp, duration_s=duration, min_horizon_s=min(self._min_horizon, duration),
@@ -120,6 +123,7 @@ class MpcNode(Node):
         response.success = self._controller is not None
         if self._controller is not None:
             self._controller.restart()
+            self._plan_time = None
         response.message = 'task clock restarted' if response.success else 'no scene yet'
         return response
 
@@ -140,7 +144,12 @@ class MpcNode(Node):
             return
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
+            self._weights_duration = msg.duration_s
             return
+        if not self._duration and msg.duration_s > 0:
+            # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
+            self._controller.duration_s = msg.duration_s
+            self._controller.min_horizon_s = min(self._min_horizon, msg.duration_s)
         self._apply(weights, f'{msg.source} iteration {msg.iteration}')
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -153,8 +162,8 @@ class MpcNode(Node):
             return
         self._x = np.concatenate([q, v])
         last = self._controller.last if self._controller is not None else None
-        if last is not None and self._weights is not None:
-            self._publish_torque(last.torque(self._x))
+        if last is not None and self._weights is not None and self._plan_time is not None:
+            self._publish_torque(last.torque(self._x, time.monotonic() - self._plan_time))
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
@@ -166,7 +175,9 @@ class MpcNode(Node):
                 self.get_logger().info(f'task planned cold in {step.solve_time_s:.2f} s '
                                        f'({step.iterations} SQP iterations); starting')
                 return
-            step = self._controller.step(self._x)
+            now = time.monotonic()
+            step = self._controller.step(self._x, now_s=now)
+            self._plan_time = now
         except MoirlError as exc:
             self.get_logger().error(f'MPC solve failed: {exc}', throttle_duration_sec=1.0)
             return

@@ -10,6 +10,10 @@ string[] feature_names
 # Non-negative weights, same length and order as feature_names.
 float64[] values
 
+# Duration T dt (s) of the problem the weights were learned on, e.g. the demonstration's;
+# an MPC keeps their meaning by planning over the same time (0 = unknown).
+float64 duration_s
+
 # Where the weights come from.
 string SOURCE_IRL=irl
 string SOURCE_FILE=file

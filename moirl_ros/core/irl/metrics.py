@@ -96,7 +96,7 @@ def evaluate(task, weights, *, rng: np.random.Generator, n_rollouts: int = 8,
     if task.expert_weights is None:
         raise MoirlError(f'task {task.name} has no expert weights to score against')
     demo = task.demonstration() if demo is None else demo
-    ocp = task.make_ocp()
+    ocp = task.make_ocp(horizon=demo.horizon)
     main = rollout(task, ocp, weights, demo.xs[0])
     others = tuple(rollout(task, ocp, weights, x0) for x0 in task.rollout_starts(rng, n_rollouts))
     rate = float(np.mean([r.success for r in others])) if others else float('nan')

@@ -26,6 +26,7 @@ from scipy.optimize import minimize
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidOptionsError, InvalidWeightsError,
                                    LearningFinishedError, MoirlError, SolverDivergedError)
+from moirl_ros.core.irl.identifiability import feature_families, fill_unidentified
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 
 OcCallable = Callable[[np.ndarray, 'Trajectory | None'], Trajectory]
@@ -78,9 +79,18 @@ class MoIrlOptions:
         feature_tol: converged when the relative feature distance is below this.
         weight_tol: converged when ||alpha dw|| / ||w|| is below this.
         cost_gap_tol: converged when w.(Phi* - Phi~) / w.Phi* is below this; None to skip.
+        cost_gap_one_sided: converge on the cost gap only when it is >= 0. A negative gap
+            means the demonstration is cheaper under w than the OC solution: the solver sits
+            in a worse local minimum (e.g. the wrong side of an obstacle), so w does not yet
+            reproduce the demonstration.
         lbfgs_max_iter: L-BFGS-B iteration cap of the step direction.
         lbfgs_gtol: L-BFGS-B projected-gradient tolerance.
         w0_jitter: relative uniform jitter of w0 drawn from the rng (0: deterministic).
+        unidentified_prior: None (the paper: untouched weights stay where they are) or
+            'family_max': before every OC solve, a feature that the demonstrations and all
+            samples left at zero gets the largest weight of an activated feature of its
+            family (moirl_ros.core.irl.identifiability; the likelihood does not depend on
+            such weights).
     """
 
     w0: float = 0.01
@@ -104,9 +114,11 @@ class MoIrlOptions:
     feature_tol: float = 1e-2
     weight_tol: float = 1e-3
     cost_gap_tol: float | None = 1e-2
+    cost_gap_one_sided: bool = False
     lbfgs_max_iter: int = 200
     lbfgs_gtol: float = 1e-8
     w0_jitter: float = 0.0
+    unidentified_prior: str | None = None
 
     def __post_init__(self):
         def check(ok, what):
@@ -127,6 +139,8 @@ class MoIrlOptions:
         check(self.feature_tol >= 0 and self.weight_tol >= 0, 'tolerances must be >= 0')
         check(self.cost_gap_tol is None or self.cost_gap_tol >= 0, 'cost_gap_tol >= 0')
         check(self.w0_jitter >= 0, 'w0_jitter must be >= 0')
+        check(self.unidentified_prior in (None, 'family_max'),
+              "unidentified_prior must be None or 'family_max'")
 
     def replace(self, **changes) -> 'MoIrlOptions':
         return dataclasses.replace(self, **changes)
@@ -250,6 +264,8 @@ class MoIrl:
         self._m2_best = np.inf
         self._range = np.ones(self.n)       # sign_flip_damping: per-weight step range scale
         self._last_step = np.zeros(self.n)
+        self._families = feature_families(self.feature_names)
+        self._identified = np.zeros(self.n, dtype=bool)   # activated by a demo or sample
         self._done = False
         self._converged = False
         self._message = 'no demonstration yet'
@@ -268,6 +284,12 @@ class MoIrl:
     @property
     def converged(self) -> bool:
         return self._converged
+
+    def stop(self, message: str) -> None:
+        """End learning (e.g. after a failed OC solve); the accepted weights stay. A new
+        demonstration starts it again."""
+        self._done = True
+        self._message = message
 
     @property
     def message(self) -> str:
@@ -320,6 +342,8 @@ class MoIrl:
         starts = subset_starts(features.horizon, self.options.n_subsets)
         phi_star_d = features.truncated_features(trajectory, starts)
         phi_star = phi_star_d[0]
+        self._identified |= phi_star != 0
+        self._w = self._prior(self._w)
         if units is None:
             units = self._units(features, trajectory, phi_star)
         else:
@@ -366,8 +390,15 @@ class MoIrl:
 
     def _add_sample(self, demo: _Demo, traj: Trajectory) -> None:
         demo.samples.append(traj)
-        demo.sample_diffs.append(
-            demo.features.truncated_features(traj, demo.starts) - demo.phi_star_d)
+        phi_d = demo.features.truncated_features(traj, demo.starts)
+        self._identified |= phi_d[0] != 0
+        demo.sample_diffs.append(phi_d - demo.phi_star_d)
+
+    def _prior(self, w: np.ndarray) -> np.ndarray:
+        """options.unidentified_prior applied to (n,) weights w."""
+        if self.options.unidentified_prior is None:
+            return w
+        return fill_unidentified(w, self._identified, self._families)
 
     # ------------------------------------------------------------------ step direction
     def _partition_set(self):
@@ -475,7 +506,7 @@ class MoIrl:
         phis = []
         w_new = w
         for trials in range(1, o.max_trials + 1):
-            w_new = np.maximum(w + alpha * dw, 0.0)      # clip round-off below 0
+            w_new = self._prior(np.maximum(w + alpha * dw, 0.0))   # clip round-off below 0
             trajs = [self._solve(d.oc, w_new, d.current, k) for k, d in enumerate(self._demos)]
             phis = [d.features.features(t) for d, t in zip(self._demos, trajs)]
             m1, m2, dist, gap = self._merits(w_new, phis)
@@ -509,7 +540,8 @@ class MoIrl:
                 reasons.append(f'feature distance {dist:.3g} < {o.feature_tol}')
             if weight_change < o.weight_tol:
                 reasons.append(f'weight change {weight_change:.3g} < {o.weight_tol}')
-            if o.cost_gap_tol is not None and abs(gap) < o.cost_gap_tol:
+            if o.cost_gap_tol is not None and abs(gap) < o.cost_gap_tol and not (
+                    o.cost_gap_one_sided and gap < 0):
                 reasons.append(f'cost gap {gap:.3g} < {o.cost_gap_tol}')
             if reasons:
                 self._done = self._converged = True

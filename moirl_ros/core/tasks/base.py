@@ -7,6 +7,7 @@ import abc
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidOptionsError
 from moirl_ros.core.ocp import FeatureOCP
 
 
@@ -26,8 +27,13 @@ class Task(abc.ABC):
     expert_weights: np.ndarray | None
 
     @abc.abstractmethod
-    def make_ocp(self, *, x0=None) -> FeatureOCP:
-        """A new FeatureOCP of the scene, with neutral (not expert) weights."""
+    def make_ocp(self, *, x0=None, horizon: int | None = None) -> FeatureOCP:
+        """A new FeatureOCP of the scene, with neutral (not expert) weights.
+
+        Args:
+            x0: start state; default the scene's.
+            horizon: T; default the scene's (a recorded demonstration has its own length).
+        """
 
     @abc.abstractmethod
     def demonstration(self) -> Trajectory:
@@ -51,3 +57,30 @@ class Task(abc.ABC):
     def success(self, traj: Trajectory) -> bool:
         """Reached the goal (goal_tolerance) without any knot in collision."""
         return self.goal_distance(traj) < self.goal_tolerance and self.collisions(traj) == 0
+
+    #: Names accepted by :meth:`irl_options`.
+    IRL_VARIANTS = ('default', 'paper')
+
+    def irl_options(self, variant: str = 'default'):
+        """MO-IRL options for this task.
+
+        Args:
+            variant: 'default' (the measured best for the task) or 'paper' (the paper's
+                setting for the task). Tasks override this; the generic ones are
+                ``MoIrlOptions(unidentified_prior='family_max')`` (bench/bench_kuka_learn.py:
+                point-mass generalisation PM2 0/8 -> 5/8, PM3 2/8 -> 8/8 rollouts from other
+                starts, PM1-PM3 cost ratios unchanged) and ``MoIrlOptions.paper()``.
+
+        Returns:
+            MoIrlOptions.
+
+        Raises:
+            InvalidOptionsError: unknown variant.
+        """
+        from moirl_ros.core.irl.moirl import MoIrlOptions   # lazy: keeps base.py light
+        if variant not in self.IRL_VARIANTS:
+            raise InvalidOptionsError(f'unknown MO-IRL variant {variant!r} for task '
+                                      f'{self.name}; known {self.IRL_VARIANTS}')
+        if variant == 'paper':
+            return MoIrlOptions.paper()
+        return MoIrlOptions(unidentified_prior='family_max')

@@ -31,6 +31,7 @@ from moirl_ros.core import residuals
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
                                    InvalidWeightsError, UnknownRobotError)
+from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task
 from moirl_ros.robots import Box, RobotModel, load_robot
@@ -43,6 +44,10 @@ DEMO_MAX_ITER = 300
 N_FEATURE_CAPSULES = 4
 #: Joint perturbation (rad, uniform) of the generalisation starts.
 ROLLOUT_NOISE = 0.15
+#: OpenMP threads of the shooting problem's calc/calcDiff. The wheel defaults to all cores;
+#: on this 2-core machine shared with other processes one thread measured ~3x faster
+#: (3 SQP iterations, T = 100: 115-135 ms with 2 threads, 34-48 ms with 1).
+OC_THREADS = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -333,6 +338,27 @@ def check_scene(scene: KukaScene, robot: RobotModel | None = None) -> None:
                                     f'{box.name!r}')
 
 
+# ---------------------------------------------------------------------------- MO-IRL presets
+#: The paper's Kuka setting (Sec. IV-B): bounds 1 >= w >= 0, L = 1, N = 1, no
+#: regularisation, on top of the paper-literal method (dw > -w, raw merits, 10 trials).
+PAPER_IRL_OPTIONS = MoIrlOptions.paper(n_subsets=1, l1=0.0, l2=0.0, upper_bound=1.0)
+
+#: The measured best on the Kuka (bench/bench_kuka_learn.py; 5 expert weightings per scene:
+#: 4/5 and 5/5 successes against 0/5 and 0/5 for PAPER_IRL_OPTIONS). The paper's L = 1,
+#: N = 1, no regularisation, plus: a weight grows at most 4x and shrinks at most 25 % per
+#: step, no upper bound (the OC ignores the scale of w, the bound pins goal weights at 1);
+#: merits on per-feature normalised values; stop on a cost gap in [0, 1 %) (a negative gap
+#: is a worse local minimum than the demonstration, e.g. through the pillar); a weight's
+#: step range halves when its step changes sign; obstacle pairs the demonstration and the
+#: samples never activated get the largest learned obstacle weight (without it 3/5 and
+#: cold rollouts through the pillar); 4 step-size trials (alpha = 1/64 after them; the 5th
+#: to 10th never produced an accepted step, only 6 more OC solves).
+DEFAULT_IRL_OPTIONS = MoIrlOptions(
+    window=1, n_subsets=1, l1=0.0, l2=0.0, max_growth=4.0, shrink_floor=0.75,
+    upper_bound=None, sign_flip_damping=True, normalize_merits=True, cost_gap_tol=1e-2,
+    cost_gap_one_sided=True, unidentified_prior='family_max', max_trials=4)
+
+
 # ---------------------------------------------------------------------------- the task
 class KukaTask(Task):
     """A reach scene as a Task.
@@ -363,6 +389,11 @@ class KukaTask(Task):
         self._data = self.model.createData()
 
     @property
+    def duration_s(self) -> float:
+        """The task duration T dt (s): the time the weights trade running against terminal."""
+        return self.scene.horizon * self.scene.dt
+
+    @property
     def x0(self) -> np.ndarray:
         """(2 nq,) start state: the scene's start configuration at rest."""
         return np.concatenate([self.scene.start, np.zeros(self.model.nv)])
@@ -372,12 +403,15 @@ class KukaTask(Task):
         """The capsules that have obstacle features (the last four links)."""
         return self.robot.capsules[-N_FEATURE_CAPSULES:]
 
-    def make_ocp(self, *, x0=None, horizon: int | None = None) -> FeatureOCP:
+    def make_ocp(self, *, x0=None, horizon: int | None = None,
+                 dt: float | None = None) -> FeatureOCP:
         """A new FeatureOCP of the scene with neutral weights (all 1).
 
         Args:
             x0: (2 nq,) start state; default :attr:`x0`.
             horizon: T; default the scene's (an MPC may use a shorter one).
+            dt: knot spacing (s); default the scene's. Running features are dt-scaled
+                integrals (eq. 'feat'), so horizon * dt fixed keeps the weights' meaning.
         """
         sc = self.scene
         state = crocoddyl.StateMultibody(self.model)
@@ -412,13 +446,20 @@ class KukaTask(Task):
         def make_differential(costs):
             return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
 
-        return FeatureOCP(state=state, nu=nu, x0=self.x0 if x0 is None else x0,
-                          horizon=sc.horizon if horizon is None else int(horizon), dt=sc.dt,
-                          running=features(False), terminal=features(True),
-                          make_differential=make_differential)
+        ocp = FeatureOCP(state=state, nu=nu, x0=self.x0 if x0 is None else x0,
+                         horizon=sc.horizon if horizon is None else int(horizon),
+                         dt=sc.dt if dt is None else float(dt),
+                         running=features(False), terminal=features(True),
+                         make_differential=make_differential)
+        ocp.problem.nthreads = OC_THREADS
+        return ocp
 
-    def check_demonstration(self, traj: Trajectory) -> Trajectory:
+    def check_demonstration(self, traj: Trajectory, *, any_horizon: bool = False) -> Trajectory:
         """Validate a demonstration against the robot and the problem.
+
+        Args:
+            traj: the demonstration.
+            any_horizon: accept any length (a recorded demonstration defines its own T).
 
         Raises:
             InvalidDemonstrationError: the joint count does not match the robot (named), or
@@ -434,7 +475,17 @@ class KukaTask(Task):
                 f'{self.nq} joints ({", ".join(self.robot.joint_names)}): expected '
                 f'{nx} state values (q, v) and {self.model.nv} torques')
         return validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
-                                   horizon=self.scene.horizon)
+                                   horizon=None if any_horizon else self.scene.horizon)
+
+    def irl_options(self, variant: str = 'default') -> MoIrlOptions:
+        """MO-IRL options: 'default' (DEFAULT_IRL_OPTIONS, the measured best) or 'paper'
+        (PAPER_IRL_OPTIONS, the paper's Kuka setting).
+
+        Raises:
+            InvalidOptionsError: unknown variant.
+        """
+        super().irl_options(variant)                    # validates the name
+        return DEFAULT_IRL_OPTIONS if variant == 'default' else PAPER_IRL_OPTIONS
 
     def demonstration(self) -> Trajectory:
         if self.expert_weights is None:

@@ -264,7 +264,7 @@ class PointMassTask(Task):
                                np.array([scene.expert_weights[n] for n in self.feature_names]))
         self._demo: Trajectory | None = None
 
-    def make_ocp(self, *, x0=None) -> FeatureOCP:
+    def make_ocp(self, *, x0=None, horizon: int | None = None) -> FeatureOCP:
         sc = self.scene
         state = crocoddyl.StateMultibody(self.model)
         actuation = crocoddyl.ActuationModelFull(state)
@@ -296,7 +296,8 @@ class PointMassTask(Task):
             return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
 
         return FeatureOCP(state=state, nu=nu,
-                          x0=self.x_start if x0 is None else x0, horizon=sc.horizon,
+                          x0=self.x_start if x0 is None else x0,
+                          horizon=sc.horizon if horizon is None else int(horizon),
                           dt=sc.dt, running=features(False), terminal=features(True),
                           make_differential=make_differential)
 

@@ -1,0 +1,166 @@
+#!/usr/bin/env python3
+"""Benchmark MO-IRL on the Kuka reach tasks: the task's preset against the paper's setting.
+
+Per task ('kuka', 'kuka_changed') and variant ('default' = task.irl_options(), 'paper' =
+task.irl_options('paper'): bounds 1 >= w >= 0, L = 1, N = 1, no regularisation): wall time
+min / median over repeats (learning loop, from add_demonstration to done), iterations, OC
+solves, cost ratio w*.Phi_MO / w*.Phi* (cold rollout from the demonstration's start),
+feature distance, goal distance, collisions, median wall time of one iteration, time from
+the demonstration's arrival (add_demonstration) to the first accepted step, and the share
+of 8 rollouts from other starts that reach the goal (2 cm) without collision.
+
+Then the changed environment with the weights learned on 'kuka' (obstacle pairs of the new
+boxes get the largest learned obstacle weight, or the weight of the pair at the same index),
+a robustness table over perturbed expert weightings (success: no collision, goal < 2 cm,
+cost ratio < 1.1), and the unidentified-feature prior on the point-mass tasks.
+
+Targets (issues #4, #5): learned in <= 5 s, cost ratio <= 1.10 on 'kuka', goal reached with
+no collision; one iteration <= 250 ms; demonstration to first accepted step <= 1 s.
+
+Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--no-pointmass]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import pinocchio  # noqa: F401  (before mim_solvers)
+
+from moirl_ros.core.irl.identifiability import transfer_weights
+from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.irl.moirl import MoIrl
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks.kuka import KukaTask, builtin_scene
+
+VARIANTS = ('default', 'paper')
+
+
+def learn_timed(task, demo, options) -> tuple:
+    """One learning run on a fresh neutral OCP; (result, wall s, demo-to-first-accepted s,
+    process CPU s: less sensitive than wall time to other processes on the machine)."""
+    ocp = task.make_ocp()
+    learner = MoIrl(ocp.feature_names, options=options, rng=np.random.default_rng(0))
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    learner.add_demonstration(demo, features=ocp)
+    first = np.nan
+    while not learner.done:
+        record = learner.step()
+        if record.accepted and np.isnan(first):
+            first = time.perf_counter() - t0
+    return learner.result(), time.perf_counter() - t0, first, time.process_time() - c0
+
+
+def perturbed_task(name: str, rng: np.random.Generator) -> KukaTask:
+    """The scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
+    scene = builtin_scene(name)
+    ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
+          for k, v in scene.expert_weights.items()}
+    return KukaTask(dataclasses.replace(scene, expert_weights=ew), name=name)
+
+
+def ok(ev, tol: float) -> bool:
+    return ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--repeats', type=int, default=3)
+    ap.add_argument('--experts', type=int, default=5,
+                    help='expert weightings in the robustness table (the built-in first)')
+    ap.add_argument('--tasks', nargs='+', default=['kuka', 'kuka_changed'])
+    ap.add_argument('--no-pointmass', action='store_true',
+                    help='skip the unidentified-prior table on PM1-PM3')
+    ap.add_argument('--seed', type=int, default=0)
+    args = ap.parse_args(argv)
+    hdr = (f'{"task":12} {"variant":8} {"wall min":>8} {"median":>7} {"it":>3} {"oc":>4} '
+           f'{"ratio":>8} {"featdist":>8} {"goal mm":>7} {"coll":>4} {"it ms":>6} '
+           f'{"1st ms":>7} {"cpu s":>6} {"gen":>5}  stop')
+    print(hdr)
+    print('-' * len(hdr))
+    learned = {}
+    for name in args.tasks:
+        task = get_task(name)
+        demo = task.demonstration()
+        for variant in VARIANTS:
+            opts = task.irl_options(variant)
+            walls, firsts, iters, cpus = [], [], [], []
+            res = None
+            for _ in range(args.repeats):
+                res, wall, first, cpu = learn_timed(task, demo, opts)
+                walls.append(wall)
+                cpus.append(cpu)
+                firsts.append(first)
+                iters += [r.wall_time_s for r in res.history]
+            learned[name, variant] = res.weights
+            ev = evaluate(task, res.weights, rng=np.random.default_rng(args.seed),
+                          n_rollouts=8, demo=demo)
+            print(f'{name:12} {variant:8} {min(walls):8.3f} {statistics.median(walls):7.3f} '
+                  f'{res.iterations:3d} {res.oc_solves:4d} {ev.cost_ratio:8.4f} '
+                  f'{ev.feature_distance:8.4f} {1e3 * ev.goal_distance:7.1f} '
+                  f'{ev.collisions:4d} {1e3 * statistics.median(iters):6.0f} '
+                  f'{1e3 * np.nanmedian(firsts):7.0f} {statistics.median(cpus):6.2f} '
+                  f'{ev.generalization_success_rate:5.2f}  '
+                  f'{res.message[:44]}', flush=True)
+    if 'kuka' in args.tasks:
+        print('\nweights learned on kuka, used on kuka_changed (new boxes: other pair names)')
+        src = get_task('kuka')
+        dst = get_task('kuka_changed')
+        demo = dst.demonstration()
+        for variant in VARIANTS:
+            for unmatched in ('family_max', 'index'):
+                w = transfer_weights(learned['kuka', variant], src.feature_names,
+                                     dst.feature_names, unmatched=unmatched)
+                ev = evaluate(dst, w, rng=np.random.default_rng(args.seed), n_rollouts=8,
+                              demo=demo)
+                print(f'  {variant:8} unmatched pairs: {unmatched:10} ratio '
+                      f'{ev.cost_ratio:8.4f}  goal {1e3 * ev.goal_distance:6.1f} mm  '
+                      f'collisions {ev.collisions:3d}  gen {ev.generalization_success_rate:.2f}',
+                      flush=True)
+    if args.experts:
+        print(f'\nrobustness over {args.experts} expert weightings per task (built-in + '
+              'perturbed x[1/3, 3]; success: no collision, goal < 2 cm, ratio < 1.1)')
+        for name in args.tasks:
+            rng = np.random.default_rng(args.seed + 1)
+            tasks = [get_task(name)] + [perturbed_task(name, rng)
+                                        for _ in range(args.experts - 1)]
+            demos = [t.demonstration() for t in tasks]
+            for variant in VARIANTS:
+                n_ok, ratios, walls = 0, [], []
+                for t, d in zip(tasks, demos):
+                    res, wall, _, _ = learn_timed(t, d, t.irl_options(variant))
+                    ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0,
+                                  demo=d)
+                    n_ok += ok(ev, t.goal_tolerance)
+                    ratios.append(ev.cost_ratio)
+                    walls.append(wall)
+                print(f'  {name:12} {variant:8} success {n_ok}/{len(tasks)}  median ratio '
+                      f'{statistics.median(ratios):8.4f}  median wall '
+                      f'{statistics.median(walls):6.2f} s', flush=True)
+    if not args.no_pointmass:
+        print('\nunidentified-feature prior on the point mass (MoIrlOptions() vs '
+              "unidentified_prior='family_max'; gen = share of 8 other starts)")
+        for name in ('pm1', 'pm2', 'pm3'):
+            task = get_task(name)
+            demo = task.demonstration()
+            base = task.irl_options()
+            for prior in (None, 'family_max'):
+                res, wall, _, _ = learn_timed(task, demo,
+                                              base.replace(unidentified_prior=prior))
+                ev = evaluate(task, res.weights, rng=np.random.default_rng(args.seed),
+                              n_rollouts=8, demo=demo)
+                print(f'  {name:4} prior {str(prior):10} ratio {ev.cost_ratio:7.4f}  goal '
+                      f'{ev.goal_distance:6.3f} m  collisions {ev.collisions:3d}  gen '
+                      f'{ev.generalization_success_rate:.2f}  it {res.iterations:2d}  '
+                      f'wall {wall:.2f} s', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,429 @@
+"""``moirl replay``, ``moirl record`` and ``moirl bag info``: the ROS side of moirl_ros.bags.
+
+``replay`` publishes a bag's raw CDR bytes on their topics at the recorded times scaled by
+``--rate`` (publishers of the right rclpy type accept raw bytes, so nothing is re-serialised);
+``record`` subscribes raw to topics found in the ROS graph and writes them to a bag until
+Ctrl-C. Both also read and write bags of a real ``ros2 bag`` (MCAP and sqlite3).
+
+:func:`register_commands` adds the three subcommands to an argparse subparsers object; each sets
+``func`` (returning the exit code) and raises :class:`~moirl_ros.core.errors.MoirlError` with a
+one-line message on bad input. ``python -m moirl_ros.bag_commands`` runs them standalone.
+rclpy is imported only by the commands that need it, so ``bag info`` works without ROS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from moirl_ros import bags
+from moirl_ros.core.errors import BagError, BagTopicError, MoirlError
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+
+#: Topics every node has; recording them by default would only add noise.
+NOISE_TOPICS = frozenset({'/rosout', '/parameter_events'})
+#: How long a replay waits at its end for subscribers to acknowledge reliable messages.
+ACK_TIMEOUT_S = 5.0
+
+
+# ------------------------------------------------------------------------------- argparse
+def register_commands(subparsers: Any) -> None:
+    """Add ``replay``, ``record`` and ``bag`` (with ``info``) to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        'replay', help='publish a bag on its topics with the recorded timing',
+        description='Publish the messages of a rosbag2 bag (MCAP or sqlite3, e.g. from '
+        '`ros2 bag record` or `moirl record`) on their topics, at the recorded times scaled '
+        'by --rate. Topics whose message type is not installed are skipped with a note.')
+    p.add_argument('bag', help='bag directory (or a .mcap / .db3 file)')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    p.add_argument('--rate', type=float, default=1.0,
+                   help='speed factor, e.g. 10 for ten times faster (default 1)')
+    p.add_argument('--start', type=float, default=0.0, metavar='S',
+                   help='start S seconds into the bag (default 0)')
+    p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
+    p.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='TIMEOUT',
+                   help='first wait up to TIMEOUT s until every topic has a subscriber '
+                   '(default 0: do not wait)')
+    p.add_argument('--start-paused', action='store_true',
+                   help='after that, wait until the ~/resume service (std_srvs/Trigger, '
+                   '/moirl_replay/resume) is called, e.g. once the subscribers see the topics')
+    p.add_argument('--progress', type=float, default=1.0, metavar='SECONDS',
+                   help='report progress every SECONDS (default 1; 0: never)')
+    p.set_defaults(func=cmd_replay)
+
+    p = subparsers.add_parser(
+        'record', help='record topics to a bag until Ctrl-C',
+        description='Subscribe to topics (types from the ROS graph) and write every message '
+        'to a new rosbag2 bag until Ctrl-C. Checkpoints keep all but the last second if the '
+        'recorder is killed.')
+    p.add_argument('out', help='bag directory to create (must not exist)')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC',
+                   help='topics to record (default: every topic, as they appear)')
+    p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
+                   help='storage plugin (default mcap)')
+    p.add_argument('--checkpoint-interval', type=float, default=1.0, metavar='SECONDS',
+                   help='make what was recorded durable every SECONDS (default 1)')
+    p.set_defaults(func=cmd_record)
+
+    p = subparsers.add_parser('bag', help='inspect bags', description='Inspect rosbag2 bags.')
+    sub = p.add_subparsers(dest='bag_command', metavar='VERB')
+    sub.required = True
+    info = sub.add_parser('info', help='topics, types, counts, duration, demonstrations',
+                          description='Print the topics, types, message counts, duration and '
+                          'number of demonstrations of a bag, and what was cut if its writer '
+                          'died.')
+    info.add_argument('bag', help='bag directory (or a .mcap / .db3 file)')
+    info.set_defaults(func=cmd_bag_info)
+
+
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    """``moirl bag info BAG``."""
+    print(bags.bag_info(args.bag).format())
+    return 0
+
+
+# ------------------------------------------------------------------------------- replay
+def message_class(msgtype: str) -> type | None:
+    """The rclpy message class of 'pkg/msg/Name', or None when it is not installed."""
+    parts = msgtype.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3:
+        return None
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+    except (ImportError, AttributeError):  # AttributeError: an empty namespace package
+        return None
+
+
+def publisher_qos(topic: bags.BagTopic) -> QoSProfile:
+    """The QoS a replay publishes ``topic`` with: what it was recorded with, or latched.
+
+    Without a recorded profile it is RELIABLE + TRANSIENT_LOCAL, which every subscriber
+    accepts (irl_node's latched demonstration subscription needs it).
+    """
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+    profiles = topic.qos
+    best_effort = bool(profiles) and any(
+        p.reliability == bags.QosReliability.BEST_EFFORT for p in profiles)
+    latched = not profiles or all(
+        p.durability == bags.QosDurability.TRANSIENT_LOCAL for p in profiles)
+    recorded_depth = max((p.depth for p in profiles), default=0)
+    # Latched: keep the recorded depth, a late joiner gets that much history. Volatile: deep
+    # enough that a fast replay never overwrites a sample before it is sent.
+    depth = max(recorded_depth, 1) if latched and profiles else (
+        100 if latched else max(recorded_depth, 1000))
+    return QoSProfile(
+        depth=depth,
+        reliability=(QoSReliabilityPolicy.BEST_EFFORT if best_effort
+                     else QoSReliabilityPolicy.RELIABLE),
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else QoSDurabilityPolicy.VOLATILE))
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``moirl replay BAG [--topics ...] [--rate R] [--start S] [--loop]``."""
+    if not args.rate > 0:
+        raise BagError(f'{args.bag}: --rate must be > 0, got {args.rate}')
+    if not args.start >= 0:
+        raise BagError(f'{args.bag}: --start must be >= 0, got {args.start}')
+    reader = _open_noting(args.bag)
+    with reader:
+        wanted = list(reader.topics) if not args.topics else args.topics
+        if missing := [t for t in wanted if t not in reader.topics]:
+            raise BagTopicError(f'{reader.path}: no topic {", ".join(missing)} in the bag (it '
+                                f'has {", ".join(sorted(reader.topics)) or "none"})')
+        classes: dict[str, type] = {}
+        for name in wanted:
+            topic = reader.topics[name]
+            cls = message_class(topic.msgtype)
+            if cls is None:
+                print(f'moirl replay: note: skipping {name} ({topic.msgtype}, {topic.count} '
+                      'messages): message type not installed here', file=sys.stderr)
+            else:
+                classes[name] = cls
+        if not classes:
+            raise BagTopicError(f'{reader.path}: nothing to replay: no topic of an installed '
+                                'message type')
+        stats = replay_bag(reader, classes, rate=args.rate, start_s=args.start, loop=args.loop,
+                           wait_for_subscribers_s=args.wait_for_subscribers,
+                           start_paused=args.start_paused, progress_interval_s=args.progress)
+    print(f'moirl replay: {stats.format()}', flush=True)
+    return 0
+
+
+def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float = 1.0,
+               start_s: float = 0.0, loop: bool = False, wait_for_subscribers_s: float = 0.0,
+               start_paused: bool = False, progress_interval_s: float = 1.0,
+               node_name: str = 'moirl_replay') -> bags.ReplayStats:
+    """Publish the topics in ``classes`` (topic -> rclpy message class) of an open bag.
+
+    Initialises rclpy (and shuts it down) unless it already is; Ctrl-C ends the replay cleanly.
+    ``start_paused`` waits for a call of the node's ``~/resume`` service (std_srvs/Trigger):
+    a subscriber that sees the publisher calls it, so no message goes out before both ends of
+    every topic have matched (DDS discovery is not symmetric in time).
+    """
+    import rclpy
+
+    owns_context = not rclpy.ok()
+    if owns_context:
+        rclpy.init()
+    node = rclpy.create_node(node_name)
+    try:
+        publishers = {name: node.create_publisher(cls, name, publisher_qos(reader.topics[name]))
+                      for name, cls in classes.items()}
+        if wait_for_subscribers_s > 0:
+            _wait_for_subscribers(publishers, wait_for_subscribers_s)
+        if start_paused and not _wait_for_resume(node):
+            return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
+
+        def publish(msg: bags.BagMessage) -> None:
+            publishers[msg.topic].publish(bytes(msg.raw))
+
+        def report(p: bags.ReplayProgress) -> None:
+            print(f'moirl replay: {p.sent}/{p.total} messages, bag time {p.bag_time_s:.1f}/'
+                  f'{p.bag_duration_s:.1f} s' + (f', loop {p.loop}' if p.loop > 1 else ''),
+                  file=sys.stderr, flush=True)
+
+        try:
+            stats = bags.replay(reader, publish, topics=list(classes), rate=rate,
+                                start_s=start_s, loop=loop, should_stop=lambda: not rclpy.ok(),
+                                progress=report if progress_interval_s > 0 else None,
+                                progress_interval_s=max(progress_interval_s, 1e-3))
+        except KeyboardInterrupt:
+            return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
+        if not stats.interrupted and rclpy.ok():
+            # A reliable writer must outlive the repairs of its last samples: leaving at once
+            # would drop what a subscriber has not acknowledged yet.
+            _wait_for_acks(publishers, ACK_TIMEOUT_S)
+        return stats
+    finally:
+        node.destroy_node()
+        if owns_context:
+            rclpy.try_shutdown()
+
+
+def _wait_for_resume(node: Node) -> bool:
+    """Serve ~/resume until it is called (True) or rclpy shuts down (False)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    resumed = []
+
+    def resume(_request: Any, response: Any) -> Any:
+        resumed.append(True)
+        response.success, response.message = True, 'replaying'
+        return response
+
+    service = node.create_service(Trigger, '~/resume', resume)
+    print(f'moirl replay: paused; call {service.srv_name} (std_srvs/srv/Trigger) to start',
+          file=sys.stderr, flush=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not resumed and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    except KeyboardInterrupt:
+        return False
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0)
+    return bool(resumed)
+
+
+def _wait_for_acks(publishers: dict[str, Any], timeout_s: float) -> None:
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    for name, pub in publishers.items():
+        left = max(0.0, deadline - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            print(f'moirl replay: note: {name}: not every subscriber acknowledged the last '
+                  f'messages within {timeout_s:g} s', file=sys.stderr)
+
+
+def _wait_for_subscribers(publishers: dict[str, Any], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() > 0 for p in publishers.values()):
+            return
+        time.sleep(0.02)
+    lonely = [n for n, p in publishers.items() if p.get_subscription_count() == 0]
+    print(f'moirl replay: note: no subscriber after {timeout_s:g} s on {", ".join(lonely)}; '
+          'replaying anyway', file=sys.stderr)
+
+
+def _open_noting(path: str) -> bags.BagReader:
+    """open_bag, printing what was cut from a bag whose writer died (instead of warning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', bags.BagRecoveredWarning)
+        reader = bags.open_bag(path)
+    for note in reader.notes:
+        print(f'moirl: note: {note}', file=sys.stderr)
+    return reader
+
+
+# ------------------------------------------------------------------------------- record
+class BagRecorder:
+    """Subscribes raw to topics as they appear in the ROS graph and writes them to a bag.
+
+    Runs on ``node``'s executor (single-threaded: callbacks never race the writer). Types come
+    from ``node.get_topic_names_and_types()``; their definitions from the ament index.
+    """
+
+    def __init__(self, node: Node, bag: bags.BagWriter, *, topics: Sequence[str] | None = None,
+                 checkpoint_interval_s: float = 1.0,
+                 note: Callable[[str], None] = lambda text: print(text, file=sys.stderr)) -> None:
+        self._node = node
+        self._bag = bag
+        self._topics = None if topics is None else set(topics)
+        self._note = note
+        self._subscriptions: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self.count = 0
+        self._poll_graph()
+        node.create_timer(0.2, self._poll_graph)
+        node.create_timer(checkpoint_interval_s, bag.checkpoint)
+
+    @property
+    def recording(self) -> list[str]:
+        """Topics subscribed so far."""
+        return sorted(self._subscriptions)
+
+    def _poll_graph(self) -> None:
+        for name, types in self._node.get_topic_names_and_types():
+            if name in self._subscriptions or name in self._skipped:
+                continue
+            if self._topics is None and name in NOISE_TOPICS:
+                continue
+            if self._topics is not None and name not in self._topics:
+                continue
+            infos = self._node.get_publishers_info_by_topic(name)
+            if not infos:
+                continue  # only subscribers so far: wait for a publisher to learn its QoS
+            self._subscribe(name, types, infos)
+
+    def _subscribe(self, name: str, types: list[str], infos: list[Any]) -> None:
+        msgtype = types[0]
+        if len(types) > 1:
+            self._note(f'moirl record: note: {name} has several types ({", ".join(types)}); '
+                       f'recording {msgtype}')
+        cls = message_class(msgtype)
+        if cls is None:
+            self._skipped.add(name)
+            self._note(f'moirl record: note: skipping {name} ({msgtype}): message type not '
+                       'installed here')
+            return
+        try:
+            self._bag.add_topic(name, msgtype, qos=[_to_bag_qos(i.qos_profile) for i in infos])
+        except BagError as exc:
+            self._skipped.add(name)
+            self._note(f'moirl record: note: skipping {name}: {exc}')
+            return
+        write = self._bag.write
+
+        def on_message(raw: bytes, topic: str = name) -> None:
+            write(topic, raw, time.time_ns())
+            self.count += 1
+
+        self._subscriptions[name] = self._node.create_subscription(
+            cls, name, on_message, _subscription_qos(infos), raw=True)
+        self._note(f'moirl record: recording {name} ({msgtype})')
+
+
+def _subscription_qos(infos: list[Any]) -> QoSProfile:
+    """Like rosbag2: latched only if every publisher is, reliable only if every one is."""
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+    profiles = [i.qos_profile for i in infos]
+    reliable = all(p.reliability == QoSReliabilityPolicy.RELIABLE for p in profiles)
+    latched = all(p.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(
+        depth=1000,  # a recorder must not drop a burst
+        reliability=(QoSReliabilityPolicy.RELIABLE if reliable
+                     else QoSReliabilityPolicy.BEST_EFFORT),
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else QoSDurabilityPolicy.VOLATILE))
+
+
+def _to_bag_qos(profile: QoSProfile) -> bags.Qos:
+    """An rclpy QoS profile as stored in rosbag2 metadata (history, depth, policies)."""
+    from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSReliabilityPolicy
+
+    qos = bags.qos_profile(
+        reliable=profile.reliability != QoSReliabilityPolicy.BEST_EFFORT,
+        transient_local=profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL,
+        depth=int(profile.depth))
+    if profile.history == QoSHistoryPolicy.KEEP_ALL:
+        qos = qos._replace(history=bags.QosHistory.KEEP_ALL)
+    return qos
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """``moirl record OUT [--topics ...] [--storage mcap|sqlite3]``."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    if not args.checkpoint_interval > 0:
+        raise BagError(f'{args.out}: --checkpoint-interval must be > 0')
+    bag = bags.BagWriter(args.out, storage=args.storage)
+    bag.open()
+    try:
+        rclpy.init()
+        node = rclpy.create_node('moirl_record')
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            BagRecorder(node, bag, topics=args.topics,
+                        checkpoint_interval_s=args.checkpoint_interval)
+            print(f'moirl record: writing {args.out} ({args.storage}); Ctrl-C stops',
+                  file=sys.stderr, flush=True)
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown(timeout_sec=0)
+            node.destroy_node()
+            rclpy.try_shutdown()
+    finally:
+        bag.close()  # after the node is gone: no callback can write to a closed bag
+    counts = _final_counts(args.out)
+    print(f'moirl record: wrote {sum(counts.values())} messages on {len(counts)} topics to '
+          f'{args.out}', flush=True)
+    return 0
+
+
+def _final_counts(path: str) -> dict[str, int]:
+    try:
+        return {t.name: t.count for t in bags.bag_info(path).topics}
+    except BagError:
+        return {}
+
+
+# ------------------------------------------------------------------------------- standalone
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command standalone (as ``moirl`` does once its cli registers them)."""
+    parser = argparse.ArgumentParser(prog='moirl', description='rosbag2 commands of moirl')
+    subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')
+    subparsers.required = True
+    register_commands(subparsers)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except MoirlError as exc:
+        print(f'moirl {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

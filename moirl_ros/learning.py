@@ -1,0 +1,109 @@
+"""Learning from Demonstration messages: the one code path of irl_node and `moirl learn --bag`.
+
+ROS-free (it reads message objects by field name: rclpy messages or rosbags' objects), so
+learning offline from a bag and online from topics runs the same core with the same
+problems, and the same seed gives the same weights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from moirl_ros import conversions
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError
+from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
+from moirl_ros.core.irl.result import IrlResult, IterationRecord
+from moirl_ros.core.ocp import FeatureOCP
+from moirl_ros.core.tasks import get_task
+
+
+class DemonstrationLearner:
+    """MO-IRL over every Demonstration received so far.
+
+    Args:
+        task: registered task whose features apply to the demonstrations' scenes.
+        options: MO-IRL options; default the task's preset (``task.irl_options()``).
+        seed: seeds the learner's np.random.Generator.
+        oc_max_iter: SQP iteration cap of each OC solve.
+        oc_tol: SQP tolerance of each OC solve.
+        weights0: (n,) weights to start from (e.g. resumed), default the options' w0.
+        callback: called with each IterationRecord.
+    """
+
+    def __init__(self, *, task: str = 'kuka', options: MoIrlOptions | None = None,
+                 seed: int = 0, oc_max_iter: int = 100, oc_tol: float = 1e-6,
+                 weights0=None, callback=None):
+        self.task_name = task
+        self.options = options if options is not None else get_task(task).irl_options()
+        self.rng = np.random.default_rng(seed)
+        self.oc_max_iter = int(oc_max_iter)
+        self.oc_tol = float(oc_tol)
+        self._weights0 = weights0
+        self._callback = callback
+        self.learner: MoIrl | None = None
+        self.seen_ids: set[str] = set()
+        self.duration_s = 0.0  # of the latest demonstration: the problem the weights are for
+        self._ocps: dict = {}
+
+    def add(self, msg) -> Trajectory | None:
+        """Learn from one moirl_msgs/Demonstration too (continuing from the current weights).
+
+        Returns:
+            Its trajectory, or None if a demonstration with this id was already added.
+
+        Raises:
+            InvalidDemonstrationError, InvalidSceneError, InvalidWeightsError: the message
+                is malformed or does not fit the task (nothing is changed then).
+        """
+        if msg.id in self.seen_ids:
+            return None
+        trajectory, _, scene = conversions.demonstration_from_msg(msg)
+        ocp = self._ocp(scene, trajectory)
+        if self.learner is None:
+            weights0 = self._weights0
+            if weights0 is not None and len(weights0) != ocp.n_features:
+                weights0 = None  # saved for another feature set: start afresh
+            self.learner = MoIrl(ocp.feature_names, options=self.options, rng=self.rng,
+                                 weights0=weights0, callback=self._callback)
+        self.learner.add_demonstration(
+            trajectory, features=ocp,
+            oc=ocp.oc(x0=trajectory.xs[0], max_iter=self.oc_max_iter, tol=self.oc_tol))
+        self.seen_ids.add(msg.id)
+        self.duration_s = trajectory.horizon * trajectory.dt
+        return trajectory
+
+    def _ocp(self, scene, trajectory: Trajectory) -> FeatureOCP:
+        # One problem per (scene, length), built once and reused by later demonstrations.
+        key = (_scene_key(scene), trajectory.horizon)
+        if key not in self._ocps:
+            task = conversions.task_from_scene_msg(scene, task=self.task_name)
+            task.check_demonstration(trajectory, any_horizon=True)
+            self._ocps[key] = task.make_ocp(x0=trajectory.xs[0], horizon=trajectory.horizon)
+        return self._ocps[key]
+
+    @property
+    def busy(self) -> bool:
+        """There are demonstrations and learning has not finished."""
+        return self.learner is not None and not self.learner.done
+
+    def step(self) -> IterationRecord:
+        """One MO-IRL iteration."""
+        if self.learner is None:
+            raise InvalidDemonstrationError('no demonstration to learn from yet')
+        return self.learner.step()
+
+    def run(self) -> IrlResult:
+        """Iterate until the learner stops; its result with history."""
+        while self.busy:
+            self.step()
+        return self.learner.result()
+
+
+def _scene_key(scene) -> tuple:
+    """A hashable identity of a Scene message's content (rclpy or rosbags object)."""
+    spec = conversions.scene_from_msg(scene)
+    boxes = tuple((b.name, *b.position, *b.half_extents, *np.ravel(b.rotation))
+                  for b in spec.boxes)
+    goal = () if spec.goal is None else tuple(spec.goal)
+    return (spec.name, spec.robot_name, boxes, goal, spec.joint_names, tuple(spec.start))

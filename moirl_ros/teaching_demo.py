@@ -1,0 +1,375 @@
+"""The teaching loop, end to end: `make demo` (also `moirl demo`).
+
+Starts sim_node, an expert mpc_node (hidden expert weights), demo_recorder, irl_node and a bag
+recorder as separate processes on localhost. The expert drives the simulated arm while the
+recorder records; that recording is the demonstration. The IRL node learns from it; then the
+simulation starts again from the same configuration and a learner mpc_node executes the task
+with the learned weights. Prints a summary and writes ``runs/<timestamp>/`` (``runs/latest``
+points to the newest): summary.json, teaching_demo.png, the bag, every process's log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import json
+import os
+import pathlib
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BIN = pathlib.Path(sys.executable).parent
+#: Topics the experiment bag records.
+BAG_TOPICS = ('/joint_states', '/effort_controller/commands', '/moirl/scene',
+              '/moirl/demonstration', '/moirl/weights', '/moirl/irl_status',
+              '/moirl/planned_trajectory')
+
+
+class DemoError(RuntimeError):
+    """A stage of the teaching demo failed; the message names it."""
+
+
+def _log(t0: float, text: str) -> None:
+    print(f'[{time.monotonic() - t0:6.1f} s] {text}', flush=True)
+
+
+class Processes:
+    """Child processes of the demo; all get SIGINT (then SIGKILL) when the demo ends."""
+
+    def __init__(self, log_dir: pathlib.Path):
+        self.log_dir = log_dir
+        self.running: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, executable: str, *args: str) -> subprocess.Popen:
+        log = open(self.log_dir / f'{name}.log', 'w')
+        argv = [str(BIN / executable), *args]
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)  # our Ctrl-C handler stops them
+        log.close()
+        self.running[name] = proc
+        return proc
+
+    def check(self) -> None:
+        for name, proc in self.running.items():
+            if proc.poll() is not None:
+                raise DemoError(f'{name} exited with code {proc.returncode}; see '
+                                f'{self.log_dir / (name + ".log")}')
+
+    def stop(self, name: str, *, timeout: float = 10.0) -> int:
+        proc = self.running.pop(name)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return proc.returncode
+
+    def stop_all(self) -> None:
+        for name in reversed(list(self.running)):
+            self.stop(name)
+
+
+class Observer:
+    """The demo's own rclpy node: watches the topics the summary needs."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
+
+        rclpy.init(args=[])
+        self.node = rclpy.create_node('teaching_demo')
+        latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        demos = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
+                           durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        self.lock = threading.Lock()
+        self.scene = None
+        self.demonstrations: list = []
+        self.status: list = []
+        self.weights = None
+        self.joint_states: list = []
+        self.recording = False
+        self.first_command_time: float | None = None
+        self.diagnostics: list[dict] = []
+        n = self.node
+        n.create_subscription(Scene, '/moirl/scene', self._set('scene'), latched)
+        n.create_subscription(Demonstration, '/moirl/demonstration',
+                              lambda m: self._append(self.demonstrations, m), demos)
+        n.create_subscription(IrlStatus, '/moirl/irl_status',
+                              lambda m: self._append(self.status, m), 50)
+        n.create_subscription(CostWeights, '/moirl/weights', self._set('weights'), latched)
+        n.create_subscription(JointState, '/joint_states', self._on_joint_state, 100)
+        n.create_subscription(Float64MultiArray, '/effort_controller/commands',
+                              self._on_command, 10)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(n)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        import rclpy
+        while rclpy.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 -- shutdown races end the loop
+                break
+
+    def _set(self, attr):
+        def callback(msg):
+            with self.lock:
+                setattr(self, attr, msg)
+        return callback
+
+    def _append(self, items, msg):
+        with self.lock:
+            items.append(msg)
+
+    def _on_joint_state(self, msg):
+        if self.recording:
+            t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            with self.lock:
+                self.joint_states.append((t, np.array(msg.position), np.array(msg.velocity),
+                                          np.array(msg.effort)))
+
+    def _on_command(self, msg):
+        if self.recording and self.first_command_time is None:
+            self.first_command_time = time.monotonic()
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name.startswith('learner_mpc'):
+                values = {kv.key: float(kv.value) for kv in status.values}
+                if values:
+                    with self.lock:
+                        self.diagnostics.append(values)
+
+    def wait(self, predicate, *, timeout: float, what: str, processes: Processes) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            with self.lock:
+                if predicate():
+                    return
+            processes.check()
+            if time.monotonic() > deadline:
+                raise DemoError(f'timed out after {timeout:.0f} s waiting for {what}')
+            time.sleep(0.02)
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        self.thread.join(timeout=2.0)
+
+
+def _run_dir(base: pathlib.Path) -> pathlib.Path:
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    run = base / stamp
+    suffix = 1
+    while run.exists():
+        run = base / f'{stamp}-{suffix}'
+        suffix += 1
+    (run / 'logs').mkdir(parents=True)
+    latest = base / 'latest'
+    tmp = base / f'.latest-{os.getpid()}'
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(run.name)
+    os.replace(tmp, latest)
+    return run
+
+
+def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, dict]:
+    """The figures of the run (and the arrays the figure needs)."""
+    from moirl_ros import conversions
+    from moirl_ros.core.irl.metrics import cost_ratio, feature_distance
+    from moirl_ros.core.recording import samples_to_trajectory
+
+    demo, _, _ = conversions.demonstration_from_msg(demo_msg)
+    times = np.array([s[0] for s in joint_states])
+    q = np.array([s[1] for s in joint_states])
+    v = np.array([s[2] for s in joint_states])
+    tau = np.array([s[3] for s in joint_states])
+    executed_all = samples_to_trajectory(times, q, v, tau, dt=demo.dt, model=task.model)
+    horizon = min(demo.horizon, executed_all.horizon)
+    cut = type(demo)(xs=executed_all.xs[:horizon + 1], us=executed_all.us[:horizon], dt=demo.dt)
+    demo_cut = type(demo)(xs=demo.xs[:horizon + 1], us=demo.us[:horizon], dt=demo.dt)
+    ocp = task.make_ocp(x0=demo.xs[0], horizon=horizon)
+    phi_demo, phi_exec = ocp.features(demo_cut), ocp.features(cut)
+    w_star = task.expert_weights
+    solves = [d['median_solve_ms'] for d in diagnostics if 'median_solve_ms' in d]
+    rates = [d['rate_hz'] for d in diagnostics if 'rate_hz' in d]
+    summary = {
+        'demo_duration_s': demo.horizon * demo.dt,
+        'irl_iterations': max((s.iteration for s in status), default=0),
+        'irl_wall_time_s': float(sum(s.wall_time_s for s in status)),
+        'cost_ratio': cost_ratio(ocp, w_star, cut, demo_cut),
+        'feature_distance': feature_distance(phi_demo, phi_exec),
+        'goal_distance': task.goal_distance(executed_all),
+        'collisions': int(task.collisions(executed_all)),
+        'mpc_median_solve_ms': statistics.median(solves) if solves else None,
+        'mpc_rate_hz': statistics.median(rates) if rates else None,
+        'demonstration_goal_distance': task.goal_distance(demo),
+        'demonstration_collisions': int(task.collisions(demo)),
+        'cost_demonstration': float(w_star @ phi_demo),
+        'cost_executed': float(w_star @ phi_exec),
+    }
+    arrays = {'demo_ee': task.ee_positions(demo), 'exec_ee': task.ee_positions(executed_all)}
+    return summary, arrays
+
+
+def _figure(path: pathlib.Path, task, status, arrays) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    its = [s.iteration for s in status]
+    ax = axes[0]
+    ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-', label='m2 feature distance')
+    ax.semilogy(its, [max(s.m1, 1e-16) for s in status], 's-', label='m1 cost gap')
+    for s in status:
+        if not s.step_accepted:
+            ax.axvline(s.iteration, color='r', alpha=0.2)
+    ax.set_xlabel('MO-IRL iteration')
+    ax.set_title('learning curves (red: rejected steps)')
+    ax.legend()
+    for ax, (i, j), name in ((axes[1], (0, 1), 'top view (x, y)'),
+                             (axes[2], (0, 2), 'side view (x, z)')):
+        for box in task.scene.boxes:
+            lo = box.position - box.half_extents
+            ax.add_patch(plt.Rectangle((lo[i], lo[j]), 2 * box.half_extents[i],
+                                       2 * box.half_extents[j], color='0.6', alpha=0.5))
+        ax.plot(*arrays['demo_ee'][:, [i, j]].T, 'g-', lw=2, label='demonstration (expert)')
+        ax.plot(*arrays['exec_ee'][:, [i, j]].T, 'b--', lw=2, label='executed (learned)')
+        ax.plot(task.scene.goal[i], task.scene.goal[j], 'g*', ms=15, label='goal')
+        ax.set_aspect('equal')
+        ax.set_title(f'end-effector paths, {name}')
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
+        record_bag: bool) -> dict:
+    """Run the teaching loop once; returns the summary (also in summary.json)."""
+    from moirl_ros.core.tasks import get_task
+    from moirl_ros.core.weights import save_weights_file
+
+    t0 = time.monotonic()
+    run_dir = _run_dir(runs_dir)
+    _log(t0, f'run directory {run_dir}')
+    task = get_task('kuka', scene=str(scene_file))  # the experimenter's view: expert known
+    expert_file = run_dir / 'expert_weights.yaml'
+    save_weights_file(expert_file, task.feature_names, task.expert_weights)
+    processes = Processes(run_dir / 'logs')
+    observer = Observer()
+    ros = ['--ros-args', '--log-level', 'info']
+    try:
+        sim_args = (*ros, '-p', f'scene_file:={scene_file}')
+        processes.start('sim', 'sim_node', *sim_args)
+        processes.start('irl', 'irl_node', *ros, '-p', f'state_dir:={run_dir / "irl_state"}')
+        processes.start('recorder', 'demo_recorder', *ros, '-p', 'mode:=auto',
+                        '-p', 'max_demonstrations:=1',
+                        *(('-p', f'bag_path:={run_dir / "demonstrations_bag"}')
+                          if record_bag else ()))
+        if record_bag:
+            processes.start('bag', 'moirl', 'record', str(run_dir / 'experiment_bag'),
+                            '--topics', *BAG_TOPICS)
+        observer.wait(lambda: observer.scene is not None, timeout=30, what='the scene',
+                      processes=processes)
+        _log(t0, 'simulation up; the expert demonstrates')
+        processes.start('expert', 'mpc_node', *ros, '-r', '__node:=expert_mpc',
+                        '-p', f'weights_file:={expert_file}', '-p', 'listen_weights:=false')
+        observer.wait(lambda: observer.demonstrations, timeout=45, what='a demonstration',
+                      processes=processes)
+        demo_msg = observer.demonstrations[0]
+        arrived = time.monotonic()
+        _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
+        processes.stop('expert')
+        processes.stop('recorder')  # the learner's own motion must not become a demonstration
+        observer.wait(lambda: observer.weights is not None, timeout=30,
+                      what='the first learned weights', processes=processes)
+        first_weights_s = time.monotonic() - arrived
+        _log(t0, f'first weights {first_weights_s:.2f} s after the demonstration')
+        observer.wait(lambda: observer.status and observer.status[-1].finished, timeout=60,
+                      what='MO-IRL to finish', processes=processes)
+        last = observer.status[-1]
+        _log(t0, f'MO-IRL finished after {last.iteration} iterations: {last.message}')
+        processes.stop('sim')  # start again from the same configuration
+        observer.scene = None
+        processes.start('sim', 'sim_node', *sim_args)
+        observer.wait(lambda: observer.scene is not None, timeout=30, what='the new simulation',
+                      processes=processes)
+        observer.joint_states.clear()
+        observer.recording = True
+        processes.start('learner', 'mpc_node', *ros, '-r', '__node:=learner_mpc')
+        observer.wait(lambda: observer.first_command_time is not None, timeout=30,
+                      what='the learner MPC to command', processes=processes)
+        _log(t0, 'learner executes the task with the learned weights')
+        observer.wait(lambda: time.monotonic() - observer.first_command_time > execute_s,
+                      timeout=execute_s + 10, what='the execution', processes=processes)
+        observer.recording = False
+        processes.stop('learner')
+        with observer.lock:
+            samples = list(observer.joint_states)
+            status = list(observer.status)
+            diagnostics = list(observer.diagnostics)
+        summary, arrays = _summary(task, demo_msg, samples, status, diagnostics)
+        summary['first_weights_after_demo_s'] = first_weights_s
+        _figure(run_dir / 'teaching_demo.png', task, status, arrays)
+    finally:
+        processes.stop_all()
+        observer.close()
+    summary['wall_time_s'] = time.monotonic() - t0
+    summary['run_dir'] = str(run_dir)
+    (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='moirl demo', description=__doc__.splitlines()[0])
+    parser.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml')
+    parser.add_argument('--runs', type=pathlib.Path, default=pathlib.Path('runs'))
+    parser.add_argument('--execute-s', type=float, default=2.5,
+                        help='how long the learner executes (s)')
+    parser.add_argument('--no-bag', action='store_true', help='do not record the experiment')
+    args = parser.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    try:
+        summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,
+                      execute_s=args.execute_s, record_bag=not args.no_bag)
+    except KeyboardInterrupt:
+        print('interrupted: every process stopped', file=sys.stderr)
+        return 130
+    except DemoError as exc:
+        print(f'moirl demo: {exc}', file=sys.stderr)
+        return 1
+    width = max(len(k) for k in summary)
+    print('\nsummary')
+    for key, value in summary.items():
+        shown = f'{value:.4g}' if isinstance(value, float) else value
+        print(f'  {key:<{width}}  {shown}')
+    print(f'\nfiles in {summary["run_dir"]} (runs/latest points there)')
+    return 0
+
+
+if __name__ == '__main__':
+    with contextlib.suppress(BrokenPipeError):
+        sys.exit(main())

@@ -1,0 +1,412 @@
+"""sim_node: MuJoCo simulation of the torque-controlled arm, its obstacle boxes and goal.
+
+Topics:
+  sub ``/effort_controller/commands`` std_msgs/Float64MultiArray: joint torques (N m) in the
+      scene's joint order (the ros2_control effort-controller convention: raw torques, no
+      gravity compensation added). Reliable, depth 10.
+  pub ``/joint_states`` sensor_msgs/JointState: position, velocity and applied (clamped)
+      effort at ``publish_rate``. Reliable, depth 10.
+  pub ``/moirl/scene`` moirl_msgs/Scene: once, reliable, transient_local, depth 1.
+  pub ``/clock`` rosgraph_msgs/Clock: only with ``publish_clock``.
+
+Timing. In real-time mode a wall-clock timer at ``publish_rate`` advances MuJoCo in one batch
+to ``real_time_factor`` x the wall time elapsed (no 1 kHz ROS timer: a batch is one C call).
+JointStates are due every ``real_time_factor / publish_rate`` s of simulated time (so
+``publish_rate`` per wall s) and are published with the state of their own step: a tick that
+comes late (a loaded machine) publishes the samples it owes instead of losing them. A
+command first brings the physics up to its arrival time with the previous torque, then takes
+over, so commands act at their arrival time, not at the next tick. When the node falls more
+than ``MAX_LAG_S`` of wall time behind, it drops the backlog (the simulation slows down
+rather than bursting) and warns.
+
+Lockstep mode (``lockstep: true``, deterministic tests and stepping controllers): physics
+advances only when a command arrives, by exactly ``lockstep_period`` (a whole number of
+physics steps), and one JointState is published after each command. The state after k
+commands depends only on the commands, never on wall time or machine load. Until the first
+command arrives the start state is republished at ``publish_rate`` (same stamp) so a late
+controller finds it; after that there is exactly one JointState per command. A rejected
+command still advances one period with the last good command held, so a controller
+waiting for the next state never stalls. ``command_timeout`` does not apply (without commands
+the physics does not move).
+
+Stamps are simulated time anchored at the ROS time the node started, i.e. start time +
+k x timestep: at real_time_factor 1 they track the wall clock, in lockstep or at other factors
+they stay exactly evenly spaced.
+
+Bad commands (wrong length, NaN/inf) are rejected and logged (at most once a second per kind
+of fault, with a running count), the last good command stays in force. Without a good
+command for ``command_timeout`` s the arm holds the position it has then with gravity compensation
+(computed-torque PD + bias forces, :meth:`sim_bridge.mujoco_sim.MujocoSim.hold`); a new good
+command resumes torque control.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.time import Time
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from moirl_msgs.msg import Scene as SceneMsg
+from moirl_ros.conversions import SceneSpec, scene_to_msg
+from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, MoirlError
+from sim_bridge.mujoco_sim import MujocoSim
+from sim_bridge.scene import default_scene, load_scene
+
+COMMAND_TOPIC = '/effort_controller/commands'
+JOINT_STATES_TOPIC = '/joint_states'
+SCENE_TOPIC = '/moirl/scene'
+#: Largest lag behind the wall clock caught up in one tick (wall s); beyond it the backlog is
+#: dropped (a burst of catch-up physics would only delay the next publishes further).
+MAX_LAG_S = 0.1
+#: Seconds between two log lines of the same kind (rejected commands, contacts, lag).
+LOG_PERIOD_S = 1.0
+
+LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+STREAM = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+
+#: name -> (default, description); the single source of the parameter table (and --help).
+PARAMETERS: dict[str, tuple[object, str]] = {
+    'scene_file': ('', "scene YAML (sim_bridge/scene.py layout: goal, boxes, start), relative "
+                       "to the cwd or share/moirl_ros/; '' = the robot alone at home"),
+    'start_configuration': (None, 'start joint positions (rad), overrides the scene start; '
+                                  'unset = the scene start'),
+    'timestep': (0.001, 'physics step (s)'),
+    'publish_rate': (250.0, '/joint_states rate (Hz, wall clock; lockstep: before the first '
+                            'command only)'),
+    'real_time_factor': (1.0, 'simulated s per wall s (> 0)'),
+    'lockstep': (False, 'advance physics only on commands, lockstep_period per command'),
+    'lockstep_period': (0.01, 'simulated time per command in lockstep (s, multiple of '
+                              'timestep)'),
+    'command_timeout': (0.2, 'wall s without a good command before the gravity-compensated '
+                             'hold (> 0)'),
+    'hold_frequency': (5.0, 'natural frequency of the critically damped hold (Hz)'),
+    'publish_clock': (False, 'also publish the simulated time on /clock'),
+}
+
+
+class SimNode(Node):
+    """The simulated arm as a ROS node (see the module docstring for topics and timing)."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()  # a half-built node must not outlive its failed constructor
+            raise
+
+    # ------------------------------------------------------------------ setup
+    def _setup(self) -> None:
+        for name, (default, description) in PARAMETERS.items():
+            # dynamic_typing: a params file may write 250 for 250.0 or [0, 1, ...] for floats.
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True, dynamic_typing=True))
+        get = self._param
+        scene_file = _resolve(str(get('scene_file') or ''))
+        if scene_file:
+            scene, ignored = load_scene(scene_file)
+            if ignored:
+                self.get_logger().info(f'{scene_file}: keys ignored by the simulator: '
+                                       f'{", ".join(ignored)}')
+        else:
+            scene = default_scene()
+            self.get_logger().warning('no scene_file: simulating the robot alone (no boxes, '
+                                      'no goal)')
+        start = get('start_configuration')
+        if start is not None:
+            if len(self._floats('start_configuration', start)) != len(scene.joint_names):
+                raise InvalidOptionsError(
+                    f'parameter start_configuration has {len(start)} values, expected '
+                    f'{len(scene.joint_names)} ({", ".join(scene.joint_names)})')
+            scene = SceneSpec(name=scene.name, robot_name=scene.robot_name, boxes=scene.boxes,
+                              goal=scene.goal, joint_names=scene.joint_names,
+                              start=self._floats('start_configuration', start),
+                              frame_id=scene.frame_id)
+        self._scene = scene
+        timestep = self._positive('timestep')
+        self._rate = self._positive('publish_rate')
+        self._rtf = self._positive('real_time_factor')
+        self._timeout = self._positive('command_timeout')
+        self._lockstep = self._bool('lockstep')
+        self._sim = MujocoSim(scene.robot_name, scene.geometry, q0=scene.start,
+                              timestep=timestep,
+                              hold_frequency=self._positive('hold_frequency'))
+        if tuple(self._sim.joint_names) != tuple(scene.joint_names):
+            raise InvalidOptionsError(f'scene joint names {scene.joint_names} differ from the '
+                                      f'robot\'s {self._sim.joint_names}')
+        try:
+            self._lockstep_steps = self._sim.steps_per_period(self._positive('lockstep_period'))
+        except InvalidOptionsError as exc:
+            raise InvalidOptionsError(f'parameter lockstep_period: {exc}') from exc
+        if self._rate * timestep > self._rtf:
+            raise InvalidOptionsError(
+                f'parameter publish_rate {self._rate:g} Hz exceeds the physics rate '
+                f'{self._rtf / timestep:g} steps per wall s (real_time_factor / timestep)')
+        self._dt_ns = int(round(timestep * 1e9))
+        self._t0_ns = self.get_clock().now().nanoseconds
+        self._steps = 0  # physics steps since start: the simulated clock
+        # Sample k >= 1 is published at step round((k - 0.5) x steps_per_sample): half a period
+        # before the timer's k-th tick, so timer jitter below half a period moves no sample.
+        self._steps_per_sample = self._rtf / (self._rate * timestep)
+        self._sample = 1
+        self._rejected = 0
+        self._reject_log: dict[str, tuple[float, int]] = {}  # kind -> (last logged, skipped)
+        self._contact_ticks = 0
+        self._lag_drops = 0.0
+        self._commands = 0
+        self._last_command_wall: float | None = None
+
+        self._joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM)
+        self._scene_pub = self.create_publisher(SceneMsg, SCENE_TOPIC, LATCHED)
+        self._clock_pub = None
+        if self._bool('publish_clock'):
+            from rosgraph_msgs.msg import Clock
+            self._clock_msg = Clock()
+            self._clock_pub = self.create_publisher(Clock, '/clock', STREAM)
+        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, STREAM)
+        self._scene_pub.publish(scene_to_msg(scene, stamp=Time(nanoseconds=self._t0_ns)
+                                             .to_msg()))
+        self._wall_anchor = time.monotonic()  # wall time of simulated step 0 (shifted on lag)
+        self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
+        self._publish_state()
+        self._ready = True
+        self.get_logger().info(
+            f'simulating {scene.robot_name} in scene {scene.name!r} ({len(scene.boxes)} boxes, '
+            f'goal {None if scene.goal is None else np.round(scene.goal, 3).tolist()}), '
+            f'{1.0 / timestep:.0f} Hz physics, '
+            + (f'lockstep {self._lockstep_steps} steps per command' if self._lockstep else
+               f'real-time factor {self._rtf:g}, {self._rate:g} Hz joint states, command '
+               f'timeout {self._timeout:g} s'))
+
+    def _param(self, name: str):
+        return self.get_parameter(name).value
+
+    def _positive(self, name: str) -> float:
+        value = self._param(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or value <= 0:
+            raise InvalidOptionsError(f'parameter {name} must be a positive number, got '
+                                      f'{value!r}')
+        return float(value)
+
+    def _bool(self, name: str) -> bool:
+        value = self._param(name)
+        if not isinstance(value, bool):
+            raise InvalidOptionsError(f'parameter {name} must be true or false, got {value!r}')
+        return value
+
+    def _floats(self, name: str, value) -> np.ndarray:
+        if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__') or \
+                any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+            raise InvalidOptionsError(f'parameter {name} must be a list of numbers, got '
+                                      f'{value!r}')
+        return np.asarray(value, dtype=float)
+
+    # ------------------------------------------------------------------ physics
+    def _advance(self, now: float) -> None:
+        """Step the physics up to ``now`` (wall, monotonic) x real-time factor."""
+        target = int((now - self._wall_anchor) * self._rtf / self._sim.timestep)
+        n = target - self._steps
+        max_steps = max(1, int(MAX_LAG_S * self._rtf / self._sim.timestep))
+        if n > max_steps:
+            # Behind (machine load, a long callback): drop the backlog instead of bursting.
+            dropped = n - max_steps
+            self._wall_anchor += dropped * self._sim.timestep / self._rtf
+            self._lag_drops += dropped * self._sim.timestep
+            self.get_logger().warning(
+                f'simulation fell behind real time: {self._lag_drops:.3f} s of simulated time '
+                'dropped so far', throttle_duration_sec=LOG_PERIOD_S)
+            target = self._steps + max_steps
+        # Publish at the samples' own step (one per 1/publish_rate wall s): a late tick then
+        # publishes the samples it owes, each with its own state and stamp, so the rate holds.
+        while True:
+            sample = round((self._sample - 0.5) * self._steps_per_sample)
+            if sample > target:
+                break
+            self._step_to(sample)
+            self._publish_state()
+            self._sample += 1
+        self._step_to(target)
+
+    def _step_to(self, step: int) -> None:
+        if step > self._steps:
+            self._sim.step(step - self._steps)
+            self._steps = step
+
+    def _on_timer(self) -> None:
+        if self._lockstep:
+            if self._commands == 0:
+                self._publish_state()  # bootstrap: let a late controller see the start state
+            return
+        now = time.monotonic()
+        self._advance(now)
+        if not self._sim.holding and self._last_command_wall is not None \
+                and now - self._last_command_wall > self._timeout:
+            self._sim.hold()
+            self.get_logger().warning(
+                f'no effort command for {now - self._last_command_wall:.3f} s (timeout '
+                f'{self._timeout:g} s): holding position with gravity compensation')
+        self._check_contacts()
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        if not self._lockstep:
+            now = time.monotonic()
+            self._advance(now)  # the previous command acts until this one arrived
+        was_holding = self._sim.holding
+        try:
+            self._sim.apply(np.asarray(msg.data, dtype=float))
+            accepted = True
+        except InvalidCommandError as exc:
+            accepted = False
+            self._rejected += 1
+            self._log_rejection(msg, exc)
+        self._commands += 1
+        if accepted and was_holding and self._commands > 1:
+            self.get_logger().info('effort commands resumed: torque control')
+        if self._lockstep:
+            self._sim.step(self._lockstep_steps)
+            self._steps += self._lockstep_steps
+            self._check_contacts()
+            self._publish_state()
+        elif accepted:
+            self._last_command_wall = now
+
+    def _log_rejection(self, msg: Float64MultiArray, exc: InvalidCommandError) -> None:
+        """Log a rejected command, at most once per LOG_PERIOD_S per kind of fault."""
+        # Per kind, so a wrong length right after a NaN is still reported.
+        kind = 'length' if len(msg.data) != self._sim.nq else 'value'
+        now = time.monotonic()
+        last, suppressed = self._reject_log.get(kind, (-math.inf, 0))
+        if now - last < LOG_PERIOD_S:
+            self._reject_log[kind] = (last, suppressed + 1)
+            return
+        more = f', {suppressed} similar not logged' if suppressed else ''
+        self.get_logger().error(
+            f'rejected effort command on {COMMAND_TOPIC} ({self._rejected} rejected so far'
+            f'{more}): {exc}; keeping the last good command')
+        self._reject_log[kind] = (now, 0)
+
+    def _check_contacts(self) -> None:
+        contacts = self._sim.contacts()
+        if contacts:
+            self._contact_ticks += 1
+            worst = max(contacts, key=lambda c: c.penetration)
+            self.get_logger().warning(
+                f'{worst.robot_geom} penetrates obstacle {worst.obstacle!r} by '
+                f'{1e3 * worst.penetration:.1f} mm ({len(contacts)} contacts)',
+                throttle_duration_sec=LOG_PERIOD_S)
+
+    # ------------------------------------------------------------------ output
+    def _publish_state(self) -> None:
+        d = self._sim.data
+        stamp = Time(nanoseconds=self._t0_ns + self._steps * self._dt_ns).to_msg()
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self._scene.frame_id
+        msg.name = list(self._sim.joint_names)
+        msg.position = d.qpos.tolist()
+        msg.velocity = d.qvel.tolist()
+        msg.effort = d.actuator_force.tolist()
+        self._joint_pub.publish(msg)
+        if self._clock_pub is not None:
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+
+    def destroy_node(self) -> None:
+        """Log a one-line summary, then destroy the node."""
+        if getattr(self, '_ready', False):
+            text = (f'stopping after {self._steps * self._sim.timestep:.3f} s simulated, '
+                    f'{self._commands} commands ({self._rejected} rejected), '
+                    f'{self._contact_ticks} ticks in contact, {self._lag_drops:.3f} s dropped')
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after Ctrl-C the context is shut down: /rosout would refuse the line
+                print(f'[sim_node] {text}', file=sys.stderr, flush=True)
+        super().destroy_node()
+
+
+def _parser() -> argparse.ArgumentParser:
+    lines = [f'  {name} (default {default!r}): {text}'
+             for name, (default, text) in PARAMETERS.items()]
+    return argparse.ArgumentParser(
+        prog='sim_node', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='MuJoCo simulation of the torque-controlled iiwa14 with the scene\'s '
+                    f'boxes and goal. Subscribes {COMMAND_TOPIC} (Float64MultiArray), '
+                    f'publishes {JOINT_STATES_TOPIC} and {SCENE_TOPIC} (transient_local).',
+        epilog='ROS parameters (--ros-args -p name:=value or --params-file FILE, see '
+               'config/sim_node.yaml):\n' + '\n'.join(lines))
+
+
+def _resolve(path: str) -> str:
+    """A relative scene file: as given if it exists (cwd), else in share/moirl_ros/."""
+    if not path or os.path.isabs(path) or os.path.exists(path):
+        return path
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidate = os.path.join(get_package_share_directory('moirl_ros'), path)
+    except (ImportError, LookupError, ValueError):
+        return path
+    return candidate if os.path.exists(candidate) else path
+
+
+def _executor():
+    """rclpy's C++ events executor when available, else the single-threaded one.
+
+    The events executor costs ~0.4 ms less Python per wake-up than SingleThreadedExecutor
+    (which rebuilds its wait set every time): at 250 Hz ticks plus 100-250 Hz commands that
+    halves the node's CPU use (bench/bench_sim.py).
+    """
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor
+        return EventsExecutor()
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; returns the exit code (0 on a clean stop)."""
+    argv = list(sys.argv if argv is None else argv)
+    _parser().parse_args(remove_ros_args(argv)[1:])  # --help exits here, before rclpy
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    executor = None
+    try:
+        node = SimNode()
+        executor = _executor()
+        executor.add_node(node)
+        # spin_once with a timeout, not spin(): the events executor's spin() does not return
+        # to Python on SIGINT, spin_once does and the loop sees the shut-down context.
+        while node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (MoirlError, NotImplementedError) as exc:  # bad parameters, scene or robot
+        print(f'sim_node: error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

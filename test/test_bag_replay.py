@@ -1,0 +1,171 @@
+"""`moirl replay` and `moirl record` in their own processes, over real DDS, against this node."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from moirl_msgs.msg import Demonstration
+from moirl_ros import bags
+from moirl_ros.msg_utils import message_to_dict
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
+from support import bag_messages as m
+
+JS_TOPIC = '/replay/joint_states'
+DEMO_TOPIC = '/replay/demonstration'
+N = 51  # joint states per replayed bag
+#: Recorded spacing per rate: replayed, 20 ms at rate 1 and 10 ms at rate 10. Shorter spacings
+#: measure the scheduler of a loaded 2-core machine more than the replay (the bench does 0.4 ms).
+STEP_NS = {1.0: 20_000_000, 10.0: 100_000_000}
+RELIABLE = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture
+def node():
+    rclpy.init()
+    node = rclpy.create_node('bag_test')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    node.spin = lambda: executor.spin_once(timeout_sec=0.005)
+    try:
+        yield node
+    finally:
+        executor.shutdown(timeout_sec=0)
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+def write_replay_bag(path: Path, step_ns: int) -> list[tuple[int, bytes]]:
+    every = step_ns // m.JS_PERIOD_NS
+    stream = m.joint_stream(0, every * (N - 1) + 1)[::every]
+    with bags.BagWriter(path, storage='mcap') as bag:
+        bag.add_topic(JS_TOPIC, bags.JOINT_STATE_TYPE, qos=[bags.JOINT_STATE_QOS])
+        bag.add_topic(DEMO_TOPIC, bags.DEMONSTRATION_TYPE, qos=[bags.DEMONSTRATION_QOS])
+        for stamp, raw in stream:
+            bag.write(JS_TOPIC, raw, stamp)
+        bag.write(DEMO_TOPIC, serialize_message(m.demonstration(0)), stream[-1][0] + 1,
+                  validate=True)
+    return stream
+
+
+def recorded_s(stream: list[tuple[int, bytes]]) -> float:
+    return (stream[-1][0] - stream[0][0]) / 1e9
+
+
+@pytest.mark.parametrize('rate', [1.0, 10.0])
+def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
+    path = tmp_path / 'bag'
+    stream = write_replay_bag(path, STEP_NS[rate])
+    every = STEP_NS[rate] // m.JS_PERIOD_NS
+    arrivals: list[tuple[float, JointState]] = []
+    demos: list[Demonstration] = []
+    subscriptions = [
+        node.create_subscription(JointState, JS_TOPIC,
+                                 lambda msg: arrivals.append((time.monotonic(), msg)), RELIABLE),
+        node.create_subscription(Demonstration, DEMO_TOPIC, demos.append, LATCHED)]
+    resume = node.create_client(Trigger, '/moirl_replay/resume')
+    log = tmp_path / 'replay.log'
+    argv = python_module('moirl_ros.bag_commands', 'replay', str(path), '--rate', str(rate),
+                         '--wait-for-subscribers', str(DISCOVERY_TIMEOUT_S), '--start-paused',
+                         '--progress', '0.2')
+    with process(argv, log_path=log) as replay:
+        # Both ends matched (the replay waits for its subscribers, this waits for its
+        # publishers), then start it: a message sent before would arrive late, in a burst.
+        wait_for(lambda: replay.poll() is None and resume.service_is_ready()
+                 and all(s.get_publisher_count() > 0 for s in subscriptions),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the replay to be discovered', spin=node.spin)
+        started = resume.call_async(Trigger.Request())
+        wait_for(started.done, timeout=DISCOVERY_TIMEOUT_S, what='the replay to start',
+                 spin=node.spin)
+
+        def received() -> bool:
+            assert replay.poll() in (None, 0), log.read_text()
+            return len(arrivals) >= N and len(demos) >= 1
+
+        wait_for(received, timeout=DISCOVERY_TIMEOUT_S + recorded_s(stream) / rate + 5,
+                 what='every replayed message', spin=node.spin)
+        wait_for(lambda: replay.poll() is not None, timeout=10, what='the replay to end')
+    output = log.read_text()
+    assert replay.returncode == 0, output
+    assert f'sent {N + 1}/{N + 1} messages' in output, output
+    assert 'messages, bag time' in output  # progress reports
+    # Field for field (floats exact), in order, nothing dropped or repeated.
+    assert len(arrivals) == N and len(demos) == 1
+    assert [message_to_dict(msg) for _, msg in arrivals] == \
+        [message_to_dict(m.joint_state(0, every * i)) for i in range(N)]
+    assert message_to_dict(demos[0]) == message_to_dict(m.demonstration(0))
+    # Timing: receive times against recorded times / rate.
+    recorded = (np.array([s for s, _ in stream]) - stream[0][0]) / 1e9 / rate
+    received_at = np.array([t for t, _ in arrivals]) - arrivals[0][0]
+    spacing = np.diff(received_at)
+    want = STEP_NS[rate] / 1e9 / rate
+    slope = np.polyfit(recorded, received_at, 1)[0]
+    print(f'rate {rate:g}: median spacing {statistics.median(spacing) * 1e3:.3f} ms, mean '
+          f'{spacing.mean() * 1e3:.3f} ms (recorded / rate {want * 1e3:.3f} ms), fit slope '
+          f'{slope:.4f}')
+    # Median spacing and the fitted time scale; a mean (the span) would hang on how late the
+    # first and last of 51 messages arrive, which is DDS latency, not replay timing.
+    assert statistics.median(spacing) == pytest.approx(want, rel=0.05)
+    assert slope == pytest.approx(1.0, rel=0.05)
+
+
+def _counts(path: Path) -> dict[str, int]:
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    except (OSError, TypeError, KeyError, yaml.YAMLError):
+        return {}
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count']}
+
+
+def test_record_writes_every_message_it_receives_and_closes_on_ctrl_c(tmp_path, node):
+    js_pub = node.create_publisher(JointState, '/rec/joint_states', RELIABLE)
+    demo_pub = node.create_publisher(Demonstration, '/rec/demonstration', LATCHED)
+    out = tmp_path / 'recorded'
+    log = tmp_path / 'record.log'
+    argv = python_module('moirl_ros.bag_commands', 'record', str(out), '--topics',
+                         '/rec/joint_states', '/rec/demonstration', '--storage', 'sqlite3',
+                         '--checkpoint-interval', '0.1')
+    with process(argv, log_path=log) as recorder:
+        wait_for(lambda: js_pub.get_subscription_count() > 0
+                 and demo_pub.get_subscription_count() > 0,
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder to subscribe', spin=node.spin)
+        for j in range(20):
+            js_pub.publish(m.joint_state(1, j))
+        demo_pub.publish(m.demonstration(1))
+
+        def recorded() -> bool:  # its checkpoints list what it holds
+            assert recorder.poll() is None, log.read_text()
+            return _counts(out) == {'/rec/joint_states': 20, '/rec/demonstration': 1}
+
+        wait_for(recorded, timeout=15, what='the recorder to write all 21 messages',
+                 spin=node.spin)
+    output = log.read_text()
+    assert recorder.returncode == 0, output
+    assert 'wrote 21 messages on 2 topics' in output, output
+    info = bags.bag_info(out)
+    assert info.notes == () and info.demonstrations == 1  # closed; any Demonstration topic
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['custom_data'][bags.STATE_KEY] == bags.STATE_CLOSED and meta['version'] == 9
+    topics = {t.name: t for t in info.topics}
+    assert topics['/rec/demonstration'].qos[0].durability == bags.QosDurability.TRANSIENT_LOCAL
+    assert topics['/rec/joint_states'].qos[0].durability == bags.QosDurability.VOLATILE
+    with bags.open_bag(out) as reader:
+        js = [bags.message_to_dict(x.message) for x in reader.messages(
+            topics=['/rec/joint_states'])]
+        assert js == [message_to_dict(m.joint_state(1, j)) for j in range(20)]
+    (demo,) = bags.read_demonstrations(out, topic='/rec/demonstration')
+    assert bags.message_to_dict(demo) == message_to_dict(m.demonstration(1))

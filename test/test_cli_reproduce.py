@@ -1,0 +1,39 @@
+"""`moirl reproduce --tasks pm1` writes report.md, report.json (the learn keys per task and
+algorithm) and the Fig. 2-like PNG."""
+
+import json
+
+from moirl_ros import cli
+
+LEARN_KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio',
+              'feature_distance', 'goal_distance', 'collisions',
+              'generalization_success_rate', 'weights'}
+
+
+def test_reproduce_pm1_writes_the_report(tmp_path, capsys):
+    out = tmp_path / 'rep'
+    assert cli.main(['reproduce', '--tasks', 'pm1', '--out', str(out), '--rollouts', '1']) == 0
+    printed = capsys.readouterr().out
+    for label in ('MO-IRL', 'IS-IRL', 'PI2-IRL'):
+        assert f'[pm1] {label}' in printed          # one progress line per algorithm
+    data = json.loads((out / 'report.json').read_text())
+    runs = data['tasks']['pm1']
+    assert set(runs) == {'mo', 'is', 'pi2'}
+    for algo, entry in runs.items():
+        assert LEARN_KEYS <= set(entry), algo
+        assert entry['task'] == 'pm1' and entry['algorithm'] == algo
+        assert entry['samples'] >= 1 and entry['cost_ratio'] > 0
+        assert len(entry['curves']['iteration']) >= 1
+    assert runs['pi2']['samples'] == 20
+    md = (out / 'report.md').read_text()
+    assert '| pm1 |' in md and '0.5085' in md and 'paper PI2-IRL' in md
+    png = out / 'iterations_pm1.png'
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert data['figures']['iterations_pm1'] == 'iterations_pm1.png'
+
+
+def test_reproduce_rejects_an_unknown_algorithm(tmp_path, capsys):
+    rc = cli.main(['reproduce', '--tasks', 'pm1', '--algorithms', 'nope',
+                   '--out', str(tmp_path)])
+    assert rc == 2
+    assert 'unknown algorithm' in capsys.readouterr().err
