@@ -74,13 +74,18 @@ class DemonstrationLearner:
         return trajectory
 
     def _ocp(self, scene, trajectory: Trajectory) -> FeatureOCP:
-        # One problem per (scene, length), built once and reused by later demonstrations.
+        # One problem per (scene, length), built once and reused by later demonstrations;
+        # every demonstration is checked against its task (joint count, dt, NaN), not only
+        # the one that built the problem.
         key = (_scene_key(scene), trajectory.horizon)
         if key not in self._ocps:
             task = conversions.task_from_scene_msg(scene, task=self.task_name)
             task.check_demonstration(trajectory, any_horizon=True)
-            self._ocps[key] = task.make_ocp(x0=trajectory.xs[0], horizon=trajectory.horizon)
-        return self._ocps[key]
+            self._ocps[key] = (task, task.make_ocp(x0=trajectory.xs[0],
+                                                   horizon=trajectory.horizon))
+        task, ocp = self._ocps[key]
+        task.check_demonstration(trajectory, any_horizon=True)
+        return ocp
 
     @property
     def busy(self) -> bool:

@@ -142,7 +142,8 @@ class Observer:
             items.append(msg)
 
     def _on_joint_state(self, msg):
-        if self.recording:
+        # Only what the learner did: from its first command on (arrival time on our clock).
+        if self.recording and self.first_command_time is not None:
             t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             with self.lock:
                 self.joint_states.append((t, np.array(msg.position), np.array(msg.velocity),
@@ -229,7 +230,11 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
         'cost_demonstration': float(w_star @ phi_demo),
         'cost_executed': float(w_star @ phi_exec),
     }
-    arrays = {'demo_ee': task.ee_positions(demo), 'exec_ee': task.ee_positions(executed_all)}
+    arrays = {'demo_ee': task.ee_positions(demo), 'exec_ee': task.ee_positions(executed_all),
+              'demo_xs': demo.xs, 'demo_us': demo.us, 'exec_xs': executed_all.xs,
+              'exec_us': executed_all.us, 'dt': demo.dt, 'phi_demo': phi_demo,
+              'phi_exec': phi_exec, 'expert_weights': w_star,
+              'feature_names': np.array(ocp.feature_names)}
     return summary, arrays
 
 
@@ -334,6 +339,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         summary, arrays = _summary(task, demo_msg, samples, status, diagnostics)
         summary['first_weights_after_demo_s'] = first_weights_s
         _figure(run_dir / 'teaching_demo.png', task, status, arrays)
+        np.savez(run_dir / 'trajectories.npz', **arrays)
     finally:
         processes.stop_all()
         observer.close()

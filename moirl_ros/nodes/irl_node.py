@@ -13,21 +13,24 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import queue
+import signal
 import sys
 import threading
 import time
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
+from moirl_ros.core.demo import MIN_KNOTS
 from moirl_ros.core.errors import MoirlError
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
@@ -102,6 +105,8 @@ class IrlNode(Node):
         self.declare_parameter('oc_max_iter', 100)
         self.declare_parameter('oc_tol', 1e-6)
         self.declare_parameter('demonstration_topic', '/moirl/demonstration')
+        self.declare_parameter('min_knots', 10, ParameterDescriptor(
+            description='fewest knots a demonstration may have; a shorter one is rejected'))
         for name, value in option_parameters(self._defaults).items():
             self.declare_parameter(name, value)
         try:
@@ -113,6 +118,9 @@ class IrlNode(Node):
         self._oc_tol = float(self.get_parameter('oc_tol').value)
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
             raise SystemExit('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
+        self._min_knots = int(self.get_parameter('min_knots').value)
+        if self._min_knots < MIN_KNOTS:
+            raise SystemExit(f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
         state_dir = self.get_parameter('state_dir').value
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -126,6 +134,9 @@ class IrlNode(Node):
         self._stop = threading.Event()
         self._seed = int(self.get_parameter('seed').value)
         self._n_saved = 0
+        # Iterations are numbered on from the saved ones after a restart (the learner counts
+        # from 1): published, saved and logged iteration = base + the learner's.
+        self._iteration_base = 0
         resumed = self._resume() if self._state is not None else None
         self._learning = self._new_learning(resumed)
         self._worker = threading.Thread(target=self._work, name='moirl-worker', daemon=True)
@@ -155,6 +166,7 @@ class IrlNode(Node):
             + (f'weights of iteration {record["iteration"]}' if record else 'no weights'))
         if record is None:
             return None
+        self._iteration_base = int(record['iteration'])
         # A weight at exactly 0 never grows back under multiplicative steps: keep it tiny.
         return np.maximum(np.asarray(record['values'], dtype=float), 1e-12)
 
@@ -164,6 +176,12 @@ class IrlNode(Node):
                                     oc_tol=self._oc_tol, weights0=weights0)
 
     def _add(self, msg: Demonstration, arrived: float | None) -> None:
+        knots = len(msg.trajectory.points)
+        if knots < self._min_knots:
+            self.get_logger().error(
+                f'demonstration {msg.id!r} rejected: it has {knots} knots; at least '
+                f'{self._min_knots} are needed (parameter min_knots)')
+            return
         try:
             trajectory = self._learning.add(msg)
         except MoirlError as exc:
@@ -178,11 +196,13 @@ class IrlNode(Node):
             f'demonstration {msg.id!r}: {trajectory.horizon} knots, learning from '
             f'{self._learning.learner.n_demonstrations} demonstration(s)')
         if arrived is None:
-            self._publish_weights(0)  # resumed: the saved weights for late joiners
+            # Resumed: the saved weights, under their saved iteration, for late joiners.
+            self._publish_weights(self._iteration_base)
 
     def _reset(self) -> None:
         self._learning = self._new_learning()
         self._n_saved = 0
+        self._iteration_base = 0
         if self._state is not None:
             self._state.clear()
         self.get_logger().info('learner reset: weights and demonstrations forgotten')
@@ -196,11 +216,15 @@ class IrlNode(Node):
                 if busy:
                     self._iterate()
                 continue
-            if kind == 'reset':
-                self._reset()
-                payload.set()
-            else:
-                self._add(payload, arrived)
+            try:
+                if kind == 'reset':
+                    self._reset()
+                    payload.set()
+                else:
+                    self._add(payload, arrived)
+            except Exception as exc:  # noqa: BLE001 - a bug must not end learning silently
+                self.get_logger().error(f'{kind} failed, the node goes on without it: '
+                                        f'{type(exc).__name__}: {exc}')
 
     def _iterate(self) -> None:
         learner = self._learning.learner
@@ -211,13 +235,14 @@ class IrlNode(Node):
                                     f'demonstration: {exc}')
             learner.stop(f'iteration failed: {exc}')
             return
+        iteration = self._iteration_base + record.iteration
         if record.accepted:
             if self._state is not None:
-                self._state.save_weights(iteration=record.iteration,
+                self._state.save_weights(iteration=iteration,
                                          feature_names=learner.feature_names,
                                          values=learner.weights)
-            self._publish_weights(record.iteration)
-        status = IrlStatus(iteration=record.iteration, step_accepted=record.accepted,
+            self._publish_weights(iteration)
+        status = IrlStatus(iteration=iteration, step_accepted=record.accepted,
                            alpha=float(record.alpha), m1=float(record.m1), m2=float(record.m2),
                            window_size=record.n_samples,
                            demonstrations=learner.n_demonstrations,
@@ -227,7 +252,7 @@ class IrlNode(Node):
         status.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(status)
         self.get_logger().info(
-            f'iteration {record.iteration}: accepted={record.accepted} alpha={record.alpha:.3g} '
+            f'iteration {iteration}: accepted={record.accepted} alpha={record.alpha:.3g} '
             f'feature distance={record.feature_distance:.3g} cost gap={record.cost_gap:.3g} '
             f'({record.wall_time_s * 1e3:.0f} ms){" - " + learner.message if learner.done else ""}')
 
@@ -246,19 +271,39 @@ class IrlNode(Node):
         super().destroy_node()
 
 
+def _spin_until_signalled(node: Node) -> None:
+    """Spin ``node`` until SIGINT or SIGTERM.
+
+    rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
+    message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
+    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
+    """
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown(timeout_sec=0)
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(
         prog='irl_node', description='Learn cost weights from demonstrations with MO-IRL. '
         'Parameters (ROS): task, state_dir, seed, oc_max_iter, oc_tol, demonstration_topic, '
+        'min_knots, '
         'moirl.<option> for every MO-IRL option; pass them with --ros-args -p NAME:=VALUE or '
         '--params-file FILE.')
     parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = IrlNode()
-        rclpy.spin(node)
+        _spin_until_signalled(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -15,15 +15,18 @@ again. New weights on
 from __future__ import annotations
 
 import argparse
+import signal
 import statistics
 import sys
+import threading
 import time
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -127,14 +130,15 @@ class MpcNode(Node):
         response.message = 'task clock restarted' if response.success else 'no scene yet'
         return response
 
-    def _apply(self, weights: dict[str, float], source: str) -> None:
+    def _apply(self, weights: dict[str, float], source: str) -> bool:
         try:
             self._controller.set_weights(self._controller.ocp.weights_from_dict(weights))
         except MoirlError as exc:
             self.get_logger().error(f'weights from {source} rejected: {exc}')
-            return
+            return False
         self._weights = weights
         self.get_logger().info(f'weights from {source} applied')
+        return True
 
     def _on_weights(self, msg: CostWeights) -> None:
         try:
@@ -146,11 +150,12 @@ class MpcNode(Node):
             self._weights = weights  # applied when the scene arrives
             self._weights_duration = msg.duration_s
             return
+        if not self._apply(weights, f'{msg.source} iteration {msg.iteration}'):
+            return  # rejected weights change nothing, not even the planned duration
         if not self._duration and msg.duration_s > 0:
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
             self._controller.duration_s = msg.duration_s
             self._controller.min_horizon_s = min(self._min_horizon, msg.duration_s)
-        self._apply(weights, f'{msg.source} iteration {msg.iteration}')
 
     def _on_joint_state(self, msg: JointState) -> None:
         if not self._joint_names:
@@ -216,6 +221,25 @@ class MpcNode(Node):
         self._diagnostics_pub.publish(array)
 
 
+def _spin_until_signalled(node: Node) -> None:
+    """Spin ``node`` until SIGINT or SIGTERM.
+
+    rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
+    message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
+    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
+    """
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown(timeout_sec=0)
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(
@@ -224,11 +248,11 @@ def main(argv: list[str] | None = None) -> None:
         'weights_file, '
         'listen_weights, joint_states_topic, command_topic.')
     parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = MpcNode()
-        rclpy.spin(node)
+        _spin_until_signalled(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

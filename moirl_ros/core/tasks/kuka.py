@@ -44,10 +44,6 @@ DEMO_MAX_ITER = 300
 N_FEATURE_CAPSULES = 4
 #: Joint perturbation (rad, uniform) of the generalisation starts.
 ROLLOUT_NOISE = 0.15
-#: OpenMP threads of the shooting problem's calc/calcDiff. The wheel defaults to all cores;
-#: on this 2-core machine shared with other processes one thread measured ~3x faster
-#: (3 SQP iterations, T = 100: 115-135 ms with 2 threads, 34-48 ms with 1).
-OC_THREADS = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -451,7 +447,6 @@ class KukaTask(Task):
                          dt=sc.dt if dt is None else float(dt),
                          running=features(False), terminal=features(True),
                          make_differential=make_differential)
-        ocp.problem.nthreads = OC_THREADS
         return ocp
 
     def check_demonstration(self, traj: Trajectory, *, any_horizon: bool = False) -> Trajectory:

@@ -1,0 +1,74 @@
+"""The model-predictive controller on the Kuka task (ROS-free, real Crocoddyl)."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidWeightsError
+from moirl_ros.core.mpc import ModelPredictiveController
+from moirl_ros.core.tasks import get_task
+
+
+@pytest.fixture(scope='module')
+def task():
+    return get_task('kuka')
+
+
+def controller(task, *, knots=10, min_horizon_s=0.2):
+    ocp = task.make_ocp(horizon=knots, dt=task.duration_s / knots)
+    ocp.set_weights(task.expert_weights)
+    return ModelPredictiveController(ocp, duration_s=task.duration_s,
+                                     min_horizon_s=min_horizon_s)
+
+
+def test_horizon_shrinks_to_the_task_end_then_recedes(task):
+    mpc = controller(task)
+    mpc.prepare(task.x0)
+    assert mpc.last.time_left_s == pytest.approx(task.duration_s)
+    # The first tick starts the task clock, whenever it comes after prepare().
+    assert mpc.step(task.x0, now_s=100.0).time_left_s == pytest.approx(task.duration_s)
+    assert mpc.step(task.x0, now_s=100.4).time_left_s == pytest.approx(task.duration_s - 0.4)
+    assert mpc.ocp.dt == pytest.approx((task.duration_s - 0.4) / 10)
+    assert mpc.step(task.x0, now_s=105.0).time_left_s == pytest.approx(0.2)
+
+
+def test_weights_change_in_place(task):
+    mpc = controller(task)
+    problem = mpc.ocp.problem
+    w = np.array(task.expert_weights) * 2.0
+    mpc.set_weights(w)
+    assert mpc.ocp.problem is problem
+    np.testing.assert_array_equal(mpc.ocp.weights, w)
+    with pytest.raises(InvalidWeightsError, match='negative'):
+        mpc.set_weights(-w)
+
+
+def test_bad_state_is_rejected(task):
+    mpc = controller(task)
+    with pytest.raises(InvalidDemonstrationError, match='14 finite numbers'):
+        mpc.step(np.full(14, np.nan), now_s=0.0)
+    with pytest.raises(InvalidDemonstrationError, match='14 finite numbers'):
+        mpc.step(np.zeros(7), now_s=0.0)
+
+
+def test_closed_loop_reaches_the_goal_without_collision(task):
+    """Real-time iteration against the arm's own dynamics (Pinocchio ABA at 1 kHz)."""
+    mpc = controller(task)
+    model, data = task.model, task.model.createData()
+    q, v, t = task.scene.start.copy(), np.zeros(model.nv), 0.0
+    mpc.prepare(np.r_[q, v])
+    states = []
+    for _ in range(150):  # 1.5 s at 100 Hz
+        step = mpc.step(np.r_[q, v], now_s=t)
+        plan_time = t
+        for _ in range(10):
+            tau = step.torque(np.r_[q, v], t - plan_time)
+            v = v + 1e-3 * pin.aba(model, data, q, v, tau)
+            q = q + 1e-3 * v
+            t += 1e-3
+        states.append(np.r_[q, v])
+    pin.framesForwardKinematics(model, data, q)
+    assert np.linalg.norm(data.oMf[task.robot.ee_frame_id].translation - task.scene.goal) < 0.02
+    xs = np.array(states)
+    traj = type(task.demonstration())(xs=xs, us=np.zeros((len(xs) - 1, model.nv)), dt=0.01)
+    assert task.collisions(traj) == 0

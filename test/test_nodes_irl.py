@@ -1,0 +1,323 @@
+"""irl_node as a real process over real DDS: online learning, late joiners, kill -9 and resume,
+bad input, ~/reset, command line.
+
+One irl_node (module fixture) serves the learning, late-joiner, bad-input and reset tests; the
+kill -9 test runs its own, remapped to /kill/* so the two never hear each other.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
+from moirl_ros import conversions
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.tasks import get_task
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+
+IRL_NODE = os.path.join(os.path.dirname(sys.executable), 'irl_node')
+#: One MO-IRL run on the Kuka demonstration: ~15 iterations of ~0.2 s, slower under load.
+LEARN_TIMEOUT_S = 60.0
+DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
+                               reliability=QoSReliabilityPolicy.RELIABLE,
+                               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+WEIGHTS_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+STATUS_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope='module')
+def task():
+    return get_task('kuka')
+
+
+def demonstration(task, demo_id: str, traj: Trajectory | None = None, joint_names=None):
+    return conversions.demonstration_to_msg(
+        task.demonstration() if traj is None else traj,
+        scene_msg=conversions.scene_to_msg(task.scene),
+        joint_names=task.robot.joint_names if joint_names is None else joint_names,
+        demo_id=demo_id)
+
+
+class Teacher:
+    """The test's side: publishes demonstrations, records weights and status, calls ~/reset."""
+
+    def __init__(self, name: str, *, prefix: str = '', node_name: str = 'irl_node') -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.prefix = prefix
+        self.demo_pub = self.node.create_publisher(
+            Demonstration, f'{prefix}/moirl/demonstration', DEMONSTRATION_QOS)
+        self.weights: list[CostWeights] = []
+        self.status: list[IrlStatus] = []
+        self.weights_sub = self.subscribe_weights(self.weights)
+        self.status_sub = self.node.create_subscription(
+            IrlStatus, f'{prefix}/moirl/irl_status', self.status.append, STATUS_QOS)
+        self.reset_client = self.node.create_client(Trigger, f'/{node_name}/reset')
+
+    def subscribe_weights(self, into: list):
+        return self.node.create_subscription(CostWeights, f'{self.prefix}/moirl/weights',
+                                             into.append, WEIGHTS_QOS)
+
+    def spin(self) -> None:
+        self.executor.spin_once(timeout_sec=0.02)
+
+    def wait(self, predicate, what: str, timeout: float = LEARN_TIMEOUT_S, proc=None,
+             log=None) -> None:
+        def check():
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f'irl_node exited ({proc.returncode}) while waiting for '
+                                     f'{what}:\n{log.read_text() if log else ""}')
+            return predicate()
+        wait_for(check, timeout=timeout, what=what, spin=self.spin)
+
+    def wait_for_node(self, proc=None, log=None) -> None:
+        self.wait(lambda: (self.demo_pub.get_subscription_count() > 0
+                           and self.weights_sub.get_publisher_count() > 0
+                           and self.status_sub.get_publisher_count() > 0),
+                  'irl_node to match the test topics', timeout=DISCOVERY_TIMEOUT_S + 15,
+                  proc=proc, log=log)
+
+    def reset(self) -> Trigger.Response:
+        self.wait(self.reset_client.service_is_ready, 'the ~/reset service',
+                  timeout=DISCOVERY_TIMEOUT_S)
+        future = self.reset_client.call_async(Trigger.Request())
+        self.wait(future.done, '~/reset to answer', timeout=40)
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def irl_argv(*ros_args: str) -> list[str]:
+    return [IRL_NODE, '--ros-args', *ros_args]
+
+
+def log_lines(log) -> list[str]:
+    return log.read_text(encoding='utf-8', errors='replace').splitlines()
+
+
+# ------------------------------------------------------------------------------ command line
+def test_help_exits_0_and_an_invalid_moirl_parameter_exits_non_zero_naming_it():
+    done = subprocess.run([IRL_NODE, '--help'], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'state_dir' in done.stdout and 'moirl.' in done.stdout
+    done = subprocess.run(irl_argv('-p', 'moirl.c1:=2.0'), capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode != 0
+    assert 'invalid MO-IRL parameter' in done.stderr and 'c1' in done.stderr, done.stderr
+    assert '2.0' in done.stderr, done.stderr
+
+
+# ------------------------------------------------------------------------------ kill -9
+def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, task):
+    """kill -9 after the first accepted step; the restarted node carries on from state_dir."""
+    state = tmp_path / 'state'
+    remaps = ['-r', '__node:=irl_killed', '-r', '/moirl/demonstration:=/kill/moirl/demonstration',
+              '-r', '/moirl/weights:=/kill/moirl/weights',
+              '-r', '/moirl/irl_status:=/kill/moirl/irl_status']
+    argv = irl_argv(*remaps, '-p', f'state_dir:={state}')
+    teacher = Teacher('irl_kill_teacher', prefix='/kill', node_name='irl_killed')
+    try:
+        log1 = tmp_path / 'irl_first.log'
+        with process(argv, log_path=log1) as proc:
+            teacher.wait_for_node(proc, log1)
+            teacher.demo_pub.publish(demonstration(task, 'kill-demo'))
+            teacher.wait(lambda: teacher.weights, 'the first accepted step', proc=proc, log=log1)
+            assert teacher.weights[0].iteration >= 1
+            proc.send_signal(signal.SIGKILL)
+            assert proc.wait(timeout=10) == -signal.SIGKILL
+        # The demonstration must come back from state_dir, not from this publisher's history.
+        teacher.node.destroy_publisher(teacher.demo_pub)
+        saved = json.loads((state / 'weights.json').read_text())
+        saved_demos = sorted(p.name for p in (state / 'demonstrations').glob('*.cdr'))
+        assert saved_demos == ['0000-kill-demo.cdr']
+        assert saved['iteration'] >= teacher.weights[0].iteration
+        n = saved['iteration']
+        print(f'killed after iteration {n} was saved')
+
+        # Fresh subscriptions: samples of the killed node still queued in the old ones (read
+        # by nobody since) must not count as the restarted node's.
+        teacher.node.destroy_subscription(teacher.weights_sub)
+        teacher.node.destroy_subscription(teacher.status_sub)
+        teacher.weights, teacher.status = [], []
+        teacher.weights_sub = teacher.subscribe_weights(teacher.weights)
+        teacher.status_sub = teacher.node.create_subscription(
+            IrlStatus, '/kill/moirl/irl_status', teacher.status.append, STATUS_QOS)
+        log2 = tmp_path / 'irl_second.log'
+        with process(argv, log_path=log2) as proc:
+            # Weights are republished at start, without a new demonstration.
+            teacher.wait(lambda: teacher.weights, 'the resumed weights', proc=proc, log=log2)
+            first = teacher.weights[0]
+            assert first.iteration >= n
+            if first.iteration == n:  # nothing learned yet when this subscriber matched
+                np.testing.assert_array_equal(first.values, np.maximum(saved['values'], 1e-12))
+            assert list(first.feature_names) == saved['feature_names']
+            # Learning goes on from there: iterations are numbered on from the saved one.
+            teacher.wait(lambda: any(f'iteration {n + 1}: ' in line for line in log_lines(log2)),
+                         f'iteration {n + 1} after the restart', proc=proc, log=log2)
+            assert proc.poll() is None
+        text = log2.read_text()
+        assert f'resuming from {state}: 1 demonstration(s), weights of iteration {n}' in text, \
+            text
+        assert "demonstration 'kill-demo': 100 knots, learning from 1 demonstration(s)" in text
+        numbers = [int(k) for k in re.findall(r'\]: iteration (\d+): ', text)]
+        assert numbers and min(numbers) == n + 1, text
+        assert all(s.iteration > n and s.demonstrations == 1 for s in teacher.status), \
+            [(s.iteration, s.demonstrations) for s in teacher.status]
+        # The resumed demonstration is not saved a second time.
+        assert sorted(p.name for p in (state / 'demonstrations').glob('*.cdr')) == saved_demos
+    finally:
+        teacher.close()
+
+
+# ------------------------------------------------------------------------------ one node
+@pytest.fixture(scope='module')
+def irl(tmp_path_factory):
+    """One irl_node with a state_dir, and the test's Teacher."""
+    tmp = tmp_path_factory.mktemp('irl')
+    state = tmp / 'state'
+    log = tmp / 'irl_node.log'
+    teacher = Teacher('irl_teacher')
+    teacher.state, teacher.log = state, log
+    try:
+        with process(irl_argv('-p', f'state_dir:={state}', '-p', 'seed:=0'),
+                     log_path=log) as proc:
+            teacher.proc = proc
+            teacher.wait_for_node(proc, log)
+            yield teacher
+            assert proc.poll() is None, log.read_text()
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=10) == 0, log.read_text()
+    finally:
+        teacher.close()
+
+
+@pytest.fixture(scope='module')
+def learned(irl, task):
+    """The node has learned from one demonstration to the end: (statuses, weights)."""
+    irl.demo_pub.publish(demonstration(task, 'first'))
+    irl.wait(lambda: irl.status and irl.status[-1].finished, 'MO-IRL to finish', proc=irl.proc,
+             log=irl.log)
+    irl.wait(lambda: irl.weights and irl.weights[-1].iteration == max(
+        s.iteration for s in irl.status if s.step_accepted), 'the last accepted weights',
+        timeout=DISCOVERY_TIMEOUT_S)
+    return list(irl.status), list(irl.weights)
+
+
+def test_demonstration_yields_weights_and_the_feature_distance_falls(irl, learned, task):
+    status, weights = learned
+    # IrlStatus every iteration, in order, finished only at the end.
+    assert [s.iteration for s in status] == list(range(1, len(status) + 1))
+    assert [s.finished for s in status] == [False] * (len(status) - 1) + [True]
+    assert all(s.demonstrations == 1 for s in status)
+    assert status[-1].message
+    m2 = np.array([s.m2 for s in status])
+    assert np.isfinite(m2).all()
+    first, best, last = m2[0], m2.min(), m2[-1]
+    print(f'{len(status)} iterations; m2 first {first:.4g}, best {best:.4g}, last {last:.4g}')
+    assert best < first and last < first
+    # CostWeights after every accepted step (a depth-1 latched topic: at least the last).
+    accepted = [s.iteration for s in status if s.step_accepted]
+    assert accepted and weights
+    assert {w.iteration for w in weights} <= set(accepted)
+    final = weights[-1]
+    assert final.iteration == accepted[-1]
+    assert final.source == CostWeights.SOURCE_IRL
+    assert list(final.feature_names) == list(task.make_ocp().feature_names)
+    values = np.array(final.values)
+    assert np.isfinite(values).all() and (values >= 0).all()
+    assert final.duration_s == pytest.approx(task.duration_s)
+    # ... and the same weights are in the state directory.
+    saved = json.loads((irl.state / 'weights.json').read_text())
+    assert saved['iteration'] == final.iteration
+    np.testing.assert_array_equal(saved['values'], values)
+
+
+def test_late_subscriber_receives_the_current_weights(irl, learned):
+    """A late-starting MPC: transient_local delivers the latest weights on subscription."""
+    _, weights = learned
+    late: list[CostWeights] = []
+    sub = irl.subscribe_weights(late)
+    try:
+        irl.wait(lambda: late, 'the late subscriber to get the weights',
+                 timeout=DISCOVERY_TIMEOUT_S)
+        assert len(late) == 1
+        assert late[0].iteration == weights[-1].iteration
+        assert list(late[0].values) == list(weights[-1].values)
+    finally:
+        irl.node.destroy_subscription(sub)
+
+
+def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned, task):
+    status, weights = learned
+    traj = task.demonstration()
+    short = demonstration(task, 'bad-short')
+    short.trajectory.points = short.trajectory.points[:3]
+    nan = demonstration(task, 'bad-nan')
+    nan.trajectory.points[5].positions[2] = float('nan')
+    six = [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]  # joint 7 left out
+    wrong = demonstration(task, 'bad-joints', Trajectory(xs=traj.xs[:, six], us=traj.us[:, :6],
+                                                         dt=traj.dt),
+                          joint_names=task.robot.joint_names[:6])
+    for msg in (short, nan, wrong):
+        irl.demo_pub.publish(msg)
+    # A valid demonstration afterwards (a shorter one: the first 0.6 s) is still learned, on
+    # top of the first: iterations go on from the last one.
+    n = 61
+    part = Trajectory(xs=traj.xs[:n], us=traj.us[:n - 1], dt=traj.dt)
+    irl.demo_pub.publish(demonstration(task, 'second', part))
+    irl.wait(lambda: any(s.demonstrations == 2 for s in irl.status[len(status):]),
+             'an iteration over both demonstrations', proc=irl.proc, log=irl.log)
+    after = irl.status[len(status):]
+    assert after[0].iteration == status[-1].iteration + 1 and after[0].demonstrations == 2
+    assert irl.proc.poll() is None
+    lines = log_lines(irl.log)
+    errors = [line for line in lines if 'rejected' in line]
+    assert any("demonstration 'bad-short' rejected: it has 3 knots; at least 10 are needed"
+               in line for line in errors), errors
+    assert any("demonstration 'bad-nan' rejected" in line and 'knot 5 positions' in line
+               and 'NaN' in line for line in errors), errors
+    assert any("demonstration 'bad-joints' rejected" in line and '6 joints' in line
+               and "'iiwa14' has 7 joints" in line for line in errors), errors
+    assert len(errors) == 3, errors
+    assert any("demonstration 'second': 60 knots, learning from 2 demonstration(s)" in line
+               for line in lines), lines
+    # Only the two accepted demonstrations are in the state directory.
+    saved = sorted(p.name for p in (irl.state / 'demonstrations').glob('*.cdr'))
+    assert saved == ['0000-first.cdr', '0001-second.cdr']
+
+
+def test_reset_forgets_weights_and_demonstrations(irl, learned, task):
+    response = irl.reset()
+    assert response.success, response.message
+    assert not (irl.state / 'weights.json').exists()
+    assert list((irl.state / 'demonstrations').glob('*.cdr')) == []
+    assert any('learner reset: weights and demonstrations forgotten' in line
+               for line in log_lines(irl.log))
+    # The same demonstration again is new to the node: learning starts over from iteration 1
+    # with one demonstration, from the initial weights.
+    before = len(irl.status)
+    irl.demo_pub.publish(demonstration(task, 'first'))
+    irl.wait(lambda: len(irl.status) > before, 'the first iteration after ~/reset',
+             proc=irl.proc, log=irl.log)
+    again = irl.status[before]
+    assert again.iteration == 1 and again.demonstrations == 1
+    assert again.m2 == pytest.approx(learned[0][0].m2, rel=1e-9)  # same start, same step

@@ -1,0 +1,300 @@
+"""mpc_node as a real process over real DDS, closing the loop around a real sim_node.
+
+One sim_node (real time, the Kuka scene config/kuka.yaml) and one mpc_node with the expert
+weights from a weights file serve every test of the module: the reach, then weights on
+/moirl/weights (good and bad), planned trajectory and /diagnostics, malformed JointStates,
+and last Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from moirl_msgs.msg import CostWeights, Scene
+from moirl_ros import conversions
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.weights import save_weights_file
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+
+BIN = os.path.dirname(sys.executable)
+SIM_NODE = os.path.join(BIN, 'sim_node')
+MPC_NODE = os.path.join(BIN, 'mpc_node')
+SCENE_FILE = Path(__file__).resolve().parent.parent / 'config' / 'kuka.yaml'
+GOAL_TOLERANCE_M = 0.02
+REACH_TIMEOUT_S = 6.0
+LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+STREAM = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
+
+
+class Probe:
+    """The test's side: joint states, commands, plans, diagnostics in; weights and bad
+    joint states out."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('mpc_test_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.states: list[tuple[float, JointState]] = []
+        self.commands: list[tuple[float, Float64MultiArray]] = []
+        self.plans: list[JointTrajectory] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.scene: Scene | None = None
+        node = self.node
+        self.state_sub = node.create_subscription(
+            JointState, '/joint_states',
+            lambda m: self.states.append((time.monotonic(), m)), STREAM)
+        self.command_sub = node.create_subscription(
+            Float64MultiArray, '/effort_controller/commands',
+            lambda m: self.commands.append((time.monotonic(), m)), STREAM)
+        self.plan_sub = node.create_subscription(
+            JointTrajectory, '/moirl/planned_trajectory', self.plans.append, STREAM)
+        self.diagnostics_sub = node.create_subscription(
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, 10)
+        self.scene_sub = node.create_subscription(Scene, '/moirl/scene', self._on_scene, LATCHED)
+        self.weights_pub = node.create_publisher(CostWeights, '/moirl/weights', LATCHED)
+        self.state_pub = node.create_publisher(JointState, '/joint_states', 10)
+
+    def _on_scene(self, msg: Scene) -> None:
+        self.scene = msg
+
+    def spin(self) -> None:
+        self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+class Loop:
+    """sim_node + mpc_node processes, their logs, the probe and the task of the scene."""
+
+    def __init__(self, probe, sim, mpc, sim_log, mpc_log):
+        self.probe, self.sim, self.mpc = probe, sim, mpc
+        self.sim_log, self.mpc_log = sim_log, mpc_log
+        self.task = None
+        self.first_command: float | None = None
+
+    def logs(self) -> str:
+        return (f'--- sim_node:\n{self.sim_log.read_text(errors="replace")}\n'
+                f'--- mpc_node:\n{self.mpc_log.read_text(errors="replace")}')
+
+    def wait(self, predicate, what: str, timeout: float) -> None:
+        def check():
+            for name, proc in (('sim_node', self.sim), ('mpc_node', self.mpc)):
+                if proc.poll() is not None:
+                    raise AssertionError(f'{name} exited ({proc.returncode}) while waiting '
+                                         f'for {what}\n{self.logs()}')
+            return predicate()
+        try:
+            wait_for(check, timeout=timeout, what=what, spin=self.probe.spin)
+        except TimeoutError as exc:
+            raise AssertionError(f'{exc}\n{self.logs()}') from None
+
+    def mpc_log_has(self, text: str) -> bool:
+        return text in self.mpc_log.read_text(errors='replace')
+
+    def ee_goal_distance(self, msg: JointState) -> float:
+        q, v, _ = conversions.joint_state_arrays(msg, joint_names=self.probe.scene.joint_names)
+        traj = Trajectory(xs=np.hstack([q, v])[None], us=np.zeros((0, len(q))), dt=0.01)
+        return self.task.goal_distance(traj)
+
+
+@pytest.fixture(scope='module')
+def expert():
+    """The Kuka task of the scene file, with its hidden expert weights."""
+    return get_task('kuka', scene=str(SCENE_FILE))
+
+
+@pytest.fixture(scope='module')
+def loop(tmp_path_factory, expert):
+    tmp = tmp_path_factory.mktemp('mpc')
+    weights_file = tmp / 'expert_weights.yaml'
+    save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
+    sim_log, mpc_log = tmp / 'sim_node.log', tmp / 'mpc_node.log'
+    probe = Probe()
+    try:
+        with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}'],
+                     log_path=sim_log) as sim, \
+                process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}'],
+                        log_path=mpc_log) as mpc:
+            lp = Loop(probe, sim, mpc, sim_log, mpc_log)
+            lp.wait(lambda: (probe.scene is not None
+                             and probe.weights_pub.get_subscription_count() > 0
+                             and probe.state_pub.get_subscription_count() > 0
+                             and probe.command_sub.get_publisher_count() > 0),
+                    'sim_node and mpc_node to match the test topics',
+                    timeout=DISCOVERY_TIMEOUT_S + 15)
+            lp.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
+            yield lp
+    finally:
+        probe.close()
+
+
+def test_help_exits_0():
+    done = subprocess.run([MPC_NODE, '--help'], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'weights_file' in done.stdout and 'rate_hz' in done.stdout
+
+
+def test_expert_weights_reach_the_goal_without_collision(loop, expert):
+    probe = loop.probe
+    # The scene on /moirl/scene is the scene file's.
+    scene = conversions.scene_from_msg(probe.scene)
+    np.testing.assert_allclose(scene.goal, expert.scene.goal, rtol=0, atol=1e-12)
+    assert [b.name for b in scene.boxes] == [b.name for b in expert.scene.boxes]
+    loop.wait(lambda: probe.commands, 'the first effort command', timeout=30)
+    loop.first_command = probe.commands[0][0]
+    distances: list[float] = []
+
+    def reached() -> bool:
+        if probe.states:
+            distances.append(loop.ee_goal_distance(probe.states[-1][1]))
+        return bool(distances) and distances[-1] < GOAL_TOLERANCE_M
+
+    loop.wait(reached, f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
+              timeout=REACH_TIMEOUT_S + (time.monotonic() - loop.first_command))
+    reached_after = probe.states[-1][0] - loop.first_command
+    print(f'goal within {distances[-1] * 1e3:.1f} mm {reached_after:.2f} s after the first '
+          'command')
+    assert reached_after <= REACH_TIMEOUT_S
+    # No capsule of the arm inside a box at any recorded state of the motion (the task's
+    # capsule-box distances; the simulator's own contact check must agree).
+    names = probe.scene.joint_names
+    qs = np.array([conversions.joint_state_arrays(m, joint_names=names).position
+                   for t, m in probe.states if t >= loop.first_command - 0.1])
+    assert len(qs) > 100
+    xs = np.hstack([qs, np.zeros_like(qs)])
+    motion = Trajectory(xs=xs, us=np.zeros((len(xs) - 1, qs.shape[1])), dt=0.004)
+    clearance = loop.task.clearance(motion)
+    print(f'{len(qs)} joint states, smallest capsule-box clearance {clearance.min() * 1e3:.1f} mm')
+    assert loop.task.collisions(motion) == 0, clearance.min()
+    assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
+    assert loop.mpc_log_has('weights from file applied')
+
+
+def test_planned_trajectory_and_diagnostics(loop):
+    probe = loop.probe
+    loop.wait(lambda: probe.plans, 'a planned trajectory', timeout=DISCOVERY_TIMEOUT_S)
+    plan = probe.plans[-1]
+    names = list(probe.scene.joint_names)
+    assert list(plan.joint_names) == names
+    assert len(plan.points) >= 2
+    assert all(len(p.positions) == len(p.velocities) == len(p.effort) == len(names)
+               for p in plan.points)
+    assert plan.points[0].time_from_start.sec == plan.points[0].time_from_start.nanosec == 0
+    assert all(math.isfinite(x) for p in plan.points for x in (*p.positions, *p.effort))
+
+    def solver_values():
+        for array in reversed(probe.diagnostics):
+            for status in array.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if 'mpc_node' in status.name and 'rate_hz' in values:
+                    return values
+        return None
+
+    loop.wait(lambda: solver_values() is not None, '/diagnostics with solver statistics',
+              timeout=DISCOVERY_TIMEOUT_S)
+    values = solver_values()
+    rate, median = float(values['rate_hz']), float(values['median_solve_ms'])
+    print(f'/diagnostics: {rate:.1f} Hz, median solve {median:.2f} ms')
+    assert rate > 0 and math.isfinite(median) and median > 0
+
+
+def weights_msg(names, values, *, iteration, duration_s=0.0):
+    msg = CostWeights(feature_names=list(names), values=[float(v) for v in values],
+                      iteration=iteration, source=CostWeights.SOURCE_IRL,
+                      duration_s=float(duration_s))
+    return msg
+
+
+def test_weights_are_applied_in_place_and_bad_weights_rejected(loop, expert):
+    probe = loop.probe
+    names, w = list(expert.feature_names), np.asarray(expert.expert_weights, float)
+    # Good weights (the expert's, scaled: the same optimum) are applied without a rebuild.
+    probe.weights_pub.publish(weights_msg(names, 2.0 * w, iteration=7,
+                                          duration_s=expert.duration_s))
+    loop.wait(lambda: loop.mpc_log_has('weights from irl iteration 7 applied'),
+              'the weights of iteration 7 to be applied', timeout=DISCOVERY_TIMEOUT_S)
+    # Unknown feature names, and a negative value: each rejected and logged. Their duration
+    # (60 s) must not reach the planner either.
+    probe.weights_pub.publish(weights_msg(names[:-1] + ['running/no_such_feature'], w,
+                                          iteration=8, duration_s=60.0))
+    loop.wait(lambda: loop.mpc_log_has('weights from irl iteration 8 rejected'),
+              'the weights with an unknown name to be rejected', timeout=DISCOVERY_TIMEOUT_S)
+    negative = w.copy()
+    negative[3] = -1.0
+    probe.weights_pub.publish(weights_msg(names, negative, iteration=9, duration_s=60.0))
+    loop.wait(lambda: loop.mpc_log_has('CostWeights rejected'),
+              'the weights with a negative value to be rejected', timeout=DISCOVERY_TIMEOUT_S)
+    text = loop.mpc_log.read_text(errors='replace')
+    assert "unknown ['running/no_such_feature']" in text, text
+    assert f"missing ['{names[-1]}']" in text, text
+    assert 'weights must be >= 0' in text and names[3] in text, text
+    assert 'rebuil' not in text
+    # The node keeps commanding and planning, over the task time of the good weights.
+    n_commands, n_plans = len(probe.commands), len(probe.plans)
+    loop.wait(lambda: len(probe.commands) > n_commands + 10 and len(probe.plans) > n_plans + 5,
+              'commands and plans after the rejected weights', timeout=DISCOVERY_TIMEOUT_S)
+    last = probe.plans[-1].points[-1].time_from_start
+    span = last.sec + last.nanosec * 1e-9
+    assert span < 1.0 + 1e-6, f'plan spans {span:.2f} s after the rejected weights'
+
+
+def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
+    probe = loop.probe
+    names = list(probe.scene.joint_names)
+    good = probe.states[-1][1]
+    position, velocity = list(good.position), list(good.velocity)
+    short = JointState(name=names, position=position[:-1], velocity=velocity)
+    nan = JointState(name=names, position=position[:2] + [float('nan')] + position[3:],
+                     velocity=velocity)
+    unknown = JointState(name=names[:-1] + ['gripper_joint'], position=position,
+                         velocity=velocity)
+    # The node logs at most one rejected JointState a second: publish each until its reason
+    # is in the log.
+    for msg, reason in ((short, f'JointState has {len(names)} names but {len(names) - 1} '
+                                'position values'),
+                        (nan, f"JointState position is NaN or infinite for ['{names[2]}']"),
+                        (unknown, "unknown ['gripper_joint']")):
+        sent = [0.0]
+
+        def logged(msg=msg, reason=reason, sent=sent) -> bool:
+            if time.monotonic() - sent[0] > 0.2:
+                probe.state_pub.publish(msg)
+                sent[0] = time.monotonic()
+            return loop.mpc_log_has(reason)
+
+        loop.wait(logged, f'mpc_node to log: {reason}', timeout=DISCOVERY_TIMEOUT_S)
+    assert 'JointState rejected' in loop.mpc_log.read_text(errors='replace')
+    n_commands = len(probe.commands)
+    loop.wait(lambda: len(probe.commands) > n_commands + 10, 'commands after the bad states',
+              timeout=DISCOVERY_TIMEOUT_S)
+    assert all(math.isfinite(x) for _, c in probe.commands[n_commands:] for x in c.data)
+
+
+def test_ctrl_c_exits_0(loop):
+    loop.mpc.send_signal(signal.SIGINT)
+    assert loop.mpc.wait(timeout=10) == 0, loop.logs()
+    loop.sim.send_signal(signal.SIGINT)
+    assert loop.sim.wait(timeout=10) == 0, loop.logs()
