@@ -81,7 +81,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--task', default='kuka')
     parser.add_argument('--horizons', type=int, nargs='+', default=[100, 50, 25],
-                        help='knots over the time left of the task (dt = T dt / knots at the start)')
+                        help='knots over the time left of the task (dt = T dt / knots at start)')
     parser.add_argument('--rate', type=float, default=100.0)
     parser.add_argument('--seconds', type=float, default=2.0)
     parser.add_argument('--sqp-iterations', type=int, default=1)

@@ -24,7 +24,8 @@ def test_install_space_has_nodes_and_index():
         exe = prefixes['moirl_ros'] / 'lib' / 'moirl_ros' / node
         assert exe.is_file() and os.access(exe, os.X_OK), exe
     for package, prefix in prefixes.items():
-        assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / package).is_file()
+        index = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+        assert (index / package).is_file()
 
 
 @pytest.mark.parametrize('node', NODES)

@@ -116,14 +116,14 @@ def log_lines(log) -> list[str]:
 
 # ------------------------------------------------------------------------------ command line
 def test_help_exits_0_and_an_invalid_moirl_parameter_exits_non_zero_naming_it():
-    done = subprocess.run([IRL_NODE, '--help'], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    assert 'state_dir' in done.stdout and 'moirl.' in done.stdout
-    done = subprocess.run(irl_argv('-p', 'moirl.c1:=2.0'), capture_output=True, text=True,
-                          timeout=60)
-    assert done.returncode != 0
-    assert 'invalid MO-IRL parameter' in done.stderr and 'c1' in done.stderr, done.stderr
-    assert '2.0' in done.stderr, done.stderr
+    runs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for argv in ([IRL_NODE, '--help'], irl_argv('-p', 'moirl.c1:=2.0'))]
+    (help_out, help_err), (bad_out, bad_err) = [p.communicate(timeout=60) for p in runs]
+    assert runs[0].returncode == 0, help_err
+    assert 'state_dir' in help_out and 'moirl.' in help_out
+    assert runs[1].returncode not in (0, None), bad_out + bad_err
+    assert 'invalid MO-IRL parameter' in bad_err and 'c1' in bad_err, bad_err
+    assert '2.0' in bad_err, bad_err
 
 
 # ------------------------------------------------------------------------------ kill -9

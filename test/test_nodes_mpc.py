@@ -39,6 +39,8 @@ MPC_NODE = os.path.join(BIN, 'mpc_node')
 SCENE_FILE = Path(__file__).resolve().parent.parent / 'config' / 'kuka.yaml'
 GOAL_TOLERANCE_M = 0.02
 REACH_TIMEOUT_S = 6.0
+#: How long the arm must then stay at the goal (s).
+HOLD_S = 1.0
 LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                      durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 STREAM = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
@@ -93,7 +95,9 @@ class Loop:
         self.probe, self.sim, self.mpc = probe, sim, mpc
         self.sim_log, self.mpc_log = sim_log, mpc_log
         self.task = None
-        self.first_command: float | None = None
+        self.motion_start: float | None = None
+        self.reached: float | None = None
+        self.rest: np.ndarray | None = None  # joint positions before the MPC started
 
     def logs(self) -> str:
         return (f'--- sim_node:\n{self.sim_log.read_text(errors="replace")}\n'
@@ -102,7 +106,7 @@ class Loop:
     def wait(self, predicate, what: str, timeout: float) -> None:
         def check():
             for name, proc in (('sim_node', self.sim), ('mpc_node', self.mpc)):
-                if proc.poll() is not None:
+                if proc is not None and proc.poll() is not None:
                     raise AssertionError(f'{name} exited ({proc.returncode}) while waiting '
                                          f'for {what}\n{self.logs()}')
             return predicate()
@@ -135,18 +139,22 @@ def loop(tmp_path_factory, expert):
     probe = Probe()
     try:
         with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}'],
-                     log_path=sim_log) as sim, \
-                process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}'],
-                        log_path=mpc_log) as mpc:
-            lp = Loop(probe, sim, mpc, sim_log, mpc_log)
-            lp.wait(lambda: (probe.scene is not None
-                             and probe.weights_pub.get_subscription_count() > 0
-                             and probe.state_pub.get_subscription_count() > 0
-                             and probe.command_sub.get_publisher_count() > 0),
-                    'sim_node and mpc_node to match the test topics',
+                     log_path=sim_log) as sim:
+            # The probe hears the arm at rest before the MPC starts: it sees the whole motion.
+            lp = Loop(probe, sim, None, sim_log, mpc_log)
+            lp.wait(lambda: probe.scene is not None and probe.states,
+                    'sim_node to publish the scene and joint states',
                     timeout=DISCOVERY_TIMEOUT_S + 15)
             lp.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
-            yield lp
+            lp.rest = np.array(probe.states[-1][1].position)
+            with process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}'],
+                         log_path=mpc_log) as mpc:
+                lp.mpc = mpc
+                lp.wait(lambda: (probe.weights_pub.get_subscription_count() > 0
+                                 and probe.state_pub.get_subscription_count() > 0
+                                 and probe.command_sub.get_publisher_count() > 0),
+                        'mpc_node to match the test topics', timeout=DISCOVERY_TIMEOUT_S + 15)
+                yield lp
     finally:
         probe.close()
 
@@ -157,14 +165,40 @@ def test_help_exits_0():
     assert 'weights_file' in done.stdout and 'rate_hz' in done.stdout
 
 
+def positions(loop, t0: float, t1: float) -> np.ndarray:
+    """(n, nq) joint positions of the JointStates received in [t0, t1] (monotonic s)."""
+    names = loop.probe.scene.joint_names
+    return np.array([conversions.joint_state_arrays(m, joint_names=names).position
+                     for t, m in loop.probe.states if t0 <= t <= t1])
+
+
+def motion(qs: np.ndarray) -> Trajectory:
+    """The joint positions as a Trajectory (for the task's kinematics; velocities unused)."""
+    return Trajectory(xs=np.hstack([qs, np.zeros_like(qs)]),
+                      us=np.zeros((len(qs) - 1, qs.shape[1])), dt=1.0 / 250)
+
+
 def test_expert_weights_reach_the_goal_without_collision(loop, expert):
     probe = loop.probe
     # The scene on /moirl/scene is the scene file's.
     scene = conversions.scene_from_msg(probe.scene)
     np.testing.assert_allclose(scene.goal, expert.scene.goal, rtol=0, atol=1e-12)
     assert [b.name for b in scene.boxes] == [b.name for b in expert.scene.boxes]
-    loop.wait(lambda: probe.commands, 'the first effort command', timeout=30)
-    loop.first_command = probe.commands[0][0]
+    # The motion starts with the first JointState off the rest position (the probe heard the
+    # arm at rest before mpc_node started, so nothing of the motion is missed).
+
+    seen = [0]
+
+    def moved():
+        for t, msg in probe.states[seen[0]:]:
+            seen[0] += 1
+            if np.abs(np.array(msg.position) - loop.rest).max() > 1e-3:
+                loop.motion_start = t
+                return True
+        return False
+
+    loop.wait(moved, 'the arm to move', timeout=30)
+    assert probe.states[0][0] < loop.motion_start - 0.05  # at rest before
     distances: list[float] = []
 
     def reached() -> bool:
@@ -173,24 +207,43 @@ def test_expert_weights_reach_the_goal_without_collision(loop, expert):
         return bool(distances) and distances[-1] < GOAL_TOLERANCE_M
 
     loop.wait(reached, f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
-              timeout=REACH_TIMEOUT_S + (time.monotonic() - loop.first_command))
-    reached_after = probe.states[-1][0] - loop.first_command
-    print(f'goal within {distances[-1] * 1e3:.1f} mm {reached_after:.2f} s after the first '
-          'command')
+              timeout=max(REACH_TIMEOUT_S - (time.monotonic() - loop.motion_start), 0.5))
+    loop.reached = probe.states[-1][0]
+    reached_after = loop.reached - loop.motion_start
+    print(f'goal within {distances[-1] * 1e3:.1f} mm {reached_after:.2f} s after the arm '
+          'started moving')
     assert reached_after <= REACH_TIMEOUT_S
-    # No capsule of the arm inside a box at any recorded state of the motion (the task's
-    # capsule-box distances; the simulator's own contact check must agree).
-    names = probe.scene.joint_names
-    qs = np.array([conversions.joint_state_arrays(m, joint_names=names).position
-                   for t, m in probe.states if t >= loop.first_command - 0.1])
-    assert len(qs) > 100
-    xs = np.hstack([qs, np.zeros_like(qs)])
-    motion = Trajectory(xs=xs, us=np.zeros((len(xs) - 1, qs.shape[1])), dt=0.004)
-    clearance = loop.task.clearance(motion)
+    # No capsule of the arm inside a box at any received state of the motion (the task's
+    # capsule-box distances, 250 Hz), and none in the simulator's own contact check.
+    qs = positions(loop, loop.motion_start - 0.1, loop.reached)
+    assert len(qs) > 50
+    clearance = loop.task.clearance(motion(qs))
     print(f'{len(qs)} joint states, smallest capsule-box clearance {clearance.min() * 1e3:.1f} mm')
-    assert loop.task.collisions(motion) == 0, clearance.min()
+    assert loop.task.collisions(motion(qs)) == 0, \
+        f'a capsule penetrates a box by {-clearance.min() * 1e3:.1f} mm'
     assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
     assert loop.mpc_log_has('weights from file applied')
+
+
+def test_the_arm_stays_at_the_goal(loop):
+    """After the task time the plan recedes (min_horizon_s): the arm holds the goal (within
+    twice the tolerance while it settles, within it after HOLD_S), without collision."""
+    probe = loop.probe
+    if loop.reached is None:
+        pytest.skip('the goal was not reached')
+    loop.wait(lambda: probe.states[-1][0] >= loop.reached + HOLD_S,
+              f'{HOLD_S:g} s of joint states after reaching the goal', timeout=HOLD_S + 10)
+    qs = positions(loop, loop.reached, loop.reached + HOLD_S)
+    ee = loop.task.ee_positions(motion(qs))
+    distance = np.linalg.norm(ee - loop.task.scene.goal, axis=1)
+    clearance = loop.task.clearance(motion(qs))
+    print(f'holding {HOLD_S:g} s: goal distance up to {distance.max() * 1e3:.1f} mm, '
+          f'clearance down to {clearance.min() * 1e3:.1f} mm')
+    assert distance.max() < 2 * GOAL_TOLERANCE_M and distance[-1] < GOAL_TOLERANCE_M, \
+        f'the arm leaves the goal: up to {distance.max() * 1e3:.0f} mm away, ' \
+        f'{distance[-1] * 1e3:.0f} mm at the end\n{loop.logs()}'
+    assert loop.task.collisions(motion(qs)) == 0
+    assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
 
 
 def test_planned_trajectory_and_diagnostics(loop):

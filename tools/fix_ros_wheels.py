@@ -27,8 +27,8 @@ def main() -> int:
     for path in exports:
         text = path.read_text()
         fixed = re.sub(r'/opt/python/cp\d+-cp\d+/include/python[\d.]+', python_include, text)
-        fixed = re.sub(r'/opt/python/cp\d+-cp\d+/lib/python[\d.]+/site-packages/numpy/_core/include',
-                       numpy_include, fixed)
+        fixed = re.sub(r'/opt/python/cp\d+-cp\d+/lib/python[\d.]+/site-packages/numpy/'
+                       r'_core/include', numpy_include, fixed)
         if fixed != text:
             path.write_text(fixed)
             changed += 1

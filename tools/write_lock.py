@@ -6,8 +6,10 @@ Usage: python tools/write_lock.py REPORT.json requirements.txt
 import json
 import sys
 
-HEADER = ('# The one pinned dependency set of moirl_ros: the full resolution of requirements.in\n'
-          "# on Python 3.11 (pip install --dry-run --ignore-installed --report; see 'make lock').\n")
+HEADER = ('# The one pinned dependency set of moirl_ros: the full resolution of '
+          'requirements.in\n'
+          "# on Python 3.11 (pip install --dry-run --ignore-installed --report; see "
+          "'make lock').\n")
 
 
 def main() -> int:

@@ -20,9 +20,6 @@ import re
 import sys
 import time
 
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import serialize_message
@@ -35,6 +32,7 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError)
+from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
 
 NODE_NAME = 'demo_recorder'
@@ -391,24 +389,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
-    argv = sys.argv if argv is None else argv
-    _parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    node = None
-    status = 0
-    try:
-        node = DemoRecorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (MoirlError, ParameterException) as exc:
-        print(f'{NODE_NAME}: invalid parameters: {exc}', file=sys.stderr)
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(DemoRecorder, _parser(), argv)
 
 
 if __name__ == '__main__':

@@ -13,29 +13,26 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import queue
-import signal
 import sys
 import threading
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.demo import MIN_KNOTS
-from moirl_ros.core.errors import MoirlError
+from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
+from moirl_ros.nodes.runner import run_node
 
 #: ROS parameter stand-ins for an unset (None) MO-IRL option, by its annotated type: a
 #: numeric option <= 0 or an empty string means unset.
@@ -113,14 +110,15 @@ class IrlNode(Node):
             self._options = options_from_parameters(
                 {n: self.get_parameter(n).value for n in option_parameters(self._defaults)})
         except (MoirlError, TypeError) as exc:
-            raise SystemExit(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
+            raise InvalidOptionsError(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
         self._oc_max_iter = int(self.get_parameter('oc_max_iter').value)
         self._oc_tol = float(self.get_parameter('oc_tol').value)
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
-            raise SystemExit('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
+            raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
         self._min_knots = int(self.get_parameter('min_knots').value)
         if self._min_knots < MIN_KNOTS:
-            raise SystemExit(f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
+            raise InvalidOptionsError(
+                f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
         state_dir = self.get_parameter('state_dir').value
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -254,7 +252,8 @@ class IrlNode(Node):
         self.get_logger().info(
             f'iteration {iteration}: accepted={record.accepted} alpha={record.alpha:.3g} '
             f'feature distance={record.feature_distance:.3g} cost gap={record.cost_gap:.3g} '
-            f'({record.wall_time_s * 1e3:.0f} ms){" - " + learner.message if learner.done else ""}')
+            f'({record.wall_time_s * 1e3:.0f} ms)'
+            + (f' - {learner.message}' if learner.done else ''))
 
     def _publish_weights(self, iteration: int) -> None:
         learner = self._learning.learner
@@ -271,46 +270,16 @@ class IrlNode(Node):
         super().destroy_node()
 
 
-def _spin_until_signalled(node: Node) -> None:
-    """Spin ``node`` until SIGINT or SIGTERM.
-
-    rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
-    message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
-    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
-    """
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.shutdown(timeout_sec=0)
-
-
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv if argv is None else argv
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
     parser = argparse.ArgumentParser(
         prog='irl_node', description='Learn cost weights from demonstrations with MO-IRL. '
         'Parameters (ROS): task, state_dir, seed, oc_max_iter, oc_tol, demonstration_topic, '
         'min_knots, '
         'moirl.<option> for every MO-IRL option; pass them with --ros-args -p NAME:=VALUE or '
         '--params-file FILE.')
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = IrlNode()
-        _spin_until_signalled(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(IrlNode, parser, argv)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -15,18 +15,13 @@ again. New weights on
 from __future__ import annotations
 
 import argparse
-import signal
 import statistics
 import sys
-import threading
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -36,9 +31,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from moirl_msgs.msg import CostWeights, Scene
 from moirl_ros import conversions
-from moirl_ros.core.errors import MoirlError
+from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.weights import load_weights_file
+from moirl_ros.nodes.runner import run_node
 
 LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                      durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
@@ -76,10 +72,11 @@ class MpcNode(Node):
         self._sqp_iterations = int(self.get_parameter('sqp_iterations').value)
         if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
                 or not self._rate > 0 or self._sqp_iterations < 1):
-            raise SystemExit('mpc_node: need knots >= 2, duration_s >= 0, min_horizon_s > 0, '
-                             'rate_hz > 0, sqp_iterations >= 1')
+            raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
+                                      'min_horizon_s > 0, rate_hz > 0, sqp_iterations >= 1')
         weights_file = self.get_parameter('weights_file').value
         self._weights = load_weights_file(weights_file) if weights_file else None
+        self._weights_from_file = self._weights is not None
 
         self._controller: ModelPredictiveController | None = None
         self._weights_duration = 0.0  # duration_s of weights that came before the scene
@@ -119,8 +116,9 @@ class MpcNode(Node):
         self.get_logger().info(
             f'scene {msg.name!r}: {ocp.horizon} knots over {duration:g} s, {ocp.n_features} '
             f'features, {self._rate:g} Hz')
-        if self._weights is not None:
-            self._apply(self._weights, 'file')
+        source = 'file' if self._weights_from_file else 'before the scene'
+        if self._weights is not None and not self._apply(self._weights, source):
+            self._weights = None  # never plan with the problem's neutral weights instead
 
     def _on_restart(self, request, response):
         response.success = self._controller is not None
@@ -148,6 +146,7 @@ class MpcNode(Node):
             return
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
+            self._weights_from_file = False
             self._weights_duration = msg.duration_s
             return
         if not self._apply(weights, f'{msg.source} iteration {msg.iteration}'):
@@ -221,45 +220,15 @@ class MpcNode(Node):
         self._diagnostics_pub.publish(array)
 
 
-def _spin_until_signalled(node: Node) -> None:
-    """Spin ``node`` until SIGINT or SIGTERM.
-
-    rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
-    message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
-    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
-    """
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.shutdown(timeout_sec=0)
-
-
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv if argv is None else argv
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
     parser = argparse.ArgumentParser(
         prog='mpc_node', description='Model-predictive OC with the current cost weights. '
         'Parameters (ROS): task, knots, duration_s, min_horizon_s, rate_hz, sqp_iterations, '
         'weights_file, '
         'listen_weights, joint_states_topic, command_topic.')
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = MpcNode()
-        _spin_until_signalled(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(MpcNode, parser, argv)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -154,3 +156,68 @@ class Scene:
 
     boxes: tuple[Box, ...] = ()
     goal: np.ndarray | None = None
+
+
+# ---------------------------------------------------------------------------- scene files
+def finite_vector(value, n: int, what: str) -> np.ndarray:
+    """(n,) floats from a scene-file value, or InvalidSceneError naming ``what``."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSceneError(f'{what} is not numeric: {value!r}') from exc
+    if arr.shape != (n,) or not np.isfinite(arr).all():
+        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {value!r}')
+    return arr
+
+
+def one_of(data: Mapping, keys: tuple[str, ...], what: str):
+    """The value of whichever of ``keys`` is in ``data`` (None if none; an error if several)."""
+    found = [k for k in keys if k in data]
+    if len(found) > 1:
+        raise InvalidSceneError(f'{what}: give only one of {", ".join(found)}')
+    return data[found[0]] if found else None
+
+
+#: Keys of a box in a scene file (config/kuka.yaml documents the layout).
+BOX_KEYS = frozenset({'name', 'position', 'centre', 'center', 'pos', 'size', 'half_extents',
+                      'quaternion', 'orientation', 'rpy'})
+
+
+def box_from_dict(i: int, data) -> Box:
+    """Box ``i`` of a scene file: position, size (full edges) or half_extents, and an optional
+    quaternion [w, x, y, z] or rpy (URDF convention), directly or under ``pose``."""
+    what = f'box {i}'
+    if not isinstance(data, Mapping):
+        raise InvalidSceneError(f'{what} must be a mapping, got {data!r}')
+    name = str(data.get('name', f'box_{i}'))
+    what = f'box {i} ({name!r})'
+    pose = data.get('pose', {}) or {}
+    if not isinstance(pose, Mapping):
+        raise InvalidSceneError(f'{what}: pose must be a mapping, got {pose!r}')
+    merged = {**pose, **{k: v for k, v in data.items() if k != 'pose'}}
+    unknown = sorted(set(merged) - BOX_KEYS)
+    if unknown:
+        raise InvalidSceneError(f'{what}: unknown keys {unknown}; known {sorted(BOX_KEYS)}')
+    position = one_of(merged, ('position', 'centre', 'center', 'pos'), what)
+    if position is None:
+        raise InvalidSceneError(f'{what} has no position')
+    size = one_of(merged, ('size', 'half_extents'), what)
+    if size is None:
+        raise InvalidSceneError(f'{what} has no size (full edge lengths) or half_extents')
+    half = finite_vector(size, 3, f'{what} size')
+    if 'size' in merged:
+        half = 0.5 * half
+    quat = one_of(merged, ('quaternion', 'orientation'), what)
+    rpy = merged.get('rpy')
+    if quat is not None and rpy is not None:
+        raise InvalidSceneError(f'{what}: give a quaternion or rpy, not both')
+    rotation = np.eye(3)
+    if quat is not None:
+        w, x, y, z = finite_vector(quat, 4, f'{what} quaternion (w x y z)')
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if norm < 1e-9:
+            raise InvalidSceneError(f'{what}: quaternion is zero')
+        rotation = pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
+    elif rpy is not None:
+        rotation = pin.rpy.rpyToMatrix(*finite_vector(rpy, 3, f'{what} rpy'))
+    return Box(name, finite_vector(position, 3, f'{what} position'), half, rotation)

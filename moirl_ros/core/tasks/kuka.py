@@ -35,6 +35,7 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task
 from moirl_ros.robots import Box, RobotModel, load_robot
+from moirl_ros.robots.geometry import box_from_dict, finite_vector
 
 #: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
 #: relative to the cost; with weights <= 1 costs are small).
@@ -78,16 +79,6 @@ class KukaScene:
 
 
 # ---------------------------------------------------------------------------- parsing
-def _vector(value, n: int, what: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise InvalidSceneError(f'{what} is not numeric: {value!r}') from exc
-    if arr.shape != (n,) or not np.isfinite(arr).all():
-        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {value!r}')
-    return arr
-
-
 def _positive(value, what: str) -> float:
     try:
         v = float(value)
@@ -96,47 +87,6 @@ def _positive(value, what: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise InvalidSceneError(f'{what} must be positive and finite, got {value!r}')
     return v
-
-
-def _quat_matrix(quat, what: str) -> np.ndarray:
-    w, x, y, z = _vector(quat, 4, f'{what} quaternion (w x y z)')
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if norm < 1e-9:
-        raise InvalidSceneError(f'{what}: quaternion is zero')
-    return pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
-
-
-def _box_from_dict(i: int, data) -> Box:
-    """One box of the scene layout shared with sim_bridge/scene.py."""
-    if not isinstance(data, Mapping):
-        raise InvalidSceneError(f'box {i} must be a mapping, got {data!r}')
-    name = str(data.get('name', f'box_{i}'))
-    what = f'box {i} ({name!r})'
-    pose = data.get('pose', {}) or {}
-    merged = {**pose, **{k: v for k, v in data.items() if k != 'pose'}}
-    known = {'name', 'position', 'centre', 'center', 'pos', 'size', 'half_extents',
-             'quaternion', 'orientation', 'rpy'}
-    unknown = sorted(set(merged) - known)
-    if unknown:
-        raise InvalidSceneError(f'{what}: unknown keys {unknown}; known {sorted(known)}')
-    pos = next((merged[k] for k in ('position', 'centre', 'center', 'pos') if k in merged), None)
-    if pos is None:
-        raise InvalidSceneError(f'{what} has no position')
-    if 'size' in merged:
-        half = 0.5 * _vector(merged['size'], 3, f'{what} size')
-    elif 'half_extents' in merged:
-        half = _vector(merged['half_extents'], 3, f'{what} half_extents')
-    else:
-        raise InvalidSceneError(f'{what} has no size (full edge lengths) or half_extents')
-    quat = merged.get('quaternion', merged.get('orientation'))
-    rotation = np.eye(3)
-    if quat is not None and 'rpy' in merged:
-        raise InvalidSceneError(f'{what}: give a quaternion or rpy, not both')
-    if quat is not None:
-        rotation = _quat_matrix(quat, what)
-    elif 'rpy' in merged:
-        rotation = pin.rpy.rpyToMatrix(*_vector(merged['rpy'], 3, f'{what} rpy'))
-    return Box(name, _vector(pos, 3, f'{what} position'), half, rotation)
 
 
 def feature_names(robot: RobotModel, boxes) -> tuple[str, ...]:
@@ -208,19 +158,19 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
     except UnknownRobotError as exc:
         raise InvalidSceneError(str(exc)) from exc
     start = next((data[k] for k in ('start', 'q0', 'start_configuration') if k in data), None)
-    q0 = robot.q_home.copy() if start is None else _vector(
+    q0 = robot.q_home.copy() if start is None else finite_vector(
         start, robot.nq, f'start configuration ({", ".join(robot.joint_names)})')
     if 'goal' not in data:
         raise InvalidSceneError('scene is missing the end-effector goal')
     boxes_data = data.get('boxes', data.get('obstacles', []))
     if not isinstance(boxes_data, (list, tuple)):
         raise InvalidSceneError(f'boxes must be a list, got {boxes_data!r}')
-    boxes = tuple(_box_from_dict(i, b) for i, b in enumerate(boxes_data))
+    boxes = tuple(box_from_dict(i, b) for i, b in enumerate(boxes_data))
     horizon = data.get('horizon', 100)
     if not isinstance(horizon, int) or horizon < 2:
         raise InvalidSceneError(f'horizon must be an integer >= 2, got {horizon!r}')
     scene = KukaScene(name=str(data.get('name', name)), robot=robot.name, start=q0,
-                      goal=_vector(data['goal'], 3, 'goal'), boxes=boxes,
+                      goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,
                       margin=_positive(data.get('margin', 0.05), 'margin'), horizon=horizon,
                       dt=_positive(data.get('dt', 0.01), 'dt'))
     if data.get('expert_weights') is not None:

@@ -1,0 +1,69 @@
+"""The shared main() body of the nodes: parse --help, spin until Ctrl-C, always clean up."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from moirl_ros.core.errors import MoirlError
+
+
+def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
+             argv: list[str] | None = None) -> int:
+    """Run a node until Ctrl-C or an external shutdown.
+
+    Args:
+        make_node: builds the node (after rclpy.init).
+        parser: the node's --help parser; it sees the arguments that are not ROS's.
+        argv: the command line, default sys.argv.
+
+    Returns:
+        0, or 2 when the node rejected its parameters (the message names them).
+    """
+    argv = sys.argv if argv is None else argv
+    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    # Our own SIGINT/SIGTERM handling (spin_until_signalled), not rclpy's.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    status = 0
+    try:
+        node = make_node()
+        spin_until_signalled(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (MoirlError, ParameterException) as exc:
+        print(f'{parser.prog}: invalid parameters: {exc}', file=sys.stderr)
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def spin_until_signalled(node: Node) -> None:
+    """Spin ``node`` until SIGINT or SIGTERM.
+
+    rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
+    message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
+    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
+    """
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown(timeout_sec=0)
