@@ -85,7 +85,8 @@ def main() -> None:
     parser.add_argument('--rate', type=float, default=100.0)
     parser.add_argument('--seconds', type=float, default=2.0)
     parser.add_argument('--sqp-iterations', type=int, default=1)
-    parser.add_argument('--min-horizon', type=float, default=0.5)
+    parser.add_argument('--min-horizon', type=float, default=0.2,
+                        help='shortest plan span after the task time (mpc_node default 0.2)')
     args = parser.parse_args()
     task = get_task(args.task)
     print(f'{args.task}: closed-loop MPC at {args.rate:g} Hz for {args.seconds:g} s, '

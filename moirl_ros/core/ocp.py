@@ -119,10 +119,6 @@ class FeatureOCP:
         self._x0 = self._check_x0(x0)
         self.problem = crocoddyl.ShootingProblem(
             self._x0.copy(), [self._run_model] * self.horizon, self._term_model)
-        # One thread: the problems are small, and OpenMP's two threads ran 3x slower on a
-        # shared 2-core machine (measured on the Kuka task: 34-48 ms vs 115-135 ms for 3 SQP
-        # iterations).
-        self.problem.nthreads = 1
         self.solver = mim_solvers.SolverSQP(self.problem)
         # Items whose .weight we set (one running model object serves every knot).
         self._items = [self._costs_run.costs[f.name] for f in self.running] + [
