@@ -106,14 +106,17 @@ class Observer:
         self.joint_states: list = []
         self.recording = False
         self.first_command_time: float | None = None
+        # Arrival times (monotonic, in the callbacks): the first-weights latency.
+        self.demonstration_time: float | None = None
+        self.weights_time: float | None = None
         self.diagnostics: list[dict] = []
         n = self.node
         n.create_subscription(Scene, '/moirl/scene', self._set('scene'), latched)
-        n.create_subscription(Demonstration, '/moirl/demonstration',
-                              lambda m: self._append(self.demonstrations, m), demos)
+        n.create_subscription(Demonstration, '/moirl/demonstration', self._on_demonstration,
+                              demos)
         n.create_subscription(IrlStatus, '/moirl/irl_status',
                               lambda m: self._append(self.status, m), 50)
-        n.create_subscription(CostWeights, '/moirl/weights', self._set('weights'), latched)
+        n.create_subscription(CostWeights, '/moirl/weights', self._on_weights, latched)
         n.create_subscription(JointState, '/joint_states', self._on_joint_state, 100)
         n.create_subscription(Float64MultiArray, '/effort_controller/commands',
                               self._on_command, 10)
@@ -140,6 +143,18 @@ class Observer:
     def _append(self, items, msg):
         with self.lock:
             items.append(msg)
+
+    def _on_demonstration(self, msg):
+        with self.lock:
+            self.demonstrations.append(msg)
+            if self.demonstration_time is None:
+                self.demonstration_time = time.monotonic()
+
+    def _on_weights(self, msg):
+        with self.lock:
+            self.weights = msg
+            if self.weights_time is None and self.demonstration_time is not None:
+                self.weights_time = time.monotonic()
 
     def _on_joint_state(self, msg):
         # Only what the learner did: from its first command on (arrival time on our clock).
@@ -305,13 +320,12 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         observer.wait(lambda: observer.demonstrations, timeout=45, what='a demonstration',
                       processes=processes)
         demo_msg = observer.demonstrations[0]
-        arrived = time.monotonic()
         _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
         processes.stop('expert')
         processes.stop('recorder')  # the learner's own motion must not become a demonstration
         observer.wait(lambda: observer.weights is not None, timeout=30,
                       what='the first learned weights', processes=processes)
-        first_weights_s = time.monotonic() - arrived
+        first_weights_s = observer.weights_time - observer.demonstration_time
         _log(t0, f'first weights {first_weights_s:.2f} s after the demonstration')
         observer.wait(lambda: observer.status and observer.status[-1].finished, timeout=60,
                       what='MO-IRL to finish', processes=processes)

@@ -62,6 +62,7 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, MoirlError
+from moirl_ros.nodes.runner import make_executor
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
 
@@ -363,21 +364,6 @@ def _resolve(path: str) -> str:
     return candidate if os.path.exists(candidate) else path
 
 
-def _executor():
-    """rclpy's C++ events executor when available, else the single-threaded one.
-
-    The events executor costs ~0.4 ms less Python per wake-up than SingleThreadedExecutor
-    (which rebuilds its wait set every time): at 250 Hz ticks plus 100-250 Hz commands that
-    halves the node's CPU use (bench/bench_sim.py).
-    """
-    try:
-        from rclpy.experimental.events_executor import EventsExecutor
-        return EventsExecutor()
-    except ImportError:
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; returns the exit code (0 on a clean stop)."""
     argv = list(sys.argv if argv is None else argv)
@@ -388,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = None
     try:
         node = SimNode()
-        executor = _executor()
+        executor = make_executor()
         executor.add_node(node)
         # spin_once with a timeout, not spin(): the events executor's spin() does not return
         # to Python on SIGINT, spin_once does and the loop sees the shut-down context.

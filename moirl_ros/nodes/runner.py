@@ -60,6 +60,8 @@ def spin_until_signalled(node: Node) -> None:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    # Not make_executor(): with the events executor the MPC's 100 Hz timer fell to ~30 Hz
+    # behind the 250 Hz joint-state callbacks and the arm went unstable (measured, make demo).
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
@@ -67,3 +69,19 @@ def spin_until_signalled(node: Node) -> None:
             executor.spin_once(timeout_sec=0.1)
     finally:
         executor.shutdown(timeout_sec=0)
+
+
+def make_executor():
+    """rclpy's C++ events executor when available, else the single-threaded one (sim_node).
+
+    The events executor costs ~0.4 ms less Python per wake-up than SingleThreadedExecutor
+    (which rebuilds its wait set every time): with 250 Hz joint states and 100 Hz ticks that
+    halves a node's CPU use (bench/bench_sim.py). Spin it with spin_once and a timeout: its
+    spin() does not return to Python on a signal.
+    """
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor
+        return EventsExecutor()
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
