@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import abc
+import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidOptionsError
+from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError
 from moirl_ros.core.ocp import FeatureOCP
 
 
@@ -84,3 +86,27 @@ class Task(abc.ABC):
         if variant == 'paper':
             return MoIrlOptions.paper()
         return MoIrlOptions(unidentified_prior='family_max')
+
+
+def expert_weights_by_name(weights: Mapping, names: Sequence[str]) -> dict[str, float]:
+    """A scene file's expert weights, validated, in feature order.
+
+    Raises:
+        InvalidSceneError: a name that is no feature, a feature without a weight, or a
+            weight that is not a finite number >= 0 (all are faults of the scene file).
+    """
+    unknown = sorted(set(weights) - set(names))
+    missing = [n for n in names if weights.get(n) is None]
+    if unknown or missing:
+        raise InvalidSceneError(f'expert_weights: unknown {unknown}, missing {missing}')
+    out = {}
+    for name in names:
+        value = weights[name]
+        try:
+            v = float(value)
+        except (TypeError, ValueError) as exc:
+            raise InvalidSceneError(f'expert weight {name} is not a number') from exc
+        if not (math.isfinite(v) and v >= 0):
+            raise InvalidSceneError(f'expert weight {name} must be >= 0, got {value!r}')
+        out[name] = v
+    return out

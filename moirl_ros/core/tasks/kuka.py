@@ -33,7 +33,7 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
                                    InvalidWeightsError, UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
-from moirl_ros.core.tasks.base import Task
+from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots import Box, RobotModel, load_robot
 from moirl_ros.robots.geometry import box_from_dict, finite_vector
 
@@ -117,19 +117,7 @@ def _expand_weights(ew, names: tuple[str, ...]) -> dict:
             out.update({f'{phase}/{k}': v for k, v in given.items()})
     else:
         out = dict(ew)
-    unknown = sorted(set(out) - set(names))
-    missing = [n for n in names if out.get(n) is None]
-    if unknown or missing:
-        raise InvalidSceneError(f'expert_weights: unknown {unknown}, missing {missing}')
-    for key, value in out.items():
-        try:
-            v = float(value)
-        except (TypeError, ValueError) as exc:
-            raise InvalidWeightsError(f'expert weight {key} is not a number') from exc
-        if not (math.isfinite(v) and v >= 0):
-            raise InvalidWeightsError(f'expert weight {key} must be >= 0, got {value!r}')
-        out[key] = v
-    return {n: out[n] for n in names}
+    return expert_weights_by_name(out, names)
 
 
 _SCENE_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',

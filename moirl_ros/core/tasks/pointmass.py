@@ -22,7 +22,7 @@ import crocoddyl
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidSceneError, InvalidWeightsError
 from moirl_ros.core.ocp import Feature, FeatureOCP
-from moirl_ros.core.tasks.base import Task
+from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
@@ -159,20 +159,7 @@ class PointMassScene:
                 given.setdefault(f'obstacle_{i}', shared)
             for key, value in given.items():
                 out[f'{phase}/{key}'] = value
-        names = self.feature_names()
-        unknown = sorted(set(out) - set(names))
-        missing = [n for n in names if out.get(n) is None]
-        if unknown or missing:
-            raise InvalidSceneError(f'expert_weights: unknown {unknown}, missing {missing}')
-        for key, value in out.items():
-            try:
-                v = float(value)
-            except (TypeError, ValueError) as exc:
-                raise InvalidSceneError(f'expert weight {key} is not a number') from exc
-            if not (math.isfinite(v) and v >= 0):
-                raise InvalidSceneError(f'expert weight {key} must be >= 0, got {value!r}')
-            out[key] = v
-        return {n: out[n] for n in names}
+        return expert_weights_by_name(out, self.feature_names())
 
     def to_dict(self) -> dict:
         """The YAML layout (inverse of from_dict)."""
