@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError
+from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError, InvalidWeightsError
 from moirl_ros.core.ocp import FeatureOCP
 
 
@@ -37,9 +37,24 @@ class Task(abc.ABC):
             horizon: T; default the scene's (a recorded demonstration has its own length).
         """
 
-    @abc.abstractmethod
+    #: SQP tolerance and iteration cap of the demonstration's solve (tight: it is tau*).
+    demo_tol: float = 1e-8
+    demo_max_iter: int = 300
+
     def demonstration(self) -> Trajectory:
-        """The demonstration, solved with the expert weights to a tight tolerance."""
+        """The demonstration, solved once with the expert weights to a tight tolerance.
+
+        Raises:
+            InvalidWeightsError: the task has no expert weights (e.g. a recorded scene).
+        """
+        if self.expert_weights is None:
+            raise InvalidWeightsError(
+                f'task {self.name} has no expert weights: it cannot make a demonstration')
+        if getattr(self, '_demo', None) is None:
+            sol = self.make_ocp().solve(self.expert_weights, max_iter=self.demo_max_iter,
+                                        tol=self.demo_tol)
+            self._demo = sol.trajectory
+        return self._demo
 
     @abc.abstractmethod
     def goal_distance(self, traj: Trajectory) -> float:

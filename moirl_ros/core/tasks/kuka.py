@@ -30,7 +30,7 @@ import crocoddyl
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
-                                   InvalidWeightsError, UnknownRobotError)
+                                   UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
@@ -303,6 +303,9 @@ class KukaTask(Task):
         residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
     """
 
+    demo_tol = DEMO_TOL
+    demo_max_iter = DEMO_MAX_ITER
+
     goal_tolerance = 0.02
 
     def __init__(self, scene: KukaScene, *, name: str | None = None, residual: str = 'auto'):
@@ -419,16 +422,6 @@ class KukaTask(Task):
         """
         super().irl_options(variant)                    # validates the name
         return DEFAULT_IRL_OPTIONS if variant == 'default' else PAPER_IRL_OPTIONS
-
-    def demonstration(self) -> Trajectory:
-        if self.expert_weights is None:
-            raise InvalidWeightsError(
-                f'task {self.name} has no expert weights: it cannot make a demonstration')
-        if self._demo is None:
-            sol = self.make_ocp().solve(self.expert_weights, max_iter=DEMO_MAX_ITER,
-                                        tol=DEMO_TOL)
-            self._demo = sol.trajectory
-        return self._demo
 
     def ee_positions(self, traj: Trajectory) -> np.ndarray:
         """(T+1, 3) end-effector positions (m)."""

@@ -20,7 +20,7 @@ import pinocchio as pin
 import crocoddyl
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidSceneError, InvalidWeightsError
+from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 
@@ -239,6 +239,9 @@ class PointMassTask(Task):
         name: registry name (default the scene's).
     """
 
+    demo_tol = DEMO_TOL
+    demo_max_iter = DEMO_MAX_ITER
+
     goal_tolerance = 0.5
 
     def __init__(self, scene: PointMassScene, *, name: str | None = None):
@@ -287,16 +290,6 @@ class PointMassTask(Task):
                           horizon=sc.horizon if horizon is None else int(horizon),
                           dt=sc.dt, running=features(False), terminal=features(True),
                           make_differential=make_differential)
-
-    def demonstration(self) -> Trajectory:
-        if self.expert_weights is None:
-            raise InvalidWeightsError(
-                f'task {self.name} has no expert weights: it cannot make a demonstration')
-        if self._demo is None:
-            sol = self.make_ocp().solve(self.expert_weights, max_iter=DEMO_MAX_ITER,
-                                        tol=DEMO_TOL)
-            self._demo = sol.trajectory
-        return self._demo
 
     def goal_distance(self, traj: Trajectory) -> float:
         return float(np.linalg.norm(traj.xs[-1, :2] - np.asarray(self.scene.goal)))
