@@ -25,7 +25,7 @@ from sim_bridge.mujoco_sim import MujocoSim
 
 
 def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iterations: int,
-                min_horizon: float):
+                min_horizon: float, hold_horizon: float | None = None):
     """Run the controller against MuJoCo with its real solve times as latency.
 
     A solve started at simulated time t acts from t + (its wall time) on; until then the
@@ -37,7 +37,8 @@ def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iteratio
     ocp = task.make_ocp(x0=task.x0, horizon=horizon, dt=span / horizon)
     ocp.set_weights(task.expert_weights)
     controller = ModelPredictiveController(ocp, duration_s=span, sqp_iterations=sqp_iterations,
-                                           min_horizon_s=min_horizon)
+                                           min_horizon_s=min_horizon,
+                                           hold_horizon_s=hold_horizon)
     sim = MujocoSim(task.robot, Scene(boxes=task.scene.boxes, goal=task.scene.goal),
                     q0=task.scene.start)
     feedback_every = 4  # the torque is updated at 250 Hz, the rate sim_node publishes at
@@ -86,7 +87,9 @@ def main() -> None:
     parser.add_argument('--seconds', type=float, default=2.0)
     parser.add_argument('--sqp-iterations', type=int, default=1)
     parser.add_argument('--min-horizon', type=float, default=0.2,
-                        help='shortest plan span after the task time (mpc_node default 0.2)')
+                        help='shortest plan span (mpc_node default 0.2)')
+    parser.add_argument('--hold-horizon', type=float, default=None,
+                        help='span once less than that is left (default: min horizon)')
     args = parser.parse_args()
     task = get_task(args.task)
     print(f'{args.task}: closed-loop MPC at {args.rate:g} Hz for {args.seconds:g} s, '
@@ -100,7 +103,8 @@ def main() -> None:
     for horizon in args.horizons:
         times, goal_distance, contacts, samples = closed_loop(
             task, horizon=horizon, rate=args.rate, seconds=args.seconds,
-            sqp_iterations=args.sqp_iterations, min_horizon=args.min_horizon)
+            sqp_iterations=args.sqp_iterations, min_horizon=args.min_horizon,
+            hold_horizon=args.hold_horizon)
         executed = executed_trajectory(samples, task.scene.dt)
         first = Trajectory(xs=executed.xs[:demo.horizon + 1], us=executed.us[:demo.horizon],
                            dt=demo.dt)

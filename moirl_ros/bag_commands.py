@@ -50,8 +50,11 @@ def register_commands(subparsers: Any) -> None:
                    help='start S seconds into the bag (default 0)')
     p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
     p.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='TIMEOUT',
-                   help='first wait up to TIMEOUT s until every topic has a subscriber '
-                   '(default 0: do not wait)')
+                   help='first wait up to TIMEOUT s until every topic has --subscribers '
+                   'subscribers (default 0: do not wait)')
+    p.add_argument('--subscribers', type=int, default=1, metavar='N',
+                   help='how many subscribers per topic --wait-for-subscribers waits for '
+                   '(default 1)')
     p.add_argument('--start-paused', action='store_true',
                    help='after that, wait until the ~/resume service (std_srvs/Trigger, '
                    '/moirl_replay/resume) is called, e.g. once the subscribers see the topics')
@@ -156,6 +159,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                                 'message type')
         stats = replay_bag(reader, classes, rate=args.rate, start_s=args.start, loop=args.loop,
                            wait_for_subscribers_s=args.wait_for_subscribers,
+                           min_subscribers=args.subscribers,
                            start_paused=args.start_paused, progress_interval_s=args.progress)
     print(f'moirl replay: {stats.format()}', flush=True)
     return 0
@@ -163,6 +167,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float = 1.0,
                start_s: float = 0.0, loop: bool = False, wait_for_subscribers_s: float = 0.0,
+               min_subscribers: int = 1,
                start_paused: bool = False, progress_interval_s: float = 1.0,
                node_name: str = 'moirl_replay') -> bags.ReplayStats:
     """Publish the topics in ``classes`` (topic -> rclpy message class) of an open bag.
@@ -182,7 +187,7 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
         publishers = {name: node.create_publisher(cls, name, publisher_qos(reader.topics[name]))
                       for name, cls in classes.items()}
         if wait_for_subscribers_s > 0:
-            _wait_for_subscribers(publishers, wait_for_subscribers_s)
+            _wait_for_subscribers(publishers, wait_for_subscribers_s, min_subscribers)
         if start_paused and not _wait_for_resume(node):
             return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
 
@@ -252,15 +257,17 @@ def _wait_for_acks(publishers: dict[str, Any], timeout_s: float) -> None:
                   f'messages within {timeout_s:g} s', file=sys.stderr)
 
 
-def _wait_for_subscribers(publishers: dict[str, Any], timeout_s: float) -> None:
+def _wait_for_subscribers(publishers: dict[str, Any], timeout_s: float,
+                          minimum: int = 1) -> None:
+    # Counted by our own publishers: what matters is that *they* matched every subscriber.
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if all(p.get_subscription_count() > 0 for p in publishers.values()):
+        if all(p.get_subscription_count() >= minimum for p in publishers.values()):
             return
         time.sleep(0.02)
-    lonely = [n for n, p in publishers.items() if p.get_subscription_count() == 0]
-    print(f'moirl replay: note: no subscriber after {timeout_s:g} s on {", ".join(lonely)}; '
-          'replaying anyway', file=sys.stderr)
+    lonely = [n for n, p in publishers.items() if p.get_subscription_count() < minimum]
+    print(f'moirl replay: note: fewer than {minimum} subscriber(s) after {timeout_s:g} s on '
+          f'{", ".join(lonely)}; replaying anyway', file=sys.stderr)
 
 
 def _open_noting(path: str) -> bags.BagReader:

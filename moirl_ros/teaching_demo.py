@@ -106,6 +106,7 @@ class Observer:
         self.joint_states: list = []
         self.recording = False
         self.first_command_time: float | None = None
+        self.joint_state_count = 0
         # Arrival times (monotonic, in the callbacks): the first-weights latency.
         self.demonstration_time: float | None = None
         self.weights_time: float | None = None
@@ -156,7 +157,14 @@ class Observer:
             if self.weights_time is None and self.demonstration_time is not None:
                 self.weights_time = time.monotonic()
 
+    def subscribed(self, node_name: str, *topics: str) -> bool:
+        """Whether ``node_name`` subscribes to every one of ``topics`` (ROS graph)."""
+        return all(any(info.node_name == node_name
+                       for info in self.node.get_subscriptions_info_by_topic(topic))
+                   for topic in topics)
+
     def _on_joint_state(self, msg):
+        self.joint_state_count += 1
         # Only what the learner did: from its first command on (arrival time on our clock).
         if self.recording and self.first_command_time is not None:
             t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -314,6 +322,14 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
                             '--topics', *BAG_TOPICS)
         observer.wait(lambda: observer.scene is not None, timeout=30, what='the scene',
                       processes=processes)
+        # The recorder segments still-move-still: it must see the arm still before the expert
+        # moves, so wait until it listens and half a second of joint states has passed.
+        observer.wait(lambda: observer.subscribed('demo_recorder', '/joint_states',
+                                                  '/moirl/scene'),
+                      timeout=30, what='the recorder to subscribe', processes=processes)
+        seen = observer.joint_state_count
+        observer.wait(lambda: observer.joint_state_count > seen + 125, timeout=30,
+                      what='the recorder to see the arm at rest', processes=processes)
         _log(t0, 'simulation up; the expert demonstrates')
         processes.start('expert', 'mpc_node', *ros, '-r', '__node:=expert_mpc',
                         '-p', f'weights_file:={expert_file}', '-p', 'listen_weights:=false')

@@ -119,6 +119,9 @@ def test_replayed_demonstration_arrives_exactly_and_online_learning_matches_offl
                  log_path=logs['irl']) as irl, \
             process(python_module('moirl_ros.bag_commands', 'replay', str(bag), '--topics',
                                   bags.DEMONSTRATION_TOPIC, '--start-paused',
+                                  # irl_node and this probe, as the replay itself sees them:
+                                  # the probe's view of the graph can be ahead of the replay's.
+                                  '--wait-for-subscribers', '30', '--subscribers', '2',
                                   '--progress', '0'), log_path=logs['replay']) as replay, \
             process([MOIRL, 'learn', '--bag', str(bag), '--json', str(offline_json), '--seed',
                      '0', '--rollouts', '0'], log_path=logs['learn']) as learn:

@@ -75,13 +75,17 @@ class ModelPredictiveController:
     Args:
         ocp: the feature-based problem with N knots, built once; its dt is reset every tick.
         duration_s: the task duration T dt the weights were learned for.
-        min_horizon_s: the shortest span the plan may have (after the task time it recedes).
+        min_horizon_s: the shortest span the plan may have.
+        hold_horizon_s: the span once less than min_horizon_s of the task is left (it then
+            recedes with it; default min_horizon_s). A short receding span makes stiff
+            feedback gains that, with a few ms of latency, destabilise the arm at the goal.
         sqp_iterations: SQP iterations per tick (1 = real-time iteration).
         first_iterations: SQP iterations of the first (cold) solve.
         tol: SQP termination tolerance.
     """
 
     def __init__(self, ocp: FeatureOCP, *, duration_s: float, min_horizon_s: float = 0.2,
+                 hold_horizon_s: float | None = None,
                  sqp_iterations: int = 1, first_iterations: int = 50, tol: float = 1e-6):
         if sqp_iterations < 1 or first_iterations < 1:
             raise ValueError('SQP iteration counts must be >= 1')
@@ -91,6 +95,9 @@ class ModelPredictiveController:
         self.ocp = ocp
         self.duration_s = float(duration_s)
         self.min_horizon_s = float(min_horizon_s)
+        self.hold_horizon_s = float(min_horizon_s if hold_horizon_s is None else hold_horizon_s)
+        if not self.hold_horizon_s > 0:
+            raise ValueError(f'hold_horizon_s must be > 0, got {hold_horizon_s}')
         self.sqp_iterations = int(sqp_iterations)
         self.first_iterations = int(first_iterations)
         self.tol = float(tol)
@@ -142,7 +149,9 @@ class ModelPredictiveController:
         now_s = time.monotonic() if now_s is None else float(now_s)
         if self._start_time is None:
             self._start_time = now_s
-        time_left = max(self.duration_s - (now_s - self._start_time), self.min_horizon_s)
+        time_left = self.duration_s - (now_s - self._start_time)
+        if time_left < self.min_horizon_s:
+            time_left = self.hold_horizon_s
         if self._last is None:
             return self._solve(x, init=None, iterations=self.first_iterations,
                                time_left=time_left, now_s=now_s)

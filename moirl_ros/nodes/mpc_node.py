@@ -56,6 +56,9 @@ class MpcNode(Node):
                         'their meaning, see README)'))
         self.declare_parameter('min_horizon_s', 0.2, ParameterDescriptor(
             description='shortest span of the plan; after the task time it recedes with it'))
+        self.declare_parameter('hold_horizon_s', 0.5, ParameterDescriptor(
+            description='span once less than min_horizon_s of the task is left; it then '
+                        'recedes with it (longer is steadier at the goal, see README)'))
         self.declare_parameter('rate_hz', 100.0)
         self.declare_parameter('sqp_iterations', 1)
         self.declare_parameter('weights_file', '', ParameterDescriptor(
@@ -68,10 +71,12 @@ class MpcNode(Node):
         self._knots = int(self.get_parameter('knots').value)
         self._duration = float(self.get_parameter('duration_s').value)
         self._min_horizon = float(self.get_parameter('min_horizon_s').value)
+        self._hold_horizon = float(self.get_parameter('hold_horizon_s').value)
         self._rate = float(self.get_parameter('rate_hz').value)
         self._sqp_iterations = int(self.get_parameter('sqp_iterations').value)
         if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
-                or not self._rate > 0 or self._sqp_iterations < 1):
+                or not self._hold_horizon > 0 or not self._rate > 0
+                or self._sqp_iterations < 1):
             raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
                                       'min_horizon_s > 0, rate_hz > 0, sqp_iterations >= 1')
         weights_file = self.get_parameter('weights_file').value
@@ -107,6 +112,7 @@ class MpcNode(Node):
             ocp = task.make_ocp(x0=task.x0, horizon=self._knots, dt=duration / self._knots)
             controller = ModelPredictiveController(
                 ocp, duration_s=duration, min_horizon_s=min(self._min_horizon, duration),
+                hold_horizon_s=self._hold_horizon,
                 sqp_iterations=self._sqp_iterations)
         except (MoirlError, ValueError) as exc:
             self.get_logger().error(f'scene rejected: {exc}')
