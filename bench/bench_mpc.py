@@ -88,8 +88,8 @@ def main() -> None:
     parser.add_argument('--sqp-iterations', type=int, default=1)
     parser.add_argument('--min-horizon', type=float, default=0.2,
                         help='shortest plan span (mpc_node default 0.2)')
-    parser.add_argument('--hold-horizon', type=float, default=None,
-                        help='span once less than that is left (default: min horizon)')
+    parser.add_argument('--hold-horizon', type=float, default=0.5,
+                        help='span once less than that is left (mpc_node default 0.5)')
     args = parser.parse_args()
     task = get_task(args.task)
     print(f'{args.task}: closed-loop MPC at {args.rate:g} Hz for {args.seconds:g} s, '
