@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from moirl_ros.conversions import SceneSpec
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.robots import load_robot
-from moirl_ros.robots.geometry import box_from_dict, finite_vector, one_of
+from moirl_ros.robots.geometry import box_from_dict, finite_vector, load_scene_file, one_of
 
 _TOP_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',
              'start_configuration', 'boxes', 'obstacles'}
@@ -84,18 +84,7 @@ def load_scene(path: str | os.PathLike) -> tuple[SceneSpec, list[str]]:
     Raises:
         InvalidSceneError: the file is unreadable, not YAML, or malformed (named).
     """
-    import yaml
-
-    try:
-        with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
-    except (OSError, yaml.YAMLError) as exc:
-        raise InvalidSceneError(f'cannot read scene file {os.fspath(path)}: {exc}') from exc
-    stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
-    try:
-        return scene_from_dict(data, name=stem)
-    except InvalidSceneError as exc:
-        raise InvalidSceneError(f'{os.fspath(path)}: {exc}') from exc
+    return load_scene_file(path, scene_from_dict)
 
 
 def default_scene(robot_name: str = 'iiwa14') -> SceneSpec:

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -221,3 +222,23 @@ def box_from_dict(i: int, data) -> Box:
     elif rpy is not None:
         rotation = pin.rpy.rpyToMatrix(*finite_vector(rpy, 3, f'{what} rpy'))
     return Box(name, finite_vector(position, 3, f'{what} position'), half, rotation)
+
+
+def read_scene_yaml(path: str | os.PathLike):
+    """The parsed YAML of a scene file, or InvalidSceneError naming the file."""
+    import yaml  # only scene files need it
+    try:
+        with open(path, encoding='utf-8') as fh:
+            return yaml.safe_load(fh)
+    except (OSError, yaml.YAMLError) as exc:
+        raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: {exc}') from exc
+
+
+def load_scene_file(path: str | os.PathLike, parse: Callable):
+    """``parse(data, name=<file stem>)`` of a scene file; its errors name the file."""
+    data = read_scene_yaml(path)
+    stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
+    try:
+        return parse(data, name=stem)
+    except InvalidSceneError as exc:
+        raise InvalidSceneError(f'{os.fspath(path)}: {exc}') from exc

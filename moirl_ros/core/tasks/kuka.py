@@ -35,7 +35,7 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots import Box, RobotModel, load_robot
-from moirl_ros.robots.geometry import box_from_dict, finite_vector
+from moirl_ros.robots.geometry import box_from_dict, finite_vector, load_scene_file
 
 #: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
 #: relative to the cost; with weights <= 1 costs are small).
@@ -170,17 +170,7 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
 
 def scene_from_yaml(path) -> KukaScene:
     """Load a scene file. Raises InvalidSceneError if unreadable or malformed."""
-    import yaml
-    try:
-        with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
-    except (OSError, yaml.YAMLError) as exc:
-        raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: {exc}') from exc
-    stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
-    try:
-        return scene_from_dict(data, name=stem)
-    except InvalidSceneError as exc:
-        raise InvalidSceneError(f'{os.fspath(path)}: {exc}') from exc
+    return load_scene_file(path, scene_from_dict)
 
 
 def scene_to_dict(scene: KukaScene) -> dict:

@@ -23,6 +23,7 @@ from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
+from moirl_ros.robots.geometry import read_scene_yaml
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
@@ -177,13 +178,7 @@ class PointMassScene:
     @classmethod
     def from_yaml(cls, path) -> 'PointMassScene':
         """Load a scene file. Raises InvalidSceneError if unreadable or malformed."""
-        import yaml
-        try:
-            with open(path, encoding='utf-8') as fh:
-                data = yaml.safe_load(fh)
-        except (OSError, yaml.YAMLError) as exc:
-            raise InvalidSceneError(f'cannot read scene {path}: {exc}') from exc
-        return cls.from_dict(data, name=str(path))
+        return cls.from_dict(read_scene_yaml(path), name=str(path))
 
 
 def _weights(goal, xreg, ureg, obstacle, t_goal, t_xreg, t_obstacle) -> dict:
