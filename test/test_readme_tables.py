@@ -20,6 +20,7 @@ import pytest
 import rclpy
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.executors import SingleThreadedExecutor
 
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
@@ -146,11 +147,17 @@ class Graph:
         return {n: parameter_value(v) for n, v in zip(names, values)}
 
     def endpoints(self, node: str) -> dict[str, set[str]]:
-        subs = {t for t, _ in self.node.get_subscriber_names_and_types_by_node(node, '/')}
-        pubs = {t for t, _ in self.node.get_publisher_names_and_types_by_node(node, '/')}
+        try:
+            subs = {t for t, _ in self.node.get_subscriber_names_and_types_by_node(node, '/')}
+            pubs = {t for t, _ in self.node.get_publisher_names_and_types_by_node(node, '/')}
+            service_names = self.node.get_service_names_and_types_by_node(node, '/')
+        except NodeNameNonExistentError:
+            # A node's services can answer before its name reaches this participant's graph
+            # cache (they travel on different discovery topics): not known yet, so empty.
+            subs, pubs, service_names = set(), set(), []
         prefix = f'/{node}/'
         services = {s.removeprefix(prefix) if s.startswith(prefix) else s
-                    for s, _ in self.node.get_service_names_and_types_by_node(node, '/')}
+                    for s, _ in service_names}
         return {'subscribes': subs - IMPLICIT_TOPICS, 'publishes': pubs - IMPLICIT_TOPICS,
                 'services': {f'~/{s}' if not s.startswith('/') else s
                              for s in services - IMPLICIT_SERVICES}}
