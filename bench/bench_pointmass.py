@@ -5,9 +5,10 @@ Per task and variant: wall time min/median over repeats (learning loop only), it
 OC solves, cost ratio w*.Phi_MO / w*.Phi* (cold rollout from the demonstration's start),
 feature distance, goal distance, collisions, generalisation success over 8 other starts.
 Then a robustness table over perturbed expert weightings (success = no collision, goal
-distance < 0.5 m, cost ratio < 1.1): the ordering of the paper's Fig. 3.
+distance < 0.5 m, cost ratio < 1.1): the ordering of the paper's Fig. 3, per task and pooled
+over the tasks, with the verdict whether the full method is best (most successes pooled).
 
-Usage: python bench/bench_pointmass.py [--repeats 5] [--experts 5] [--tasks pm1 pm2 pm3]
+Usage: python bench/bench_pointmass.py [--repeats 5] [--experts 12] [--tasks pm1 pm2 pm3]
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def perturbed_task(name: str, rng: np.random.Generator) -> PointMassTask:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=5)
-    ap.add_argument('--experts', type=int, default=5, help='perturbed expert weightings')
+    ap.add_argument('--experts', type=int, default=12, help='perturbed expert weightings')
     ap.add_argument('--tasks', nargs='+', default=['pm1', 'pm2', 'pm3'])
     ap.add_argument('--seed', type=int, default=0)
     args = ap.parse_args(argv)
@@ -83,6 +84,7 @@ def main(argv=None) -> int:
               '(success: no collision, goal < 0.5 m, cost ratio < 1.1; median ratio; '
               'median wall)')
         print(f'{"task":4} {"variant":30} {"success":>8} {"ratio":>9} {"wall":>7}')
+        pooled = {v: [0, []] for v in vs}
         for name in args.tasks:
             rng = np.random.default_rng(args.seed + 1)
             tasks = [perturbed_task(name, rng) for _ in range(args.experts)]
@@ -99,7 +101,20 @@ def main(argv=None) -> int:
                 print(f'{name:4} {vname:30} {ok:4d}/{len(tasks):<3d} '
                       f'{statistics.median(ratios):9.4f} {statistics.median(walls):7.3f}',
                       flush=True)
+                pooled[vname][0] += ok
+                pooled[vname][1] += ratios
             print()
+        n = args.experts * len(args.tasks)
+        for vname, (ok, ratios) in pooled.items():
+            print(f'{"all":4} {vname:30} {ok:4d}/{n:<3d} {statistics.median(ratios):9.4f}')
+        for base in ('default', 'paper'):
+            full = pooled[f'{base}/full'][0]
+            others = {v: ok for v, (ok, _) in pooled.items()
+                      if v.startswith(base + '/') and not v.endswith('/full')}
+            best = all(full > ok for ok in others.values())
+            listed = ', '.join(f'{v.split("/")[1]} {ok}' for v, ok in others.items())
+            print(f'{base}: the full method is best (pooled successes {full} vs {listed}): '
+                  f'{"YES" if best else "NO"}')
     return 0
 
 

@@ -5,7 +5,8 @@ sim_node:
   ros__parameters:
     # Scene YAML (goal, boxes with pose and size, start configuration; layout in
     # sim_bridge/scene.py; task keys such as expert_weights are ignored). A relative path is
-    # looked up in the cwd, then in share/moirl_ros/. '' simulates the robot alone at home.
+    # looked up in the cwd, then in share/moirl_ros/ (the default: the Kuka task). ''
+    # simulates the robot alone at home.
     scene_file: config/kuka.yaml
     # Start joint positions (rad, robot joint order); remove to use the scene's start.
     # start_configuration: [0.0, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]

@@ -121,10 +121,10 @@ def publisher_qos(topic: bags.BagTopic) -> QoSProfile:
     latched = not profiles or all(
         p.durability == bags.QosDurability.TRANSIENT_LOCAL for p in profiles)
     recorded_depth = max((p.depth for p in profiles), default=0)
-    # Latched: keep the recorded depth, a late joiner gets that much history. Volatile: deep
-    # enough that a fast replay never overwrites a sample before it is sent.
-    depth = max(recorded_depth, 1) if latched and profiles else (
-        100 if latched else max(recorded_depth, 1000))
+    # Latched: keep the recorded depth, a late joiner gets that much history; rosbag2 (and
+    # this project's recorder) store depth 0 = unknown, then 100 as irl_node's demonstrations
+    # subscription. Volatile: deep enough that a fast replay never overwrites a sample first.
+    depth = (recorded_depth or 100) if latched else max(recorded_depth, 1000)
     return QoSProfile(
         depth=depth,
         reliability=(QoSReliabilityPolicy.BEST_EFFORT if best_effort

@@ -45,8 +45,11 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.rosbag2.metadata import ReaderMetadata, dump_qos_v9, parse_qos
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.serde import SerdeError
 from rosbags.typesys import (
     Stores,
@@ -255,7 +258,9 @@ def _reader_typestore(connections: Sequence[Connection]) -> tuple[Typestore, dic
     from_bag: dict[str, Any] = {}
     problems: dict[str, str] = {}
     for conn in connections:
-        if conn.msgdef.format == MessageDefinitionFormat.NONE or conn.msgtype in from_bag:
+        # An empty text (whatever its encoding) is rosbag2's "no definition found", not a type.
+        if (conn.msgdef.format == MessageDefinitionFormat.NONE or not conn.msgdef.data.strip()
+                or conn.msgtype in from_bag):
             continue
         try:
             from_bag.update(_parse_msgdef(conn.msgdef, conn.msgtype))
@@ -846,7 +851,7 @@ def open_bag(path: str | os.PathLike) -> BagReader:
         _check_storage_file(file, storage)
     stack = contextlib.ExitStack()
     try:
-        reader = Reader(path)
+        reader = _rosbags_reader(path)
         reader.open()
     except (ReaderError, OSError) as exc:
         raise BagCorruptError(f'{path}: cannot open bag: {_one_line(exc)}') from None
@@ -859,6 +864,87 @@ def open_bag(path: str | os.PathLike) -> BagReader:
                      ros_distro=reader.ros_distro,
                      start_ns=reader.start_time if count else None,
                      end_ns=reader.end_time - 1 if count else None)
+
+
+def _rosbags_reader(path: Path) -> Reader:
+    """rosbags' Reader of a bag directory or storage file, with the storage readers below."""
+    reader = Reader(path)
+    if isinstance(reader.storage, DirectoryReader):
+        reader.storage.STORAGE_PLUGINS = {**reader.storage.STORAGE_PLUGINS,
+                                          'mcap': _McapReader, 'sqlite3': _Sqlite3Reader}
+    elif isinstance(reader.storage, Sqlite3Reader):
+        reader.storage = _Sqlite3Reader(path)
+    elif isinstance(reader.storage, McapReader):
+        reader.storage = _McapReader(path)
+    return reader
+
+
+class _McapSchemas(dict):
+    """Schemas by id, one whose encoding rosbags has no format for read as no definition.
+
+    Some rosbag2 versions write the encoding 'unknown' for a type whose definition they could
+    not find; rosbags' MCAP reader fails on it with a KeyError.
+    """
+
+    def __setitem__(self, key: int, schema: Any) -> None:
+        if schema.encoding not in ('ros2msg', 'ros2idl', 'omgidl', ''):
+            schema = schema._replace(encoding='', data='')
+        super().__setitem__(key, schema)
+
+
+class _McapReader(McapReader):
+    """rosbags' MCAP storage reader, also for schemas of no known encoding."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        self.schemas = _McapSchemas()
+
+
+class _Sqlite3Reader(Sqlite3Reader):
+    """rosbags' sqlite3 storage reader, also for message definitions of no known encoding.
+
+    rosbag2 (Jazzy) stores the definition of a type it could not find (every action type a
+    ``ros2 bag record -a`` meets) with an empty encoding ('unknown' in some versions); rosbags'
+    reader fails on that with a KeyError. Here such a type has no definition and the bag reads.
+    """
+
+    def _open(self) -> None:
+        try:
+            super()._open()
+        except KeyError:
+            try:
+                self._open_skipping_unknown_definitions()
+            except sqlite3.Error as exc:
+                raise ReaderError(f'Cannot open database {self.path}: {exc}') from None
+
+    def _open_skipping_unknown_definitions(self) -> None:
+        """What rosbags' _open reads of a schema 4 storage, unknown encodings as no definition."""
+        formats = {'ros2msg': MessageDefinitionFormat.MSG, 'ros2idl': MessageDefinitionFormat.IDL}
+        uri = f'{Path(self.path).absolute().as_uri()}?immutable=1'
+        with contextlib.closing(sqlite3.connect(uri, uri=True)) as db:
+            (schema,) = db.execute('SELECT schema_version FROM schema').fetchone()
+            msgtypes = [{'name': n, 'encoding': e, 'msgdef': d, 'digest': h}
+                        for n, e, d, h in db.execute(
+                            'SELECT topic_type, encoding, encoded_message_definition, '
+                            'type_description_hash FROM message_definitions ORDER BY id')]
+            first = {}
+            for msgtype in msgtypes:
+                first.setdefault(msgtype['name'], msgtype)
+            msgdefs = {name: MessageDefinition(formats[x['encoding']], x['msgdef'])
+                       for name, x in first.items() if x['encoding'] in formats}
+            none = MessageDefinition(MessageDefinitionFormat.NONE, '')
+            connections = [
+                Connection(cid, topic, msgtype, msgdefs.get(msgtype, none), digest, count,
+                           ConnectionExtRosbag2(fmt, parse_qos(qos)), self)
+                for cid, topic, msgtype, count, fmt, qos, digest in db.execute(
+                    'SELECT topics.id, name, type, count(messages.id), serialization_format, '
+                    'offered_qos_profiles, type_description_hash FROM topics LEFT JOIN messages '
+                    'ON topics.id == messages.topic_id GROUP BY topics.id ORDER BY topics.id')]
+            start, end, count = db.execute(
+                'SELECT MIN(timestamp), MAX(timestamp) + 1, COUNT(*) FROM messages').fetchone()
+        self.schema, self.msgtypes, self.connections = schema, msgtypes, connections
+        self.metadata = ReaderMetadata(end - start if count else 0, start if count else 2**63 - 1,
+                                       end if count else 0, count, None, None, None, None)
 
 
 def _align_connections(reader: Reader) -> None:
@@ -887,7 +973,7 @@ def _open_storage_file(path: Path) -> BagReader:
     _check_storage_file(path, storage)
     stack = contextlib.ExitStack()
     try:
-        reader = Reader(path)
+        reader = _rosbags_reader(path)
         reader.open()
     except (ReaderError, OSError) as exc:
         raise BagCorruptError(f'{path}: cannot open: {_one_line(exc)}') from None
@@ -1025,7 +1111,7 @@ def _open_recovered(path: Path, storage: str, files: list[Path],
         readers = []
         for file in files:
             copy = _rolled_back_copy(file, tmp)
-            reader = Reader(copy)
+            reader = _rosbags_reader(copy)
             try:
                 reader.open()
             except (ReaderError, OSError) as exc:

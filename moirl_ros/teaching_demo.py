@@ -237,7 +237,10 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
     phi_demo, phi_exec = ocp.features(demo_cut), ocp.features(cut)
     w_star = task.expert_weights
     solves = [d['median_solve_ms'] for d in diagnostics if 'median_solve_ms' in d]
-    rates = [d['rate_hz'] for d in diagnostics if 'rate_hz' in d]
+    # Solves over the time they took, window by window (each window's own length).
+    windows = [(d['solves'], d['solves'] / d['rate_hz']) for d in diagnostics
+               if d.get('rate_hz', 0) > 0]
+    seconds = sum(w[1] for w in windows)
     summary = {
         'demo_duration_s': demo.horizon * demo.dt,
         'irl_iterations': max((s.iteration for s in status), default=0),
@@ -247,7 +250,7 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
         'goal_distance': task.goal_distance(executed_all),
         'collisions': int(task.collisions(executed_all)),
         'mpc_median_solve_ms': statistics.median(solves) if solves else None,
-        'mpc_rate_hz': statistics.median(rates) if rates else None,
+        'mpc_rate_hz': sum(w[0] for w in windows) / seconds if seconds else None,
         'demonstration_goal_distance': task.goal_distance(demo),
         'demonstration_collisions': int(task.collisions(demo)),
         'cost_demonstration': float(w_star @ phi_demo),

@@ -81,8 +81,9 @@ STREAM = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
 
 #: name -> (default, description); the single source of the parameter table (and --help).
 PARAMETERS: dict[str, tuple[object, str]] = {
-    'scene_file': ('', "scene YAML (sim_bridge/scene.py layout: goal, boxes, start), relative "
-                       "to the cwd or share/moirl_ros/; '' = the robot alone at home"),
+    'scene_file': ('config/kuka.yaml', "scene YAML (sim_bridge/scene.py layout: goal, boxes, "
+                                       "start), relative to the cwd or share/moirl_ros/; the "
+                                       "default is the Kuka task; '' = the robot alone"),
     'start_configuration': (None, 'start joint positions (rad), overrides the scene start; '
                                   'unset = the scene start'),
     'timestep': (0.001, 'physics step (s)'),

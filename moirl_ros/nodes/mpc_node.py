@@ -103,6 +103,7 @@ class MpcNode(Node):
         self.create_timer(1.0 / self._rate, self._on_tick)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._report_period = 1.0
+        self._last_report = time.monotonic()
         self.create_timer(self._report_period, self._report)
 
     def _on_scene(self, msg: Scene) -> None:
@@ -131,6 +132,8 @@ class MpcNode(Node):
         if self._controller is not None:
             self._controller.restart()
             self._plan_time = None
+            self._solve_ms.clear()  # the rate window restarts with the task clock
+            self._ticks = 0
         response.message = 'task clock restarted' if response.success else 'no scene yet'
         return response
 
@@ -184,6 +187,7 @@ class MpcNode(Node):
                 step = self._controller.prepare(self._x)
                 self.get_logger().info(f'task planned cold in {step.solve_time_s:.2f} s '
                                        f'({step.iterations} SQP iterations); starting')
+                self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
             now = time.monotonic()
             step = self._controller.step(self._x, now_s=now)
@@ -205,14 +209,17 @@ class MpcNode(Node):
     def _report(self) -> None:
         """Solve statistics of the last period on /diagnostics (the ROS convention)."""
         status = DiagnosticStatus(name=f'{self.get_name()}: solver', hardware_id='mpc')
+        now = time.monotonic()
+        elapsed, self._last_report = now - self._last_report, now
         if self._solve_ms:
             median = statistics.median(self._solve_ms)
+            rate = self._ticks / elapsed  # over the time that passed, not the nominal period
             status.level = DiagnosticStatus.OK if median <= 1e3 / self._rate else \
                 DiagnosticStatus.WARN
-            status.message = f'{self._ticks / self._report_period:.0f} Hz, median {median:.1f} ms'
+            status.message = f'{rate:.0f} Hz, median {median:.1f} ms'
             status.values = [
                 KeyValue(key='solves', value=str(self._ticks)),
-                KeyValue(key='rate_hz', value=f'{self._ticks / self._report_period:.3f}'),
+                KeyValue(key='rate_hz', value=f'{rate:.3f}'),
                 KeyValue(key='median_solve_ms', value=f'{median:.4f}'),
                 KeyValue(key='max_solve_ms', value=f'{max(self._solve_ms):.4f}')]
             self._solve_ms.clear()
