@@ -28,9 +28,11 @@ from moirl_ros.core.tasks.pointmass import PointMassTask, builtin_scene
 ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
 
 
-def variants() -> dict[str, MoIrlOptions]:
+def variants(task: PointMassTask) -> dict[str, MoIrlOptions]:
+    """The task's own options (what ``moirl learn`` runs) and the paper's, with ablations."""
     out = {}
-    for base_name, base in (('default', MoIrlOptions()), ('paper', MoIrlOptions.paper())):
+    for base_name in ('default', 'paper'):
+        base = task.irl_options(base_name)
         for ab in ABLATIONS:
             out[f'{base_name}/{ab}'] = base.ablation(ab)
     return out
@@ -58,7 +60,6 @@ def main(argv=None) -> int:
     ap.add_argument('--tasks', nargs='+', default=['pm1', 'pm2', 'pm3'])
     ap.add_argument('--seed', type=int, default=0)
     args = ap.parse_args(argv)
-    vs = variants()
     hdr = (f'{"task":4} {"variant":30} {"wall min":>8} {"median":>7} {"it":>3} {"oc":>4} '
            f'{"ratio":>9} {"featdist":>8} {"goal m":>7} {"coll":>4} {"gen":>5}  stop')
     print(hdr)
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
     for name in args.tasks:
         task = PointMassTask(builtin_scene(name), name=name)
         demo = task.demonstration()
-        for vname, opts in vs.items():
+        for vname, opts in variants(task).items():
             walls = []
             res = None
             for _ in range(args.repeats):
@@ -84,12 +85,12 @@ def main(argv=None) -> int:
               '(success: no collision, goal < 0.5 m, cost ratio < 1.1; median ratio; '
               'median wall)')
         print(f'{"task":4} {"variant":30} {"success":>8} {"ratio":>9} {"wall":>7}')
-        pooled = {v: [0, []] for v in vs}
+        pooled: dict[str, list] = {}
         for name in args.tasks:
             rng = np.random.default_rng(args.seed + 1)
             tasks = [perturbed_task(name, rng) for _ in range(args.experts)]
             demos = [t.demonstration() for t in tasks]
-            for vname, opts in vs.items():
+            for vname, opts in variants(tasks[0]).items():
                 ok, ratios, walls = 0, [], []
                 for t, d in zip(tasks, demos):
                     res, wall = learn_once(t, d, opts)
@@ -101,8 +102,8 @@ def main(argv=None) -> int:
                 print(f'{name:4} {vname:30} {ok:4d}/{len(tasks):<3d} '
                       f'{statistics.median(ratios):9.4f} {statistics.median(walls):7.3f}',
                       flush=True)
-                pooled[vname][0] += ok
-                pooled[vname][1] += ratios
+                pooled.setdefault(vname, [0, []])[0] += ok
+                pooled[vname][1].extend(ratios)
             print()
         n = args.experts * len(args.tasks)
         for vname, (ok, ratios) in pooled.items():
