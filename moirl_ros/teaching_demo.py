@@ -165,8 +165,10 @@ class Observer:
 
     def _on_joint_state(self, msg):
         self.joint_state_count += 1
-        # Only what the learner did: from its first command on (arrival time on our clock).
-        if self.recording and self.first_command_time is not None:
+        # Everything the new simulation did; _summary cuts it where the arm starts to move.
+        # (Not from the learner's first command seen here: discovering its new publisher can
+        # take a second, and the arm was then already near the goal.)
+        if self.recording:
             t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             with self.lock:
                 self.joint_states.append((t, np.array(msg.position), np.array(msg.velocity),
@@ -223,12 +225,18 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
     from moirl_ros import conversions
     from moirl_ros.core.irl.metrics import cost_ratio, feature_distance
     from moirl_ros.core.recording import samples_to_trajectory
+    from moirl_ros.nodes.demo_recorder import PARAMETERS as RECORDER_PARAMETERS
 
     demo, _, _ = conversions.demonstration_from_msg(demo_msg)
-    times = np.array([s[0] for s in joint_states])
-    q = np.array([s[1] for s in joint_states])
     v = np.array([s[2] for s in joint_states])
-    tau = np.array([s[3] for s in joint_states])
+    # The execution starts at the last still sample before the arm moves: the recorder's rule
+    # (and threshold) for the demonstration, so both are cut alike.
+    moving = np.flatnonzero(np.abs(v).max(axis=1) > RECORDER_PARAMETERS['velocity_threshold'][0])
+    start = max(int(moving[0]) - 1, 0) if moving.size else 0
+    times = np.array([s[0] for s in joint_states[start:]])
+    q = np.array([s[1] for s in joint_states[start:]])
+    v = v[start:]
+    tau = np.array([s[3] for s in joint_states[start:]])
     executed_all = samples_to_trajectory(times, q, v, tau, dt=demo.dt, model=task.model)
     horizon = min(demo.horizon, executed_all.horizon)
     cut = type(demo)(xs=executed_all.xs[:horizon + 1], us=executed_all.us[:horizon], dt=demo.dt)
