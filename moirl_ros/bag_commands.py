@@ -7,7 +7,7 @@ Ctrl-C. Both also read and write bags of a real ``ros2 bag`` (MCAP and sqlite3).
 
 :func:`register_commands` adds the three subcommands to an argparse subparsers object; each sets
 ``func`` (returning the exit code) and raises :class:`~moirl_ros.core.errors.MoirlError` with a
-one-line message on bad input. ``python -m moirl_ros.bag_commands`` runs them standalone.
+one-line message on bad input; ``moirl`` (moirl_ros.cli) is their only entry point.
 rclpy is imported only by the commands that need it, so ``bag info`` works without ROS.
 """
 
@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from moirl_ros import bags
-from moirl_ros.core.errors import BagError, BagTopicError, MoirlError
+from moirl_ros.core.errors import BagError, BagTopicError
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -415,22 +415,3 @@ def _final_counts(path: str) -> dict[str, int]:
         return {t.name: t.count for t in bags.bag_info(path).topics}
     except BagError:
         return {}
-
-
-# ------------------------------------------------------------------------------- standalone
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command standalone (as ``moirl`` does once its cli registers them)."""
-    parser = argparse.ArgumentParser(prog='moirl', description='rosbag2 commands of moirl')
-    subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')
-    subparsers.required = True
-    register_commands(subparsers)
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except MoirlError as exc:
-        print(f'moirl {args.command}: error: {exc}', file=sys.stderr)
-        return 2
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -78,7 +78,7 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
         node.create_subscription(Demonstration, DEMO_TOPIC, demos.append, LATCHED)]
     resume = node.create_client(Trigger, '/moirl_replay/resume')
     log = tmp_path / 'replay.log'
-    argv = python_module('moirl_ros.bag_commands', 'replay', str(path), '--rate', str(rate),
+    argv = python_module('moirl_ros.cli', 'replay', str(path), '--rate', str(rate),
                          '--wait-for-subscribers', str(DISCOVERY_TIMEOUT_S), '--start-paused',
                          '--progress', '0.2')
     with process(argv, log_path=log) as replay:
@@ -136,7 +136,7 @@ def test_record_writes_every_message_it_receives_and_closes_on_ctrl_c(tmp_path, 
     demo_pub = node.create_publisher(Demonstration, '/rec/demonstration', LATCHED)
     out = tmp_path / 'recorded'
     log = tmp_path / 'record.log'
-    argv = python_module('moirl_ros.bag_commands', 'record', str(out), '--topics',
+    argv = python_module('moirl_ros.cli', 'record', str(out), '--topics',
                          '/rec/joint_states', '/rec/demonstration', '--storage', 'sqlite3',
                          '--checkpoint-interval', '0.1')
     with process(argv, log_path=log) as recorder:

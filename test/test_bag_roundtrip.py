@@ -117,7 +117,7 @@ def test_replayed_demonstration_arrives_exactly_and_online_learning_matches_offl
 
     with process([IRL_NODE, '--ros-args', '-p', f'state_dir:={state}', '-p', 'seed:=0'],
                  log_path=logs['irl']) as irl, \
-            process(python_module('moirl_ros.bag_commands', 'replay', str(bag), '--topics',
+            process(python_module('moirl_ros.cli', 'replay', str(bag), '--topics',
                                   bags.DEMONSTRATION_TOPIC, '--start-paused',
                                   # irl_node and this probe, as the replay itself sees them:
                                   # the probe's view of the graph can be ahead of the replay's.

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from moirl_msgs.msg import Demonstration
-from moirl_ros import bag_commands, bags
+from moirl_ros import bag_commands, bags, cli
 from moirl_ros.core.errors import (
     BagCorruptError,
     BagError,
@@ -251,7 +251,7 @@ def test_bad_bag_gives_one_clear_error_line(tmp_path, capsys, maker, error, prob
     assert problem in text, text
     assert isinstance(caught.value, BagError)
     # The command line prints that one line (cli.py prints MoirlErrors the same way).
-    assert bag_commands.main(['bag', 'info', str(path)]) == (2 if info_fails else 0)
+    assert cli.main(['bag', 'info', str(path)]) == (2 if info_fails else 0)
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ([f'moirl bag: error: {text}'] if info_fails else [])
 
@@ -282,7 +282,7 @@ def test_foreign_type_in_sqlite3_bag_is_skipped_and_named_on_replay(tmp_path, ca
         sizes = [list(x.message.sizes) for x in reader.messages(topics=['/widgets'])]
         assert sizes == [[i / 3.0] for i in range(5)]
     assert bag_commands.message_class(widget) is None
-    assert bag_commands.main(['replay', str(path), '--rate', '100', '--progress', '0']) == 0
+    assert cli.main(['replay', str(path), '--rate', '100', '--progress', '0']) == 0
     out = capsys.readouterr()
     assert 'skipping /widgets (foreign_pkg/msg/Widget, 5 messages)' in out.err
     assert 'sent 1/1 messages' in out.out
