@@ -24,12 +24,10 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
-from moirl_ros.core.recording import samples_to_trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
-from moirl_ros.teaching_demo import BAG_TOPICS, ROOT, Observer, Processes
+from moirl_ros.teaching_demo import (BAG_TOPICS, ROOT, Observer, Processes, executed_motion,
+                                     mpc_rate_hz)
 
 
 def main(argv=None) -> int:
@@ -71,17 +69,11 @@ def main(argv=None) -> int:
         print(f'window {i:2d}: {w["rate_hz"]:6.1f} Hz, {w["solves"]:4.0f} solves, median '
               f'{w["median_solve_ms"]:.2f} ms, max {w["max_solve_ms"]:.2f} ms')
     full = windows[1:]  # the first window starts at the cold solve, part of a second
-    times = np.array([s[0] for s in samples])
-    motion = samples_to_trajectory(times, np.array([s[1] for s in samples]),
-                                   np.array([s[2] for s in samples]),
-                                   np.array([s[3] for s in samples]), dt=task.scene.dt,
-                                   model=task.model)
+    motion = executed_motion(task, samples, dt=task.scene.dt)
     print(f'\nmpc_node at the default rate_hz 100 and knots 20, {args.seconds:g} s'
           f'{" with the bag recorder" if args.load else ""}:')
-    solves = sum(w['solves'] for w in full)
-    seconds = sum(w['solves'] / w['rate_hz'] for w in full)
-    print(f'  rate over {len(full)} full windows          {solves / seconds:.1f} Hz '
-          f'({solves:.0f} solves in {seconds:.2f} s)')
+    print(f'  rate over {len(full)} full windows          {mpc_rate_hz(full):.1f} Hz '
+          f'({sum(w["solves"] for w in full):.0f} solves)')
     print(f'  rate, lowest window                {min(w["rate_hz"] for w in full):.1f} Hz')
     print(f'  median solve                       '
           f'{statistics.median(w["median_solve_ms"] for w in windows):.2f} ms')

@@ -220,24 +220,41 @@ def _run_dir(base: pathlib.Path) -> pathlib.Path:
     return run
 
 
+def executed_motion(task, joint_states, *, dt: float):
+    """The observed motion from the last still sample before the arm moves, on dt knots.
+
+    Args:
+        task: the task (its robot model fills efforts a sample lacks, by inverse dynamics).
+        joint_states: (stamp s, q (n,), v (n,), effort (n,)) samples in arrival order.
+        dt: knot spacing of the result.
+
+    The start is the demo recorder's rule and threshold for a demonstration, so an execution
+    and a demonstration are cut alike.
+    """
+    from moirl_ros.core.recording import samples_to_trajectory
+    from moirl_ros.nodes.demo_recorder import PARAMETERS as RECORDER_PARAMETERS
+
+    times, q, v, tau = (np.array(column) for column in zip(*joint_states))
+    moving = np.flatnonzero(np.abs(v).max(axis=1) > RECORDER_PARAMETERS['velocity_threshold'][0])
+    start = max(int(moving[0]) - 1, 0) if moving.size else 0
+    return samples_to_trajectory(times[start:], q[start:], v[start:], tau[start:], dt=dt,
+                                 model=task.model)
+
+
+def mpc_rate_hz(windows: list[dict]) -> float | None:
+    """Solves per second over mpc_node's /diagnostics windows, each over its own length."""
+    windows = [w for w in windows if w.get('rate_hz', 0) > 0]
+    seconds = sum(w['solves'] / w['rate_hz'] for w in windows)
+    return sum(w['solves'] for w in windows) / seconds if seconds else None
+
+
 def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, dict]:
     """The figures of the run (and the arrays the figure needs)."""
     from moirl_ros import conversions
     from moirl_ros.core.irl.metrics import cost_ratio, feature_distance
-    from moirl_ros.core.recording import samples_to_trajectory
-    from moirl_ros.nodes.demo_recorder import PARAMETERS as RECORDER_PARAMETERS
 
     demo, _, _ = conversions.demonstration_from_msg(demo_msg)
-    v = np.array([s[2] for s in joint_states])
-    # The execution starts at the last still sample before the arm moves: the recorder's rule
-    # (and threshold) for the demonstration, so both are cut alike.
-    moving = np.flatnonzero(np.abs(v).max(axis=1) > RECORDER_PARAMETERS['velocity_threshold'][0])
-    start = max(int(moving[0]) - 1, 0) if moving.size else 0
-    times = np.array([s[0] for s in joint_states[start:]])
-    q = np.array([s[1] for s in joint_states[start:]])
-    v = v[start:]
-    tau = np.array([s[3] for s in joint_states[start:]])
-    executed_all = samples_to_trajectory(times, q, v, tau, dt=demo.dt, model=task.model)
+    executed_all = executed_motion(task, joint_states, dt=demo.dt)
     horizon = min(demo.horizon, executed_all.horizon)
     cut = type(demo)(xs=executed_all.xs[:horizon + 1], us=executed_all.us[:horizon], dt=demo.dt)
     demo_cut = type(demo)(xs=demo.xs[:horizon + 1], us=demo.us[:horizon], dt=demo.dt)
@@ -245,10 +262,6 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
     phi_demo, phi_exec = ocp.features(demo_cut), ocp.features(cut)
     w_star = task.expert_weights
     solves = [d['median_solve_ms'] for d in diagnostics if 'median_solve_ms' in d]
-    # Solves over the time they took, window by window (each window's own length).
-    windows = [(d['solves'], d['solves'] / d['rate_hz']) for d in diagnostics
-               if d.get('rate_hz', 0) > 0]
-    seconds = sum(w[1] for w in windows)
     summary = {
         'demo_duration_s': demo.horizon * demo.dt,
         'irl_iterations': max((s.iteration for s in status), default=0),
@@ -258,7 +271,7 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
         'goal_distance': task.goal_distance(executed_all),
         'collisions': int(task.collisions(executed_all)),
         'mpc_median_solve_ms': statistics.median(solves) if solves else None,
-        'mpc_rate_hz': sum(w[0] for w in windows) / seconds if seconds else None,
+        'mpc_rate_hz': mpc_rate_hz(diagnostics),
         'demonstration_goal_distance': task.goal_distance(demo),
         'demonstration_collisions': int(task.collisions(demo)),
         'cost_demonstration': float(w_star @ phi_demo),
