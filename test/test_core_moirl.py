@@ -11,7 +11,8 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsErro
                                    SolverDivergedError)
 from moirl_ros.core.irl import MoIrl, MoIrlOptions, moirl
 from moirl_ros.core.irl.metrics import cost_ratio, evaluate
-from moirl_ros.core.irl.moirl import step_objective, subset_starts, subset_weights
+from moirl_ros.core.irl.moirl import (box_vertex_step, lbfgsb_step, step_objective,
+                                      subset_starts, subset_weights)
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.pointmass import PointMassTask
 
@@ -46,6 +47,26 @@ def test_step_objective_gradient_matches_finite_differences():
     # log-sum-exp: huge gamma (w . A << 0) neither overflows nor loses the value.
     big, _ = step_objective(np.full(6, 1e3), -np.abs(diffs), mask, theta)
     assert np.isfinite(big) and big > 1e3
+
+
+def test_one_sample_step_is_the_box_vertex_lbfgsb_finds():
+    """With one sample and no regularisation the step is the vertex of the step box that
+    maximises dw . A: L-BFGS-B converges to exactly it (the exact step replaces it there)."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        n = 37
+        w = 10.0 ** rng.uniform(-4, 0, n)
+        diff = rng.normal(scale=1e-2, size=n) * (rng.uniform(size=n) < 0.8)
+        p_ub, q_ub = 3.0 * w, 0.25 * w
+        vertex = box_vertex_step(diff, p_ub, q_ub)
+        lbfgsb = lbfgsb_step(w, diff[None, None], np.ones((1, 1), dtype=bool), np.ones(1),
+                             p_ub=p_ub, q_ub=q_ub, l1=0.0, l2=0.0, max_iter=200, gtol=1e-8)
+        np.testing.assert_allclose(vertex, lbfgsb, rtol=1e-9, atol=1e-15)
+        assert vertex[diff == 0].tolist() == [0.0] * int((diff == 0).sum())
+    # An unbounded increase along A > 0 has no vertex: the caller falls back to L-BFGS-B.
+    assert box_vertex_step(np.array([1.0, -1.0]), np.array([np.inf, 1.0]), np.ones(2)) is None
+    assert box_vertex_step(np.array([-1.0, 0.0]), np.array([np.inf, 1.0]),
+                           np.ones(2)).tolist() == [-1.0, 0.0]
 
 
 def test_subsets_and_theta():

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
                                    SolverDivergedError)
 from moirl_ros.core.tasks import get_task
@@ -56,6 +57,19 @@ def test_truncated_features(task, ocp):
     assert (np.diff(trunc[:, run], axis=0) <= 1e-15).all()      # suffixes only lose terms
     np.testing.assert_allclose(trunc[:, ocp.n_running:],
                                np.tile(trunc[0, ocp.n_running:], (3, 1)))
+
+
+def test_oc_solution_features_equal_a_fresh_evaluation(task):
+    """The OC callable keeps the per-knot values of its solution; they are the values a fresh
+    evaluation gives, also after the problem was evaluated elsewhere in between."""
+    ocp = task.make_ocp()
+    demo = task.demonstration()
+    traj = ocp.oc()(task.expert_weights, None)
+    remembered = ocp.features(traj)
+    ocp.features(demo)                                    # the problem's data now hold demo
+    np.testing.assert_array_equal(ocp.features(traj), remembered)
+    copy = Trajectory(xs=traj.xs, us=traj.us, dt=traj.dt)   # not the remembered object
+    np.testing.assert_allclose(ocp.features(copy), remembered, rtol=1e-12, atol=0)
 
 
 def test_weights_are_set_in_place(ocp, task):

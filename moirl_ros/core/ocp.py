@@ -130,6 +130,9 @@ class FeatureOCP:
                            for f in self.terminal]
         self._weights = np.zeros(self.n_features)
         self._last: Trajectory | None = None
+        # (trajectory, run, term) of the last OC-callable solution (see oc()); Trajectory
+        # arrays are read-only, so identity keys it safely.
+        self._knot_memo: tuple[Trajectory, np.ndarray, np.ndarray] | None = None
         self.set_weights(np.ones(self.n_features) if initial_weights is None
                          else initial_weights)
 
@@ -262,11 +265,20 @@ class FeatureOCP:
             (T, n_running) running values phi_s(x_t, u_t) (not yet scaled by dt) and
             (n_terminal,) terminal values phi_T(x_T).
         """
+        memo = self._knot_memo
+        if memo is not None and memo[0] is traj and traj.dt == self.dt:
+            return memo[1], memo[2]
         validate_trajectory(traj, nx=self.nx, nu=self.nu, dt=self.dt, horizon=self.horizon)
         self.problem.calc(list(traj.xs), list(traj.us))
+        return self._read_knot_values()
+
+    def _read_knot_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T, n_running), (n_terminal,) unweighted values the problem's data hold now."""
         run = np.array([[d.cost for d in row] for row in self._run_data]).reshape(
             self.horizon, self.n_running)
         term = np.array([d.cost for d in self._term_data])
+        run.setflags(write=False)
+        term.setflags(write=False)
         return run, term
 
     def features(self, traj: Trajectory) -> np.ndarray:
@@ -327,6 +339,10 @@ class FeatureOCP:
         def solve(w, init=None):
             w = self.check_weights(w)
             eff = tol * float(np.max(w)) if relative_tol else tol
-            return self.solve(w, x0=start, init=init, max_iter=max_iter,
+            traj = self.solve(w, x0=start, init=init, max_iter=max_iter,
                               tol=max(eff, 1e-12)).trajectory
+            # solve() evaluated the problem at traj last (for its cost): keep the per-knot
+            # values, so the learner's features of this sample need no second evaluation.
+            self._knot_memo = (traj, *self._read_knot_values())
+            return traj
         return solve

@@ -7,7 +7,8 @@ It never sees the weights that made the demonstration.
 Per iteration (paper's equation labels):
   1. step direction: minimise eq. 'delta_w_reg' over dw, with gamma (eq. 'gamma') inside a
      log-sum-exp, suffix subsets d in D weighted by theta_d (eq. 'delta_w_samp'), elastic
-     net lambda |dw|_1 + beta/2 ||dw||^2; L-BFGS-B on dw = p - q with p, q >= 0.
+     net lambda |dw|_1 + beta/2 ||dw||^2; L-BFGS-B on dw = p - q with p, q >= 0 (with one
+     sample and no regularisation the minimiser is a vertex of the step box, taken exactly).
   2. step acceptance: OC(w + alpha dw); accept on m1 (eq. 'm1': Armijo c1 and curvature c2
      from m1'(alpha)) or on m2 (eq. 'm2') lower than before; else alpha <- alpha / 4, at
      most 10 trials, then stop.
@@ -207,6 +208,60 @@ def step_objective(v: np.ndarray, diffs: np.ndarray, mask: np.ndarray,
     return value, grad
 
 
+def lbfgsb_step(w: np.ndarray, diffs: np.ndarray, mask: np.ndarray, theta: np.ndarray, *,
+                p_ub: np.ndarray, q_ub: np.ndarray, l1: float, l2: float, max_iter: int,
+                gtol: float) -> np.ndarray:
+    """(n,) dw minimising eq. 'delta_w_reg' over -q_ub <= dw <= p_ub, by L-BFGS-B.
+
+    The L1 term is smooth after splitting dw = p - q with p, q >= 0 (|dw| = p + q at the
+    optimum).
+
+    Args:
+        w: (n,) current weights.
+        diffs, mask, theta: the partition set, as in ``step_objective``.
+        p_ub: (n,) largest increase per weight (inf: unbounded).
+        q_ub: (n,) largest decrease per weight.
+        l1, l2: lambda and beta of the elastic net.
+        max_iter, gtol: L-BFGS-B iteration cap and projected-gradient tolerance.
+    """
+    n = w.size
+    bounds = [(0.0, None if np.isinf(b) else float(b)) for b in p_ub] + [
+        (0.0, float(b)) for b in q_ub]
+
+    def fun(x):
+        dw = x[:n] - x[n:]
+        value, g = step_objective(w + dw, diffs, mask, theta)
+        value += l1 * x.sum() + 0.5 * l2 * dw @ dw
+        g = g + l2 * dw
+        return value, np.concatenate([g + l1, -g + l1])
+
+    res = minimize(fun, np.zeros(2 * n), jac=True, method='L-BFGS-B', bounds=bounds,
+                   options=dict(maxiter=max_iter, gtol=gtol))
+    return res.x[:n] - res.x[n:]
+
+
+def box_vertex_step(diff: np.ndarray, p_ub: np.ndarray, q_ub: np.ndarray) -> np.ndarray | None:
+    """The exact minimiser of eq. 'delta_w_reg' for ONE sample and no regularisation.
+
+    The objective is then theta log(1 + exp(-(w + dw) . A)), strictly decreasing in
+    (w + dw) . A, which is linear in dw: over the box -q_ub <= dw <= p_ub the minimiser is
+    the vertex that maximises dw . A (the paper's Kuka setting, L = 1, N = 1, no
+    regularisation, where L-BFGS-B reaches the same vertex in ~2 ms; test_core_moirl).
+
+    Args:
+        diff: (n,) A = Phi~ - Phi* of the sample.
+        p_ub: (n,) largest increase per weight (inf: unbounded).
+        q_ub: (n,) largest decrease per weight.
+
+    Returns:
+        (n,) dw, or None when the vertex is at infinity (an unbounded increase along A > 0).
+    """
+    up = diff > 0
+    if not np.isfinite(p_ub[up]).all():
+        return None
+    return np.where(up, p_ub, np.where(diff < 0, -q_ub, 0.0))
+
+
 @dataclasses.dataclass
 class _Demo:
     """Per-demonstration state of the learner."""
@@ -351,12 +406,13 @@ class MoIrl:
             if units.shape != (self.n,) or not (units > 0).all():
                 raise InvalidWeightsError('units must be (n,) positive values')
         tau0 = self._solve(oc, self._w, None, len(self._demos))      # Algorithm 1 line 2
+        phi0_d = features.truncated_features(tau0, starts)
         demo = _Demo(trajectory=trajectory, features=features, oc=oc, starts=starts,
                      theta=subset_weights(features.horizon, starts), phi_star=phi_star,
-                     phi_star_d=phi_star_d, units=units, current=tau0,
-                     phi=features.features(tau0), samples=[], sample_diffs=[])
+                     phi_star_d=phi_star_d, units=units, current=tau0, phi=phi0_d[0],
+                     samples=[], sample_diffs=[])
         self._demos.append(demo)
-        self._add_sample(demo, tau0)
+        self._add_sample(demo, tau0, phi0_d)
         # Merits change with the demonstration set: start their memory afresh (line 3).
         self._m1_best = np.inf
         self._m2_best = (np.inf if self.options.m2_initial == 'inf'
@@ -388,9 +444,9 @@ class MoIrl:
                 f'OC solve for demonstration {k} diverged: non-finite trajectory')
         return traj
 
-    def _add_sample(self, demo: _Demo, traj: Trajectory) -> None:
+    def _add_sample(self, demo: _Demo, traj: Trajectory, phi_d: np.ndarray) -> None:
+        """Line 19 for one demonstration: traj with its (N, n) features Phi_d joins the set."""
         demo.samples.append(traj)
-        phi_d = demo.features.truncated_features(traj, demo.starts)
         self._identified |= phi_d[0] != 0
         demo.sample_diffs.append(phi_d - demo.phi_star_d)
 
@@ -423,27 +479,18 @@ class MoIrl:
         o = self.options
         w = self._w
         diffs, mask, theta = self._partition_set()
-        n = self.n
-        # L1 by splitting dw = p - q, p, q >= 0 (|dw| = p + q at the optimum).
         q_ub = (1.0 - o.shrink_floor) * w * self._range
-        p_ub = np.full(n, np.inf)
+        p_ub = np.full(self.n, np.inf)
         if o.max_growth is not None:
             p_ub = np.minimum(p_ub, (o.max_growth - 1.0) * w * self._range)
         if o.upper_bound is not None:
             p_ub = np.minimum(p_ub, np.maximum(o.upper_bound - w, 0.0))
-        bounds = [(0.0, None if np.isinf(b) else float(b)) for b in p_ub] + [
-            (0.0, float(b)) for b in q_ub]
-
-        def fun(x):
-            dw = x[:n] - x[n:]
-            value, g = step_objective(w + dw, diffs, mask, theta)
-            value += o.l1 * x.sum() + 0.5 * o.l2 * dw @ dw
-            g = g + o.l2 * dw
-            return value, np.concatenate([g + o.l1, -g + o.l1])
-
-        res = minimize(fun, np.zeros(2 * n), jac=True, method='L-BFGS-B', bounds=bounds,
-                       options=dict(maxiter=o.lbfgs_max_iter, gtol=o.lbfgs_gtol))
-        dw = res.x[:n] - res.x[n:]
+        dw = None
+        if mask.sum() == 1 and o.l1 == 0 and o.l2 == 0:
+            dw = box_vertex_step(diffs[mask][0], p_ub, q_ub)
+        if dw is None:
+            dw = lbfgsb_step(w, diffs, mask, theta, p_ub=p_ub, q_ub=q_ub, l1=o.l1, l2=o.l2,
+                             max_iter=o.lbfgs_max_iter, gtol=o.lbfgs_gtol)
         if not np.isfinite(dw).all():
             raise MoirlError('step direction is not finite')
         return dw
@@ -503,12 +550,15 @@ class MoIrl:
         trials = 0
         m1 = m2 = dist = gap = np.nan
         trajs = []
-        phis = []
+        phi_ds = []
         w_new = w
         for trials in range(1, o.max_trials + 1):
             w_new = self._prior(np.maximum(w + alpha * dw, 0.0))   # clip round-off below 0
             trajs = [self._solve(d.oc, w_new, d.current, k) for k, d in enumerate(self._demos)]
-            phis = [d.features.features(t) for d, t in zip(self._demos, trajs)]
+            # Phi_d at d_0 = 0 is Phi: one feature evaluation per sample serves both.
+            phi_ds = [d.features.truncated_features(t, d.starts)
+                      for d, t in zip(self._demos, trajs)]
+            phis = [p[0] for p in phi_ds]
             m1, m2, dist, gap = self._merits(w_new, phis)
             if not o.step_acceptance:
                 accepted = True
@@ -531,9 +581,9 @@ class MoIrl:
             self._last_step = step
             self._w = w_new
             self._m1_best, self._m2_best = m1, m2
-            for d, t, phi in zip(self._demos, trajs, phis):
-                d.current, d.phi = t, phi
-                self._add_sample(d, t)                   # line 19
+            for d, t, phi_d in zip(self._demos, trajs, phi_ds):
+                d.current, d.phi = t, phi_d[0]
+                self._add_sample(d, t, phi_d)            # line 19
             weight_change = np.linalg.norm(step) / max(np.linalg.norm(w), 1e-300)
             reasons = []
             if dist < o.feature_tol:
