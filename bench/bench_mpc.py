@@ -25,26 +25,34 @@ from sim_bridge.mujoco_sim import MujocoSim
 
 
 def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iterations: int,
-                min_horizon: float, hold_horizon: float | None = None):
+                min_horizon: float, hold_horizon: float | None = None, weights=None,
+                duration: float | None = None, q0=None, guide=None):
     """Run the controller against MuJoCo with its real solve times as latency.
 
     A solve started at simulated time t acts from t + (its wall time) on; until then the
     previous plan's feedback law drives the arm, as in mpc_node. The next solve starts at the
     next tick of the rate, or when the previous one finishes if it overran.
+
+    Args:
+        weights: (n_features,) cost weights; default the task's expert weights.
+        duration: task duration (s); default the task's T dt.
+        q0: (nq,) start configuration; default the scene's.
+        guide: Trajectory for the first plan's initial guess (as mpc_node's
+            guide_with_demonstration); default standing still.
     """
     # The task's duration in `horizon` knots: dt-scaled running terms keep their meaning.
-    span = task.scene.horizon * task.scene.dt
+    span = task.scene.horizon * task.scene.dt if duration is None else duration
+    q0 = task.scene.start if q0 is None else np.asarray(q0, dtype=float)
     ocp = task.make_ocp(x0=task.x0, horizon=horizon, dt=span / horizon)
-    ocp.set_weights(task.expert_weights)
+    ocp.set_weights(task.expert_weights if weights is None else weights)
     controller = ModelPredictiveController(ocp, duration_s=span, sqp_iterations=sqp_iterations,
                                            min_horizon_s=min_horizon,
                                            hold_horizon_s=hold_horizon)
-    sim = MujocoSim(task.robot, Scene(boxes=task.scene.boxes, goal=task.scene.goal),
-                    q0=task.scene.start)
+    sim = MujocoSim(task.robot, Scene(boxes=task.scene.boxes, goal=task.scene.goal), q0=q0)
     feedback_every = 4  # the torque is updated at 250 Hz, the rate sim_node publishes at
     period = 1.0 / rate
     x = np.concatenate([sim.state().q, sim.state().v])
-    active, plan_time = controller.prepare(x), 0.0
+    active, plan_time = controller.prepare(x, guide=guide), 0.0
     times, contact_steps, samples = [], 0, []
     next_tick = 0.0
     while sim.time < seconds:

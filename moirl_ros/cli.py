@@ -156,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['demo']:
+        # argparse's REMAINDER drops options that come first (moirl demo --no-bag): the demo
+        # parses its own arguments.
+        return _cmd_demo(argparse.Namespace(args=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

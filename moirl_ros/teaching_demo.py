@@ -319,8 +319,12 @@ def _figure(path: pathlib.Path, task, status, arrays) -> None:
 
 
 def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
-        record_bag: bool) -> dict:
-    """Run the teaching loop once; returns the summary (also in summary.json)."""
+        record_bag: bool, mpc_params: tuple[str, ...] = ()) -> dict:
+    """Run the teaching loop once; returns the summary (also in summary.json).
+
+    Args:
+        mpc_params: 'name:=value' parameters given to both mpc_nodes (expert and learner).
+    """
     from moirl_ros.core.tasks import get_task
     from moirl_ros.core.weights import save_weights_file
 
@@ -333,6 +337,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
     processes = Processes(run_dir / 'logs')
     observer = Observer()
     ros = ['--ros-args', '--log-level', 'info']
+    mpc_ros = [*ros, *(a for p in mpc_params for a in ('-p', p))]
     try:
         sim_args = (*ros, '-p', f'scene_file:={scene_file}')
         processes.start('sim', 'sim_node', *sim_args)
@@ -355,14 +360,16 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         observer.wait(lambda: observer.joint_state_count > seen + 125, timeout=30,
                       what='the recorder to see the arm at rest', processes=processes)
         _log(t0, 'simulation up; the expert demonstrates')
-        processes.start('expert', 'mpc_node', *ros, '-r', '__node:=expert_mpc',
+        processes.start('expert', 'mpc_node', *mpc_ros, '-r', '__node:=expert_mpc',
                         '-p', f'weights_file:={expert_file}', '-p', 'listen_weights:=false')
         observer.wait(lambda: observer.demonstrations, timeout=45, what='a demonstration',
                       processes=processes)
         demo_msg = observer.demonstrations[0]
         _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
         processes.stop('expert')
-        processes.stop('recorder')  # the learner's own motion must not become a demonstration
+        # The recorder stays: with max_demonstrations 1 it records nothing more (the learner's
+        # own motion must not become a demonstration), and its latched demonstration guides
+        # the learner MPC's first plan.
         observer.wait(lambda: observer.weights is not None, timeout=30,
                       what='the first learned weights', processes=processes)
         first_weights_s = observer.weights_time - observer.demonstration_time
@@ -378,7 +385,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
                       processes=processes)
         observer.joint_states.clear()
         observer.recording = True
-        processes.start('learner', 'mpc_node', *ros, '-r', '__node:=learner_mpc')
+        processes.start('learner', 'mpc_node', *mpc_ros, '-r', '__node:=learner_mpc')
         observer.wait(lambda: observer.first_command_time is not None, timeout=30,
                       what='the learner MPC to command', processes=processes)
         _log(t0, 'learner executes the task with the learned weights')
@@ -410,11 +417,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--execute-s', type=float, default=2.5,
                         help='how long the learner executes (s)')
     parser.add_argument('--no-bag', action='store_true', help='do not record the experiment')
+    parser.add_argument('--mpc-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='a parameter of both mpc_nodes, e.g. knots:=40 (repeatable)')
     args = parser.parse_args(argv)
+    bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]
+    if bad:
+        parser.error(f'--mpc-param takes NAME:=VALUE, got {bad}')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     try:
         summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,
-                      execute_s=args.execute_s, record_bag=not args.no_bag)
+                      execute_s=args.execute_s, record_bag=not args.no_bag,
+                      mpc_params=tuple(args.mpc_param))
     except KeyboardInterrupt:
         print('interrupted: every process stopped', file=sys.stderr)
         return 130

@@ -4,6 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidWeightsError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import get_task
@@ -72,3 +73,24 @@ def test_closed_loop_reaches_the_goal_without_collision(task):
     xs = np.array(states)
     traj = type(task.demonstration())(xs=xs, us=np.zeros((len(xs) - 1, model.nv)), dt=0.01)
     assert task.collisions(traj) == 0
+
+
+def test_prepare_starts_from_a_guide_stretched_to_the_task(task):
+    """The demonstration as the first solve's initial guess: one SQP iteration from it stays
+    at it (it is the optimum of these weights), one from standing still does not; a guide
+    of another size is refused."""
+    demo = task.demonstration()
+    guided, cold = controller(task, knots=50), controller(task, knots=50)
+    guided.first_iterations = cold.first_iterations = 1
+    plan = guided.prepare(task.x0, guide=demo).plan
+    stand = cold.prepare(task.x0).plan
+    on_demo = demo.xs[::2]                                  # 100 knots -> the plan's 50
+    np.testing.assert_allclose(plan.xs[0], task.x0)
+    assert np.abs(plan.xs - on_demo).max() < 0.05
+    assert np.abs(stand.xs - on_demo).max() > 0.2
+    # A guide of another duration is stretched over the task's (not cut at its length).
+    slow = Trajectory(xs=demo.xs, us=demo.us, dt=2 * demo.dt)
+    plan = guided.prepare(task.x0, guide=slow).plan
+    assert np.abs(plan.xs - on_demo).max() < 0.05
+    with pytest.raises(InvalidDemonstrationError, match='guide has 7 states'):
+        guided.prepare(task.x0, guide=Trajectory(xs=demo.xs[:, :7], us=demo.us, dt=demo.dt))

@@ -8,6 +8,7 @@ and last Ctrl-C.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -26,7 +27,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from moirl_msgs.msg import CostWeights, Scene
+from std_srvs.srv import Trigger
+
+from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
@@ -75,6 +78,8 @@ class Probe:
         self.scene_sub = node.create_subscription(Scene, '/moirl/scene', self._on_scene, LATCHED)
         self.weights_pub = node.create_publisher(CostWeights, '/moirl/weights', LATCHED)
         self.state_pub = node.create_publisher(JointState, '/joint_states', 10)
+        self.demo_pub = node.create_publisher(Demonstration, '/moirl/demonstration', LATCHED)
+        self.restart = node.create_client(Trigger, '/mpc_node/restart')
 
     def _on_scene(self, msg: Scene) -> None:
         self.scene = msg
@@ -342,6 +347,52 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
     assert 'JointState rejected' in loop.mpc_log.read_text(errors='replace')
     n_commands = len(probe.commands)
     loop.wait(lambda: len(probe.commands) > n_commands + 10, 'commands after the bad states',
+              timeout=DISCOVERY_TIMEOUT_S)
+    assert all(math.isfinite(x) for _, c in probe.commands[n_commands:] for x in c.data)
+
+
+def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected(loop,
+                                                                                 expert):
+    """Demonstrations on /moirl/demonstration: a malformed one is rejected and logged, one
+    of another scene is kept but not used, one of this scene starts the plan after
+    ~/restart; the node keeps commanding throughout."""
+    probe = loop.probe
+    names = list(probe.scene.joint_names)
+    demo = expert.demonstration()
+    loop.wait(lambda: probe.restart.service_is_ready() and probe.demo_pub.get_subscription_count(),
+              'mpc_node ~/restart and its demonstration subscription',
+              timeout=DISCOVERY_TIMEOUT_S)
+
+    def restart():
+        future = probe.restart.call_async(Trigger.Request())
+        loop.wait(future.done, 'the ~/restart response', timeout=DISCOVERY_TIMEOUT_S)
+        assert future.result().success, future.result().message
+
+    bad = conversions.demonstration_to_msg(demo, scene_msg=probe.scene, joint_names=names,
+                                           demo_id='demo-bad')
+    bad.trajectory.points[5].positions = list(bad.trajectory.points[5].positions)[:-1]
+    probe.demo_pub.publish(bad)
+    loop.wait(lambda: loop.mpc_log_has('Demonstration rejected as a guide'),
+              'the malformed demonstration to be rejected', timeout=DISCOVERY_TIMEOUT_S)
+    other = conversions.scene_from_msg(probe.scene)
+    other_msg = conversions.scene_to_msg(dataclasses.replace(other, goal=other.goal + 0.1))
+    probe.demo_pub.publish(conversions.demonstration_to_msg(
+        demo, scene_msg=other_msg, joint_names=names, demo_id='demo-elsewhere'))
+    loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-elsewhere'"),
+              'the other scene\'s demonstration to arrive', timeout=DISCOVERY_TIMEOUT_S)
+    restart()
+    loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-elsewhere' is of another scene: "
+                                       'planning from standing still'),
+              'a plan from standing still', timeout=DISCOVERY_TIMEOUT_S)
+    probe.demo_pub.publish(conversions.demonstration_to_msg(
+        demo, scene_msg=probe.scene, joint_names=names, demo_id='demo-here'))
+    loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-here'"),
+              'the scene\'s demonstration to arrive', timeout=DISCOVERY_TIMEOUT_S)
+    restart()
+    loop.wait(lambda: loop.mpc_log_has("task planned from demonstration 'demo-here'"),
+              'a plan from the demonstration', timeout=DISCOVERY_TIMEOUT_S)
+    n_commands = len(probe.commands)
+    loop.wait(lambda: len(probe.commands) > n_commands + 10, 'commands after the guided plan',
               timeout=DISCOVERY_TIMEOUT_S)
     assert all(math.isfinite(x) for _, c in probe.commands[n_commands:] for x in c.data)
 

@@ -121,15 +121,38 @@ class ModelPredictiveController:
         self._start_time = None
         self.ocp.reset_warm_start()
 
-    def prepare(self, x: np.ndarray) -> MpcStep:
-        """Solve the whole task cold from x without starting the task clock.
+    def prepare(self, x: np.ndarray, *, guide: Trajectory | None = None) -> MpcStep:
+        """Solve the whole task from x without starting the task clock.
 
-        The first tick then warm-starts from this plan, so a slow cold solve does not eat
+        The first tick then warm-starts from this plan, so a slow first solve does not eat
         into the task's time (call it when scene, state and weights are known).
+
+        Args:
+            x: (nx,) measured state.
+            guide: a motion to start the solver from instead of standing still, e.g. the
+                demonstration the weights were learned from: its states and controls,
+                stretched to the task duration, are the initial guess (from x, not from the
+                guide's own start).
+                The cost still decides the plan; the guide decides which local optimum the
+                solver finds, i.e. which way around an obstacle (the taught one).
+
+        Raises:
+            InvalidDemonstrationError: the guide has another state or control size.
         """
         self.restart()
-        return self._solve(x, init=None, iterations=self.first_iterations,
+        init = None if guide is None else self._guide_init(guide)
+        return self._solve(x, init=init, iterations=self.first_iterations,
                            time_left=self.duration_s, now_s=None)
+
+    def _guide_init(self, guide: Trajectory) -> Trajectory:
+        """The guide resampled on the problem's knots over the task duration."""
+        if (guide.nx, guide.nu) != (self.ocp.nx, self.ocp.nu):
+            raise InvalidDemonstrationError(
+                f'guide has {guide.nx} states and {guide.nu} controls, the problem '
+                f'{self.ocp.nx} and {self.ocp.nu}')
+        span = guide.horizon * guide.dt
+        xs, us = _interpolate(guide, np.linspace(0.0, span, self.ocp.horizon + 1))
+        return Trajectory(xs=xs, us=us, dt=self.duration_s / self.ocp.horizon)
 
     def step(self, x: np.ndarray, *, now_s: float | None = None) -> MpcStep:
         """Solve from the measured state.

@@ -7,7 +7,10 @@ receding with ``min_horizon_s``), warm-started from the previous plan; between s
 JointState gets the feedback torque u(t) - K(t) (x - x(t)) along the latest plan. The task clock
 starts at the first solve (when scene, state and weights are there); ``~/restart`` starts it
 again. New weights on
-``/moirl/weights`` are applied in place (no rebuild). Publishes torques on
+``/moirl/weights`` are applied in place (no rebuild). The first plan of each task starts from
+the latest demonstration of the same scene (``guide_with_demonstration``): the learned cost
+decides the plan, the demonstration which way round the obstacles the solver looks first.
+Publishes torques on
 ``/effort_controller/commands`` (std_msgs/Float64MultiArray) and the plan on
 ``/moirl/planned_trajectory`` (trajectory_msgs/JointTrajectory).
 """
@@ -29,15 +32,19 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from moirl_msgs.msg import CostWeights, Scene
+from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
-from moirl_ros.core.errors import InvalidOptionsError, MoirlError
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.runner import run_node
 
 LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                      durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
+#: before it plans from standing still (s).
+GUIDE_WAIT_S = 1.0
 #: Sensor and command streams: the newest sample is what matters.
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 
@@ -65,6 +72,11 @@ class MpcNode(Node):
             description="YAML {feature name: weight}; '' waits for /moirl/weights"))
         self.declare_parameter('listen_weights', True, ParameterDescriptor(
             description='apply weights from /moirl/weights (false for the expert teacher)'))
+        self.declare_parameter('guide_with_demonstration', True, ParameterDescriptor(
+            description='start the first plan of a task from the latest demonstration of '
+                        'the same scene instead of standing still (the taught way round the '
+                        'obstacles; see README)'))
+        self.declare_parameter('demonstration_topic', '/moirl/demonstration')
         self.declare_parameter('joint_states_topic', '/joint_states')
         self.declare_parameter('command_topic', '/effort_controller/commands')
         self._task_name = self.get_parameter('task').value
@@ -87,6 +99,10 @@ class MpcNode(Node):
         self._weights_duration = 0.0  # duration_s of weights that came before the scene
         self._plan_time: float | None = None  # monotonic time of the latest plan's first knot
         self._joint_names: list[str] = []
+        self._scene = None                    # SceneSpec of the current scene
+        self._guide: tuple[str, Trajectory, object] | None = None  # (id, motion, SceneSpec)
+        self._guiding = bool(self.get_parameter('guide_with_demonstration').value)
+        self._learned_weights_at: float | None = None  # when IRL weights first came
         self._x: np.ndarray | None = None
         self._solve_ms: list[float] = []
         self._ticks = 0
@@ -99,6 +115,11 @@ class MpcNode(Node):
                                  self._on_joint_state, STREAM)
         if self.get_parameter('listen_weights').value:
             self.create_subscription(CostWeights, '/moirl/weights', self._on_weights, LATCHED)
+        if self._guiding:
+            # Depth 1 of a transient_local topic: a late joiner gets the latest demonstration.
+            self.create_subscription(Demonstration,
+                                     self.get_parameter('demonstration_topic').value,
+                                     self._on_demonstration, LATCHED)
         self.create_service(Trigger, '~/restart', self._on_restart)
         self.create_timer(1.0 / self._rate, self._on_tick)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -109,6 +130,7 @@ class MpcNode(Node):
     def _on_scene(self, msg: Scene) -> None:
         try:
             task = conversions.task_from_scene_msg(msg, task=self._task_name)
+            scene = conversions.scene_from_msg(msg)
             duration = self._duration or self._weights_duration or task.duration_s
             ocp = task.make_ocp(x0=task.x0, horizon=self._knots, dt=duration / self._knots)
             controller = ModelPredictiveController(
@@ -120,6 +142,7 @@ class MpcNode(Node):
             return
         self._controller = controller
         self._joint_names = list(msg.joint_names)
+        self._scene = scene
         self.get_logger().info(
             f'scene {msg.name!r}: {ocp.horizon} knots over {duration:g} s, {ocp.n_features} '
             f'features, {self._rate:g} Hz')
@@ -153,6 +176,8 @@ class MpcNode(Node):
         except MoirlError as exc:
             self.get_logger().error(f'CostWeights rejected: {exc}')
             return
+        if msg.source == CostWeights.SOURCE_IRL and self._learned_weights_at is None:
+            self._learned_weights_at = time.monotonic()
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
             self._weights_from_file = False
@@ -164,6 +189,33 @@ class MpcNode(Node):
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
             self._controller.duration_s = msg.duration_s
             self._controller.min_horizon_s = min(self._min_horizon, msg.duration_s)
+
+    def _on_demonstration(self, msg: Demonstration) -> None:
+        try:
+            trajectory, names, scene_msg = conversions.demonstration_from_msg(msg)
+            scene = conversions.scene_from_msg(scene_msg)
+        except MoirlError as exc:
+            self.get_logger().error(f'Demonstration rejected as a guide: {exc}')
+            return
+        if list(names) != list(scene.joint_names):
+            self.get_logger().error(f'Demonstration {msg.id!r} rejected as a guide: joints '
+                                    f'{list(names)} differ from its scene\'s '
+                                    f'{list(scene.joint_names)}')
+            return
+        self._guide = (msg.id, trajectory, scene)
+        self.get_logger().info(f'demonstration {msg.id!r} ({trajectory.horizon} knots) will '
+                               'guide the next task plan of its scene')
+
+    def _usable_guide(self) -> Trajectory | None:
+        """The latest demonstration if it was made in the current scene, else None."""
+        if self._guide is None:
+            return None
+        demo_id, trajectory, scene = self._guide
+        if not conversions.scenes_equal(scene, self._scene, atol=1e-6):
+            self.get_logger().info(f'demonstration {demo_id!r} is of another scene: planning '
+                                   'from standing still')
+            return None
+        return trajectory
 
     def _on_joint_state(self, msg: JointState) -> None:
         if not self._joint_names:
@@ -183,9 +235,21 @@ class MpcNode(Node):
             return
         try:
             if self._controller.last is None:
-                # Cold solve first, outside the task clock; the next tick starts the task.
-                step = self._controller.prepare(self._x)
-                self.get_logger().info(f'task planned cold in {step.solve_time_s:.2f} s '
+                if (self._guiding and self._guide is None and self._learned_weights_at
+                        and time.monotonic() - self._learned_weights_at < GUIDE_WAIT_S):
+                    return  # its demonstration is on the way (another late-joined publisher)
+                # First solve, outside the task clock; the next tick starts the task.
+                guide = self._usable_guide()
+                try:
+                    step = self._controller.prepare(self._x, guide=guide)
+                except InvalidDemonstrationError as exc:
+                    self.get_logger().error(f'demonstration {self._guide[0]!r} dropped as a '
+                                            f'guide: {exc}')
+                    self._guide = None
+                    return
+                start = (f'from demonstration {self._guide[0]!r}' if guide is not None
+                         else 'from standing still')
+                self.get_logger().info(f'task planned {start} in {step.solve_time_s:.2f} s '
                                        f'({step.iterations} SQP iterations); starting')
                 self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
@@ -238,8 +302,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog='mpc_node', description='Model-predictive OC with the current cost weights. '
         'Parameters (ROS): task, knots, duration_s, min_horizon_s, rate_hz, sqp_iterations, '
-        'weights_file, '
-        'listen_weights, joint_states_topic, command_topic.')
+        'weights_file, listen_weights, guide_with_demonstration, demonstration_topic, '
+        'joint_states_topic, command_topic.')
     return run_node(MpcNode, parser, argv)
 
 

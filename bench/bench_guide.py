@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""The learner MPC of `make demo` runs, planned from standing still and from the demonstration.
+
+For each run directory (default runs/latest) it takes the demonstration
+(trajectories.npz) and the learned weights (irl_state/weights.json) and closes the loop in
+MuJoCo offline, with the controller's real solve times as latency (bench_mpc.closed_loop):
+the learned weights with the first plan from standing still, the same weights with the
+first plan from the demonstration (mpc_node's guide_with_demonstration), and the expert's
+weights from standing still for reference. Prints per case the cost of the executed motion
+under the hidden weights over the demonstration's (the demo's `cost_ratio`), the final
+goal distance, capsule-box collision knots and the highest end-effector point (over the
+pillar: about 0.6 m; in front of it: about 0.45 m).
+
+    python bench/bench_guide.py [RUN_DIR ...] [--knots 20] [--seconds 2.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+import numpy as np
+
+from bench_mpc import closed_loop, executed_trajectory
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.tasks import get_task
+from moirl_ros.learning_state import LearningState
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('runs', nargs='*', type=pathlib.Path, default=[pathlib.Path('runs/latest')])
+    ap.add_argument('--knots', type=int, default=20, help='mpc_node knots (default 20)')
+    ap.add_argument('--seconds', type=float, default=2.5, help='execution (demo: 2.5 s)')
+    ap.add_argument('--scene', default=str(pathlib.Path(__file__).resolve().parent.parent
+                                           / 'config' / 'kuka.yaml'))
+    args = ap.parse_args(argv)
+    missing = [str(r) for r in args.runs if not (r / 'trajectories.npz').exists()]
+    if missing:
+        print(f'no make demo run in {missing}: run make demo first (skipped)')
+        return 0
+    task = get_task('kuka', scene=args.scene)
+    print(f'{"run":24s} {"case":30s} {"cost ratio":>10} {"goal mm":>8} {"coll":>5} '
+          f'{"max z m":>8}')
+    for run in args.runs:
+        arrays = np.load(run / 'trajectories.npz')
+        demo = Trajectory(xs=arrays['demo_xs'], us=arrays['demo_us'], dt=float(arrays['dt']))
+        record = LearningState(run / 'irl_state').load_weights()
+        ocp = task.make_ocp(x0=demo.xs[0], horizon=demo.horizon)
+        learned = ocp.weights_from_dict(dict(zip(record['feature_names'], record['values'])))
+        demo_cost = float(task.expert_weights @ ocp.features(demo))
+        span = demo.horizon * demo.dt
+        for case, weights, guide in (('learned, from standing still', learned, None),
+                                     ('learned, from the demonstration', learned, demo),
+                                     ('expert, from standing still', task.expert_weights,
+                                      None)):
+            _, goal, _, samples = closed_loop(
+                task, horizon=args.knots, rate=100.0, seconds=args.seconds, sqp_iterations=1,
+                min_horizon=0.2, hold_horizon=0.5, weights=weights, duration=span,
+                q0=demo.xs[0, :task.nq], guide=guide)
+            executed = executed_trajectory(samples, demo.dt)
+            first = Trajectory(xs=executed.xs[:demo.horizon + 1],
+                               us=executed.us[:demo.horizon], dt=demo.dt)
+            ratio = float(task.expert_weights @ ocp.features(first)) / demo_cost
+            print(f'{run.resolve().name:24s} {case:30s} {ratio:>10.3f} {goal * 1e3:>8.1f} '
+                  f'{task.collisions(executed):>5d} '
+                  f'{task.ee_positions(executed)[:, 2].max():>8.3f}', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
