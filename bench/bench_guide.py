@@ -9,7 +9,10 @@ first plan from the demonstration (mpc_node's guide_with_demonstration), and the
 weights from standing still for reference. Prints per case the cost of the executed motion
 under the hidden weights over the demonstration's (the demo's `cost_ratio`), the final
 goal distance, capsule-box collision knots and the highest end-effector point (over the
-pillar: about 0.6 m; in front of it: about 0.45 m).
+pillar: about 0.6 m; in front of it: about 0.45 m). Then where the receding hold after the
+task time settles (the fixed point of re-planning a hold_horizon_s window from the first
+knot of the last plan, from the demonstration's last state at rest): with the expert's
+weights, the learned ones, and the expert's with only the learned control weight.
 
     python bench/bench_guide.py [RUN_DIR ...] [--knots 20] [--seconds 2.5]
 """
@@ -26,6 +29,15 @@ from bench_mpc import closed_loop, executed_trajectory
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning_state import LearningState
+
+
+def hold_fixed_point(task, weights, x, *, knots: int, hold_s: float = 0.5,
+                     rounds: int = 60) -> float:
+    """Goal distance (m) where re-planning the hold window settles, starting from x."""
+    ocp = task.make_ocp(x0=x, horizon=knots, dt=hold_s / knots)
+    for _ in range(rounds):
+        x = ocp.solve(weights, x0=x, max_iter=100, tol=1e-10).trajectory.xs[1]
+    return task.goal_distance(Trajectory(xs=x[None], us=np.zeros((0, task.nq)), dt=1.0))
 
 
 def main(argv=None) -> int:
@@ -66,6 +78,18 @@ def main(argv=None) -> int:
             print(f'{run.resolve().name:24s} {case:30s} {ratio:>10.3f} {goal * 1e3:>8.1f} '
                   f'{task.collisions(executed):>5d} '
                   f'{task.ee_positions(executed)[:, 2].max():>8.3f}', flush=True)
+        rest = demo.xs[-1].copy()
+        rest[task.nq:] = 0.0
+        mixed = np.array(task.expert_weights, dtype=float)
+        ureg = list(ocp.feature_names).index('running/ureg')
+        # The learned weights at the expert's scale (the OC ignores the scale of w).
+        goal = list(ocp.feature_names).index('terminal/goal')
+        mixed[ureg] = learned[ureg] * mixed[goal] / learned[goal]
+        hold = {name: hold_fixed_point(task, w, rest, knots=args.knots) * 1e3
+                for name, w in (('expert', task.expert_weights), ('learned', learned),
+                                ('expert with the learned control weight', mixed))}
+        print(f'{run.resolve().name:24s} hold settles '
+              + ', '.join(f'{v:.1f} mm ({k})' for k, v in hold.items()), flush=True)
     return 0
 
 
