@@ -6,13 +6,16 @@ For each run directory (default runs/latest) it takes the demonstration
 MuJoCo offline, with the controller's real solve times as latency (bench_mpc.closed_loop):
 the learned weights with the first plan from standing still, the same weights with the
 first plan from the demonstration (mpc_node's guide_with_demonstration), and the expert's
-weights from standing still for reference. Prints per case the cost of the executed motion
+weights from standing still for reference, all holding the goal after the task time with
+the terminal terms as a rate (mpc_node's default), and the guided case once more with the
+running terms only (hold_terminal_cost off). Prints per case the cost of the executed motion
 under the hidden weights over the demonstration's (the demo's `cost_ratio`), the final
 goal distance, capsule-box collision knots and the highest end-effector point (over the
 pillar: about 0.6 m; in front of it: about 0.45 m). Then where the receding hold after the
-task time settles (the fixed point of re-planning a hold_horizon_s window from the first
-knot of the last plan, from the demonstration's last state at rest): with the expert's
-weights, the learned ones, and the expert's with only the learned control weight.
+task time settles with the running terms only (the fixed point of re-planning a
+hold_horizon_s window from the first knot of the last plan, from the demonstration's last
+state at rest): with the expert's weights, the learned ones, and the expert's with only the
+learned control weight.
 
     python bench/bench_guide.py [RUN_DIR ...] [--knots 20] [--seconds 2.5]
 """
@@ -63,14 +66,15 @@ def main(argv=None) -> int:
         learned = ocp.weights_from_dict(dict(zip(record['feature_names'], record['values'])))
         demo_cost = float(task.expert_weights @ ocp.features(demo))
         span = demo.horizon * demo.dt
-        for case, weights, guide in (('learned, from standing still', learned, None),
-                                     ('learned, from the demonstration', learned, demo),
-                                     ('expert, from standing still', task.expert_weights,
-                                      None)):
+        for case, weights, guide, hold_terminal in (
+                ('learned, from standing still', learned, None, True),
+                ('learned, from the demonstration', learned, demo, True),
+                ('  the same, running-only hold', learned, demo, False),
+                ('expert, from standing still', task.expert_weights, None, True)):
             _, goal, _, samples = closed_loop(
                 task, horizon=args.knots, rate=100.0, seconds=args.seconds, sqp_iterations=1,
                 min_horizon=0.2, hold_horizon=0.5, weights=weights, duration=span,
-                q0=demo.xs[0, :task.nq], guide=guide)
+                q0=demo.xs[0, :task.nq], guide=guide, hold_terminal_cost=hold_terminal)
             executed = executed_trajectory(samples, demo.dt)
             first = Trajectory(xs=executed.xs[:demo.horizon + 1],
                                us=executed.us[:demo.horizon], dt=demo.dt)

@@ -6,6 +6,8 @@ and the first knot's feedback gains act between solves. Prints, per horizon: med
 max solve time, the rate the solve time allows, final end-effector distance to the goal,
 collisions (MuJoCo contact steps and capsule-box knots) and the cost of the executed motion's
 first T knots under the expert weights against the open-loop optimum's (the demonstration).
+Each horizon runs twice: holding the goal after the task time with the terminal terms paid
+as a rate (hold 'terminal', the default) and with the running terms only ('running').
 
     python bench/bench_mpc.py [--task kuka] [--horizons 100 50] [--seconds 2.0]
 """
@@ -26,7 +28,8 @@ from sim_bridge.mujoco_sim import MujocoSim
 
 def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iterations: int,
                 min_horizon: float, hold_horizon: float | None = None, weights=None,
-                duration: float | None = None, q0=None, guide=None):
+                duration: float | None = None, q0=None, guide=None,
+                hold_terminal_cost: bool = True):
     """Run the controller against MuJoCo with its real solve times as latency.
 
     A solve started at simulated time t acts from t + (its wall time) on; until then the
@@ -39,6 +42,7 @@ def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iteratio
         q0: (nq,) start configuration; default the scene's.
         guide: Trajectory for the first plan's initial guess (as mpc_node's
             guide_with_demonstration); default standing still.
+        hold_terminal_cost: ModelPredictiveController's option of that name.
     """
     # The task's duration in `horizon` knots: dt-scaled running terms keep their meaning.
     span = task.scene.horizon * task.scene.dt if duration is None else duration
@@ -47,7 +51,8 @@ def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iteratio
     ocp.set_weights(task.expert_weights if weights is None else weights)
     controller = ModelPredictiveController(ocp, duration_s=span, sqp_iterations=sqp_iterations,
                                            min_horizon_s=min_horizon,
-                                           hold_horizon_s=hold_horizon)
+                                           hold_horizon_s=hold_horizon,
+                                           hold_terminal_cost=hold_terminal_cost)
     sim = MujocoSim(task.robot, Scene(boxes=task.scene.boxes, goal=task.scene.goal), q0=q0)
     feedback_every = 4  # the torque is updated at 250 Hz, the rate sim_node publishes at
     period = 1.0 / rate
@@ -105,14 +110,14 @@ def main() -> None:
     demo = task.demonstration()
     ocp = task.make_ocp(x0=task.x0)
     demo_cost = float(task.expert_weights @ ocp.features(demo))
-    print(f'{"knots":>6} {"dt s":>6} {"median ms":>10} {"p90 ms":>8} {"max ms":>8} '
-          f'{"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} {"capsule coll.":>13} '
-          f'{"cost ratio":>10}')
-    for horizon in args.horizons:
+    print(f'{"knots":>6} {"hold":>9} {"dt s":>6} {"median ms":>10} {"p90 ms":>8} '
+          f'{"max ms":>8} {"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} '
+          f'{"capsule coll.":>13} {"cost ratio":>10}')
+    for horizon, hold_terminal in ((h, on) for h in args.horizons for on in (True, False)):
         times, goal_distance, contacts, samples = closed_loop(
             task, horizon=horizon, rate=args.rate, seconds=args.seconds,
             sqp_iterations=args.sqp_iterations, min_horizon=args.min_horizon,
-            hold_horizon=args.hold_horizon)
+            hold_horizon=args.hold_horizon, hold_terminal_cost=hold_terminal)
         executed = executed_trajectory(samples, task.scene.dt)
         first = Trajectory(xs=executed.xs[:demo.horizon + 1], us=executed.us[:demo.horizon],
                            dt=demo.dt)
@@ -120,7 +125,8 @@ def main() -> None:
         median = statistics.median(times)
         p90 = float(np.percentile(times, 90))
         dt = task.scene.horizon * task.scene.dt / horizon  # at the start; it shrinks
-        print(f'{horizon:>6} {dt:>6.3f} {median:>10.2f} {p90:>8.2f} {max(times):>8.2f} '
+        hold = 'terminal' if hold_terminal else 'running'
+        print(f'{horizon:>6} {hold:>9} {dt:>6.3f} {median:>10.2f} {p90:>8.2f} {max(times):>8.2f} '
               f'{1e3 / median:>7.0f} {goal_distance:>11.4f} {contacts:>11} '
               f'{task.collisions(executed):>13} {ratio:>10.3f}')
 

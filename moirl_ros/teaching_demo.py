@@ -49,7 +49,7 @@ class Processes:
         self.running: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, executable: str, *args: str) -> subprocess.Popen:
-        log = open(self.log_dir / f'{name}.log', 'w')
+        log = open(self.log_dir / f'{name}.log', 'a')  # a restarted process (sim) adds to its log
         argv = [str(BIN / executable), *args]
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)  # our Ctrl-C handler stops them

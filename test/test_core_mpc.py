@@ -94,3 +94,36 @@ def test_prepare_starts_from_a_guide_stretched_to_the_task(task):
     assert np.abs(plan.xs - on_demo).max() < 0.05
     with pytest.raises(InvalidDemonstrationError, match='guide has 7 states'):
         guided.prepare(task.x0, guide=Trajectory(xs=demo.xs[:, :7], us=demo.us, dt=demo.dt))
+
+
+def test_the_hold_pays_the_terminal_terms_as_a_rate(task):
+    """After the task time every terminal term is added to its running twin at the rate
+    w_T / hold_horizon_s; new weights during the hold get it too; restart() takes it off;
+    hold_terminal_cost=False keeps the task's weights."""
+    mpc = controller(task)
+    names = list(mpc.ocp.feature_names)
+    w = np.array(task.expert_weights, dtype=float)
+    run_goal, term_goal = names.index('running/goal'), names.index('terminal/goal')
+    mpc.prepare(task.x0)
+    mpc.step(task.x0, now_s=0.0)
+    assert not mpc.holding
+    np.testing.assert_array_equal(mpc.ocp.weights, w)
+    mpc.step(task.x0, now_s=task.duration_s)                 # the task time is over
+    assert mpc.holding
+    held = mpc.ocp.weights
+    assert held[run_goal] == pytest.approx(w[run_goal] + w[term_goal] / mpc.hold_horizon_s)
+    terminal = [i for i, n in enumerate(names) if n.startswith('terminal/')]
+    ureg = names.index('running/ureg')                       # no terminal twin
+    np.testing.assert_array_equal(held[terminal + [ureg]], w[terminal + [ureg]])
+    mpc.set_weights(2 * w)
+    np.testing.assert_allclose(mpc.ocp.weights, 2 * held)
+    mpc.restart()
+    assert not mpc.holding
+    np.testing.assert_array_equal(mpc.ocp.weights, 2 * w)
+    plain = ModelPredictiveController(mpc.ocp, duration_s=task.duration_s,
+                                      hold_terminal_cost=False)
+    plain.prepare(task.x0)
+    plain.step(task.x0, now_s=0.0)
+    plain.step(task.x0, now_s=task.duration_s)
+    assert not plain.holding
+    np.testing.assert_array_equal(plain.ocp.weights, 2 * w)

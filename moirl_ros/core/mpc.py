@@ -82,11 +82,18 @@ class ModelPredictiveController:
         sqp_iterations: SQP iterations per tick (1 = real-time iteration).
         first_iterations: SQP iterations of the first (cold) solve.
         tol: SQP termination tolerance.
+        hold_terminal_cost: while holding (after the task time), pay every terminal term
+            also at the rate w_T / hold_horizon_s on its running twin: after the task's end
+            every instant is its end. Without it the receding plan needs to reach the goal
+            only hold_horizon_s ahead, and the arm settles where the running terms balance,
+            farther the cheaper control is (20-50 mm with weights learned from a 3x-torque
+            demonstration, 2-3 mm with it; bench/bench_mpc.py, README).
     """
 
     def __init__(self, ocp: FeatureOCP, *, duration_s: float, min_horizon_s: float = 0.2,
                  hold_horizon_s: float | None = None,
-                 sqp_iterations: int = 1, first_iterations: int = 50, tol: float = 1e-6):
+                 sqp_iterations: int = 1, first_iterations: int = 50, tol: float = 1e-6,
+                 hold_terminal_cost: bool = True):
         if sqp_iterations < 1 or first_iterations < 1:
             raise ValueError('SQP iteration counts must be >= 1')
         if not (duration_s > 0 and 0 < min_horizon_s <= duration_s):
@@ -104,6 +111,19 @@ class ModelPredictiveController:
         self._last: MpcStep | None = None
         self._last_time: float | None = None
         self._start_time: float | None = None
+        self.hold_terminal_cost = bool(hold_terminal_cost)
+        self._weights = ocp.weights        # the task's weights; the hold adds to them
+        self._holding = False
+        names = list(ocp.feature_names)
+        # (running index, terminal index) of every feature the problem has in both phases.
+        self._twins = [(names.index('running/' + n[len('terminal/'):]), i)
+                       for i, n in enumerate(names) if n.startswith('terminal/')
+                       and 'running/' + n[len('terminal/'):] in names]
+
+    @property
+    def holding(self) -> bool:
+        """The task time is over and the hold's weights are in the problem."""
+        return self._holding
 
     @property
     def last(self) -> MpcStep | None:
@@ -112,13 +132,29 @@ class ModelPredictiveController:
 
     def set_weights(self, w) -> None:
         """Apply new weights in place; the next tick starts from the current plan."""
-        self.ocp.set_weights(w)
+        w = self.ocp.check_weights(w)
+        self._weights = w.copy()
+        self.ocp.set_weights(self.hold_weights(w) if self._holding else w)
+
+    def hold_weights(self, w: np.ndarray) -> np.ndarray:
+        """(n,) the weights of the hold: each running twin of a terminal term gains
+        w_T / hold_horizon_s (see hold_terminal_cost)."""
+        held = np.array(w, dtype=float)
+        for run, term in self._twins:
+            held[run] += held[term] / self.hold_horizon_s
+        return held
+
+    def _set_holding(self, holding: bool) -> None:
+        if holding != self._holding:
+            self._holding = holding
+            self.ocp.set_weights(self.hold_weights(self._weights) if holding else self._weights)
 
     def restart(self) -> None:
         """Start the task again from the next tick: full duration, cold solve."""
         self._last = None
         self._last_time = None
         self._start_time = None
+        self._set_holding(False)
         self.ocp.reset_warm_start()
 
     def prepare(self, x: np.ndarray, *, guide: Trajectory | None = None) -> MpcStep:
@@ -173,8 +209,10 @@ class ModelPredictiveController:
         if self._start_time is None:
             self._start_time = now_s
         time_left = self.duration_s - (now_s - self._start_time)
-        if time_left < self.min_horizon_s:
+        holding = time_left < self.min_horizon_s
+        if holding:
             time_left = self.hold_horizon_s
+        self._set_holding(holding and self.hold_terminal_cost)
         if self._last is None:
             return self._solve(x, init=None, iterations=self.first_iterations,
                                time_left=time_left, now_s=now_s)

@@ -66,6 +66,10 @@ class MpcNode(Node):
         self.declare_parameter('hold_horizon_s', 0.5, ParameterDescriptor(
             description='span once less than min_horizon_s of the task is left; it then '
                         'recedes with it (longer is steadier at the goal, see README)'))
+        self.declare_parameter('hold_terminal_cost', True, ParameterDescriptor(
+            description='after the task time, also pay the terminal terms as a rate '
+                        '(w_T / hold_horizon_s on their running twins): the arm holds the '
+                        'goal instead of settling where the running terms balance'))
         self.declare_parameter('rate_hz', 100.0)
         self.declare_parameter('sqp_iterations', 1)
         self.declare_parameter('weights_file', '', ParameterDescriptor(
@@ -84,6 +88,7 @@ class MpcNode(Node):
         self._duration = float(self.get_parameter('duration_s').value)
         self._min_horizon = float(self.get_parameter('min_horizon_s').value)
         self._hold_horizon = float(self.get_parameter('hold_horizon_s').value)
+        self._hold_terminal_cost = bool(self.get_parameter('hold_terminal_cost').value)
         self._rate = float(self.get_parameter('rate_hz').value)
         self._sqp_iterations = int(self.get_parameter('sqp_iterations').value)
         if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
@@ -135,7 +140,7 @@ class MpcNode(Node):
             ocp = task.make_ocp(x0=task.x0, horizon=self._knots, dt=duration / self._knots)
             controller = ModelPredictiveController(
                 ocp, duration_s=duration, min_horizon_s=min(self._min_horizon, duration),
-                hold_horizon_s=self._hold_horizon,
+                hold_horizon_s=self._hold_horizon, hold_terminal_cost=self._hold_terminal_cost,
                 sqp_iterations=self._sqp_iterations)
         except (MoirlError, ValueError) as exc:
             self.get_logger().error(f'scene rejected: {exc}')
@@ -301,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
     parser = argparse.ArgumentParser(
         prog='mpc_node', description='Model-predictive OC with the current cost weights. '
-        'Parameters (ROS): task, knots, duration_s, min_horizon_s, rate_hz, sqp_iterations, '
+        'Parameters (ROS): task, knots, duration_s, min_horizon_s, hold_horizon_s, '
+        'hold_terminal_cost, rate_hz, sqp_iterations, '
         'weights_file, listen_weights, guide_with_demonstration, demonstration_topic, '
         'joint_states_topic, command_topic.')
     return run_node(MpcNode, parser, argv)
