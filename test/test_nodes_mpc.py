@@ -351,6 +351,40 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
     assert all(math.isfinite(x) for _, c in probe.commands[n_commands:] for x in c.data)
 
 
+def test_a_late_node_with_learned_weights_waits_for_their_demonstration_then_plans(
+        loop, expert, tmp_path):
+    """A node that gets learned (IRL) weights but no demonstration waits GUIDE_WAIT_S from
+    when it could plan (scene, state and weights there) for the demonstration's latched copy,
+    then plans from standing still."""
+    from moirl_ros.nodes.mpc_node import GUIDE_WAIT_S
+
+    probe = loop.probe
+    names, w = list(expert.feature_names), np.asarray(expert.expert_weights, float)
+    probe.weights_pub.publish(weights_msg(names, w, iteration=11,
+                                          duration_s=expert.duration_s))
+    log = tmp_path / 'late_mpc.log'
+    argv = [MPC_NODE, '--ros-args', '-r', '__node:=late_mpc',
+            '-p', 'command_topic:=/late/commands',            # the arm stays the first's
+            '-p', 'demonstration_topic:=/late/no_demonstration']
+    with process(argv, log_path=log) as late:
+        def planned() -> bool:
+            assert late.poll() is None, log.read_text()
+            return 'task planned from standing still' in log.read_text()
+
+        loop.wait(planned, 'the late node to plan', timeout=DISCOVERY_TIMEOUT_S + 5)
+        lines = log.read_text().splitlines()
+
+    def stamp(text: str) -> float:
+        line = next(x for x in lines if text in x)
+        return float(line.split('[')[2].split(']')[0])   # [INFO] [<seconds>] [node]: ...
+
+    # The scene and the weights came first (the arm's state streams all the time).
+    ready = max(stamp("scene 'kuka'"), stamp('weights from'))
+    waited = stamp('task planned from standing still') - ready
+    print(f'late node waited {waited:.2f} s for a demonstration')
+    assert GUIDE_WAIT_S - 0.05 <= waited <= GUIDE_WAIT_S + 1.0, '\n'.join(lines)
+
+
 def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected(loop,
                                                                                  expert):
     """Demonstrations on /moirl/demonstration: a malformed one is rejected and logged, one

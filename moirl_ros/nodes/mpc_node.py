@@ -107,7 +107,8 @@ class MpcNode(Node):
         self._scene = None                    # SceneSpec of the current scene
         self._guide: tuple[str, Trajectory, object] | None = None  # (id, motion, SceneSpec)
         self._guiding = bool(self.get_parameter('guide_with_demonstration').value)
-        self._learned_weights_at: float | None = None  # when IRL weights first came
+        self._learned_weights = False          # weights from IRL came: a demonstration exists
+        self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
         self._solve_ms: list[float] = []
         self._ticks = 0
@@ -160,6 +161,7 @@ class MpcNode(Node):
         if self._controller is not None:
             self._controller.restart()
             self._plan_time = None
+            self._ready_at = None
             self._solve_ms.clear()  # the rate window restarts with the task clock
             self._ticks = 0
         response.message = 'task clock restarted' if response.success else 'no scene yet'
@@ -181,8 +183,7 @@ class MpcNode(Node):
         except MoirlError as exc:
             self.get_logger().error(f'CostWeights rejected: {exc}')
             return
-        if msg.source == CostWeights.SOURCE_IRL and self._learned_weights_at is None:
-            self._learned_weights_at = time.monotonic()
+        self._learned_weights |= msg.source == CostWeights.SOURCE_IRL
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
             self._weights_from_file = False
@@ -210,6 +211,16 @@ class MpcNode(Node):
         self._guide = (msg.id, trajectory, scene)
         self.get_logger().info(f'demonstration {msg.id!r} ({trajectory.horizon} knots) will '
                                'guide the next task plan of its scene')
+
+    def _waiting_for_guide(self) -> bool:
+        """Learned weights imply a demonstration: a late joiner gives its latched copy (from
+        another publisher, discovered on its own time) GUIDE_WAIT_S from when it could plan."""
+        if not (self._guiding and self._guide is None and self._learned_weights):
+            return False
+        now = time.monotonic()
+        if self._ready_at is None:
+            self._ready_at = now
+        return now - self._ready_at < GUIDE_WAIT_S
 
     def _usable_guide(self) -> Trajectory | None:
         """The latest demonstration if it was made in the current scene, else None."""
@@ -240,9 +251,8 @@ class MpcNode(Node):
             return
         try:
             if self._controller.last is None:
-                if (self._guiding and self._guide is None and self._learned_weights_at
-                        and time.monotonic() - self._learned_weights_at < GUIDE_WAIT_S):
-                    return  # its demonstration is on the way (another late-joined publisher)
+                if self._waiting_for_guide():
+                    return
                 # First solve, outside the task clock; the next tick starts the task.
                 guide = self._usable_guide()
                 try:
