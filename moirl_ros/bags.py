@@ -982,8 +982,71 @@ def _open_storage_file(path: Path) -> BagReader:
     stack.callback(reader.close)
     count = reader.message_count
     return BagReader(path, storage, [path], list(reader.connections), reader.messages, stack,
+                     ros_distro=_storage_ros_distro(path, storage),
                      start_ns=reader.start_time if count else None,
                      end_ns=reader.end_time - 1 if count else None)
+
+
+def _storage_ros_distro(file: Path, storage: str) -> str | None:
+    """The ROS distribution a storage file records without metadata.yaml, or None.
+
+    sqlite3: the ``schema`` table (schema version >= 3); MCAP: ros_distro in the YAML of the
+    ``rosbag2`` Metadata records (serialized_metadata: BagMetadata as YAML, the mapping
+    inside metadata.yaml's rosbag2_bagfile_information), found through the summary's
+    metadata index. Only informative, so anything unexpected reads as None.
+    """
+    try:
+        if storage == 'sqlite3':
+            with contextlib.closing(sqlite3.connect(f'file:{file}?mode=ro', uri=True)) as db:
+                row = db.execute('SELECT ros_distro FROM schema').fetchone()
+            return str(row[0]) if row and row[0] else None
+        with file.open('rb') as stream:
+            size = stream.seek(0, os.SEEK_END)
+            stream.seek(size - len(_MCAP_MAGIC) - 29)            # the footer record
+            op, _, summary_start = struct.unpack('<BQQ', stream.read(17))
+            if op != 0x02 or not summary_start:
+                return None
+            stream.seek(summary_start)
+            summary = stream.read(size - len(_MCAP_MAGIC) - 29 - summary_start)
+            pos, offsets = 0, []
+            while pos + 9 <= len(summary):
+                op, length = summary[pos], struct.unpack_from('<Q', summary, pos + 1)[0]
+                if op == 0x0D:                                    # metadata index
+                    offset, _, n = struct.unpack_from('<QQI', summary, pos + 9)
+                    if summary[pos + 29:pos + 29 + n] == b'rosbag2':
+                        offsets.append(offset)
+                pos += 9 + length
+            # rosbag2 writes one at open and one at close: the last that says wins.
+            for offset in reversed(offsets):
+                distro = _mcap_metadata_ros_distro(stream, offset)
+                if distro:
+                    return distro
+    except (OSError, sqlite3.Error, struct.error, ValueError, KeyError, TypeError,
+            AttributeError, yaml.YAMLError):
+        return None
+    return None
+
+
+def _mcap_metadata_ros_distro(stream, offset: int) -> str | None:
+    """ros_distro of the serialized_metadata in the MCAP Metadata record at offset."""
+    stream.seek(offset)
+    op, length = struct.unpack('<BQ', stream.read(9))
+    record = stream.read(length)
+    if op != 0x0C:
+        return None
+    (n,) = struct.unpack_from('<I', record, 0)
+    pos = 4 + n + 4                                               # name, then the map's size
+    while pos < len(record):
+        (n,) = struct.unpack_from('<I', record, pos)
+        key = record[pos + 4:pos + 4 + n].decode()
+        pos += 4 + n
+        (n,) = struct.unpack_from('<I', record, pos)
+        value = record[pos + 4:pos + 4 + n].decode()
+        pos += 4 + n
+        if key == 'serialized_metadata':
+            info = yaml.load(value, Loader=_YamlLoader)
+            return str(info['ros_distro']) if info.get('ros_distro') else None
+    return None
 
 
 def _load_metadata(meta_path: Path) -> dict[str, Any]:

@@ -268,6 +268,7 @@ def test_a_bare_storage_file_opens_as_ros2_bag_opens_it(session):
     path, _, written = session
     (file,) = [p for p in path.iterdir() if p.suffix in ('.mcap', '.db3')]
     with bags.open_bag(file) as reader:
+        assert reader.ros_distro == 'jazzy'       # from the file itself: no metadata.yaml
         assert {n: t.count for n, t in reader.topics.items()} == \
             {n: sum(1 for w in written if w[0] == n) for n in TOPICS}
         assert [(msg.topic, msg.timestamp_ns, bytes(msg.raw)) for msg in reader] == \
