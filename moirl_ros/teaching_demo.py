@@ -91,13 +91,12 @@ class Observer:
         from std_msgs.msg import Float64MultiArray
 
         from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
+        from moirl_ros.nodes.irl_node import DEMONSTRATION_QOS, STATUS_QOS
 
         rclpy.init(args=[])
         self.node = rclpy.create_node('teaching_demo')
         latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-        demos = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
-                           durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self.lock = threading.Lock()
         self.scene = None
         self.demonstrations: list = []
@@ -114,9 +113,9 @@ class Observer:
         n = self.node
         n.create_subscription(Scene, '/moirl/scene', self._set('scene'), latched)
         n.create_subscription(Demonstration, '/moirl/demonstration', self._on_demonstration,
-                              demos)
+                              DEMONSTRATION_QOS)
         n.create_subscription(IrlStatus, '/moirl/irl_status',
-                              lambda m: self._append(self.status, m), 50)
+                              lambda m: self._append(self.status, m), STATUS_QOS)
         n.create_subscription(CostWeights, '/moirl/weights', self._on_weights, latched)
         n.create_subscription(JointState, '/joint_states', self._on_joint_state, 100)
         n.create_subscription(Float64MultiArray, '/effort_controller/commands',

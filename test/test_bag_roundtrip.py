@@ -22,6 +22,7 @@ from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import bags, conversions
 from moirl_ros.core.tasks import get_task
 from moirl_ros.msg_utils import message_to_dict
+from moirl_ros.nodes.irl_node import STATUS_QOS, WEIGHTS_QOS
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
 
 BIN = os.path.dirname(sys.executable)
@@ -32,9 +33,6 @@ LEARN_TIMEOUT_S = 60.0
 LATCHED = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
                      reliability=QoSReliabilityPolicy.RELIABLE,
                      durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-WEIGHTS_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-STATUS_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
 T0_NS = 1_700_000_000_123_456_789
 
 

@@ -18,24 +18,18 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
+from moirl_ros.nodes.irl_node import DEMONSTRATION_QOS, STATUS_QOS, WEIGHTS_QOS
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 IRL_NODE = os.path.join(os.path.dirname(sys.executable), 'irl_node')
 #: One MO-IRL run on the Kuka demonstration: ~15 iterations of ~0.2 s, slower under load.
 LEARN_TIMEOUT_S = 60.0
-DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                               reliability=QoSReliabilityPolicy.RELIABLE,
-                               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-WEIGHTS_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-STATUS_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
 
 
 @pytest.fixture(scope='module')

@@ -53,7 +53,11 @@ DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
 #: The latest weights are state: a late joiner needs them.
 WEIGHTS_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-STATUS_QOS = QoSProfile(depth=50, reliability=QoSReliabilityPolicy.RELIABLE)
+#: The learning curve so far: a late joiner (a plot, a monitor, a subscriber whose match the
+#: node had not seen yet when a 0.1 s run began) still gets every iteration, up to this depth.
+STATUS_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
+                        reliability=QoSReliabilityPolicy.RELIABLE,
+                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:
