@@ -86,17 +86,14 @@ class Observer:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
         from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
-        from moirl_ros.nodes.irl_node import DEMONSTRATION_QOS, STATUS_QOS
+        from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 
         rclpy.init(args=[])
         self.node = rclpy.create_node('teaching_demo')
-        latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self.lock = threading.Lock()
         self.scene = None
         self.demonstrations: list = []
@@ -111,12 +108,12 @@ class Observer:
         self.weights_time: float | None = None
         self.diagnostics: list[dict] = []
         n = self.node
-        n.create_subscription(Scene, '/moirl/scene', self._set('scene'), latched)
+        n.create_subscription(Scene, '/moirl/scene', self._set('scene'), LATCHED)
         n.create_subscription(Demonstration, '/moirl/demonstration', self._on_demonstration,
                               DEMONSTRATION_QOS)
         n.create_subscription(IrlStatus, '/moirl/irl_status',
                               lambda m: self._append(self.status, m), STATUS_QOS)
-        n.create_subscription(CostWeights, '/moirl/weights', self._on_weights, latched)
+        n.create_subscription(CostWeights, '/moirl/weights', self._on_weights, LATCHED)
         n.create_subscription(JointState, '/joint_states', self._on_joint_state, 100)
         n.create_subscription(Float64MultiArray, '/effort_controller/commands',
                               self._on_command, 10)

@@ -53,7 +53,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
@@ -62,6 +62,7 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, MoirlError
+from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import make_executor
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
@@ -75,8 +76,6 @@ MAX_LAG_S = 0.1
 #: Seconds between two log lines of the same kind (rejected commands, contacts, lag).
 LOG_PERIOD_S = 1.0
 
-LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 STREAM = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
 
 #: name -> (default, description); the single source of the parameter table (and --help).

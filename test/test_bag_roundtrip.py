@@ -22,7 +22,8 @@ from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import bags, conversions
 from moirl_ros.core.tasks import get_task
 from moirl_ros.msg_utils import message_to_dict
-from moirl_ros.nodes.irl_node import STATUS_QOS, WEIGHTS_QOS
+from moirl_ros.nodes.qos import STATUS_QOS
+from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
 
 BIN = os.path.dirname(sys.executable)

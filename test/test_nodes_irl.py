@@ -24,7 +24,8 @@ from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
-from moirl_ros.nodes.irl_node import DEMONSTRATION_QOS, STATUS_QOS, WEIGHTS_QOS
+from moirl_ros.nodes.qos import DEMONSTRATION_QOS, STATUS_QOS
+from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 IRL_NODE = os.path.join(os.path.dirname(sys.executable), 'irl_node')

@@ -21,7 +21,7 @@ import sys
 import time
 
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -32,6 +32,7 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError)
+from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
 
@@ -62,15 +63,8 @@ PARAMETERS = {
                               '(0 = no limit; 1 for a single teaching take)'),
 }
 
-#: Demonstrations are few and each one matters: reliable, and transient_local with a deep
-#: history so that an irl_node (or a bag recorder) started after the expert demonstrated
-#: still receives every demonstration published so far (up to this depth).
-DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                               reliability=QoSReliabilityPolicy.RELIABLE,
-                               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 #: The scene is latched state (the sim publishes it once, transient_local): only the latest.
-SCENE_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+SCENE_QOS = LATCHED
 #: Reliable like the usual /joint_states publishers; 100 samples (0.4 s at 250 Hz) absorb a
 #: callback stalled by processing a finished demonstration without losing samples.
 JOINT_STATE_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)

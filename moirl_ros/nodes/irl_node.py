@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.msg import ParameterDescriptor
 from std_srvs.srv import Trigger
@@ -32,6 +31,7 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
+from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
 #: ROS parameter stand-ins for an unset (None) MO-IRL option, by its annotated type: a
@@ -46,18 +46,8 @@ def _base_type(annotation: str) -> str:
         raise TypeError(f'MO-IRL option type {annotation!r} has no ROS parameter type')
     return names[0]
 
-#: Demonstrations are few and precious: keep them all for late joiners and never drop one.
-DEMONSTRATION_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                               reliability=QoSReliabilityPolicy.RELIABLE,
-                               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 #: The latest weights are state: a late joiner needs them.
-WEIGHTS_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-#: The learning curve so far: a late joiner (a plot, a monitor, a subscriber whose match the
-#: node had not seen yet when a 0.1 s run began) still gets every iteration, up to this depth.
-STATUS_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                        reliability=QoSReliabilityPolicy.RELIABLE,
-                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+WEIGHTS_QOS = LATCHED
 
 
 def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -38,10 +38,9 @@ from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.weights import load_weights_file
+from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
-LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 #: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
 #: before it plans from standing still (s).
 GUIDE_WAIT_S = 1.0
