@@ -42,8 +42,9 @@ from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
 #: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
-#: before it plans from standing still (s).
-GUIDE_WAIT_S = 1.0
+#: before it plans from standing still (s). Discovering its publisher, another process, took
+#: up to 1.35 s in make demo.
+GUIDE_WAIT_S = 3.0
 #: Sensor and command streams: the newest sample is what matters.
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 
@@ -219,6 +220,8 @@ class MpcNode(Node):
         now = time.monotonic()
         if self._ready_at is None:
             self._ready_at = now
+            self.get_logger().info(f'learned weights but no demonstration yet: waiting up to '
+                                   f'{GUIDE_WAIT_S:g} s for it to guide the first plan')
         return now - self._ready_at < GUIDE_WAIT_S
 
     def _usable_guide(self) -> Trajectory | None:
