@@ -1035,18 +1035,11 @@ def _mcap_metadata_ros_distro(stream, offset: int) -> str | None:
     if op != 0x0C:
         return None
     (n,) = struct.unpack_from('<I', record, 0)
-    pos = 4 + n + 4                                               # name, then the map's size
-    while pos < len(record):
-        (n,) = struct.unpack_from('<I', record, pos)
-        key = record[pos + 4:pos + 4 + n].decode()
-        pos += 4 + n
-        (n,) = struct.unpack_from('<I', record, pos)
-        value = record[pos + 4:pos + 4 + n].decode()
-        pos += 4 + n
-        if key == 'serialized_metadata':
-            info = yaml.load(value, Loader=_YamlLoader)
-            return str(info['ros_distro']) if info.get('ros_distro') else None
-    return None
+    serialized = _mcap_string_map(record[4 + n + 4:]).get('serialized_metadata')  # name, size
+    if serialized is None:
+        return None
+    info = yaml.load(serialized, Loader=_YamlLoader)
+    return str(info['ros_distro']) if info.get('ros_distro') else None
 
 
 def _load_metadata(meta_path: Path) -> dict[str, Any]:
@@ -1341,18 +1334,27 @@ def _scan_record(op: int, data: bytes, pos: int, end: int, schemas: dict, channe
         channels[cid] = (topic, sid, encoding, data[at + 4:at + 4 + n])
 
 
+def _mcap_string_map(data: bytes) -> dict[str, str]:
+    """The entries of an MCAP Map<string, string> (without its byte-length prefix).
+
+    Raises:
+        struct.error, UnicodeDecodeError: the bytes are not such a map.
+    """
+    pos, values = 0, {}
+    while pos < len(data):
+        (n,) = struct.unpack_from('<I', data, pos)
+        key = data[pos + 4:pos + 4 + n].decode()
+        pos += 4 + n
+        (n,) = struct.unpack_from('<I', data, pos)
+        values[key] = data[pos + 4:pos + 4 + n].decode()
+        pos += 4 + n
+    return values
+
+
 def _channel_qos(metadata: bytes) -> list[Qos]:
     """offered_qos_profiles from an MCAP channel's metadata map."""
-    pos, values = 0, {}
     try:
-        while pos < len(metadata):
-            (n,) = struct.unpack_from('<I', metadata, pos)
-            key = metadata[pos + 4:pos + 4 + n].decode()
-            pos += 4 + n
-            (n,) = struct.unpack_from('<I', metadata, pos)
-            values[key] = metadata[pos + 4:pos + 4 + n].decode()
-            pos += 4 + n
-        return parse_qos(values.get('offered_qos_profiles', ''))
+        return parse_qos(_mcap_string_map(metadata).get('offered_qos_profiles', ''))
     except (struct.error, UnicodeDecodeError, ReaderError, KeyError, TypeError):
         return []
 

@@ -114,11 +114,11 @@ class ModelPredictiveController:
         self.hold_terminal_cost = bool(hold_terminal_cost)
         self._weights = ocp.weights        # the task's weights; the hold adds to them
         self._holding = False
-        names = list(ocp.feature_names)
-        # (running index, terminal index) of every feature the problem has in both phases.
-        self._twins = [(names.index('running/' + n[len('terminal/'):]), i)
-                       for i, n in enumerate(names) if n.startswith('terminal/')
-                       and 'running/' + n[len('terminal/'):] in names]
+        # (running index, terminal index) of every feature the problem has in both phases
+        # (w holds the running features first, then the terminal ones).
+        running = [f.name for f in ocp.running]
+        self._twins = [(running.index(f.name), ocp.n_running + j)
+                       for j, f in enumerate(ocp.terminal) if f.name in running]
 
     @property
     def holding(self) -> bool:
