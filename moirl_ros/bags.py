@@ -850,13 +850,7 @@ def open_bag(path: str | os.PathLike) -> BagReader:
     for file in files:
         _check_storage_file(file, storage)
     stack = contextlib.ExitStack()
-    try:
-        reader = _rosbags_reader(path)
-        reader.open()
-    except (ReaderError, OSError) as exc:
-        raise BagCorruptError(f'{path}: cannot open bag: {_one_line(exc)}') from None
-    except _apsw_error() as exc:
-        raise BagCorruptError(f'{path}: corrupt sqlite3 storage: {_one_line(exc)}') from None
+    reader = _opened_reader(path)
     stack.callback(reader.close)
     _align_connections(reader)
     count = reader.message_count
@@ -864,6 +858,18 @@ def open_bag(path: str | os.PathLike) -> BagReader:
                      ros_distro=reader.ros_distro,
                      start_ns=reader.start_time if count else None,
                      end_ns=reader.end_time - 1 if count else None)
+
+
+def _opened_reader(path: Path) -> Reader:
+    """An open :func:`_rosbags_reader` of ``path``; BagCorruptError if it cannot be opened."""
+    try:
+        reader = _rosbags_reader(path)
+        reader.open()
+    except (ReaderError, OSError) as exc:
+        raise BagCorruptError(f'{path}: cannot open bag: {_one_line(exc)}') from None
+    except _apsw_error() as exc:
+        raise BagCorruptError(f'{path}: corrupt sqlite3 storage: {_one_line(exc)}') from None
+    return reader
 
 
 def _rosbags_reader(path: Path) -> Reader:
@@ -972,13 +978,7 @@ def _open_storage_file(path: Path) -> BagReader:
         return _open_recovered(path, storage, [path], {'custom_data': {}})
     _check_storage_file(path, storage)
     stack = contextlib.ExitStack()
-    try:
-        reader = _rosbags_reader(path)
-        reader.open()
-    except (ReaderError, OSError) as exc:
-        raise BagCorruptError(f'{path}: cannot open: {_one_line(exc)}') from None
-    except _apsw_error() as exc:
-        raise BagCorruptError(f'{path}: corrupt sqlite3 storage: {_one_line(exc)}') from None
+    reader = _opened_reader(path)
     stack.callback(reader.close)
     count = reader.message_count
     return BagReader(path, storage, [path], list(reader.connections), reader.messages, stack,

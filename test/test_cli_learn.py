@@ -50,6 +50,8 @@ def test_learn_with_a_scene_file(tmp_path, capsys):
     (lambda d: d.__setitem__('start', [5.0, 4.8]), 'inside obstacle 0'),
     (lambda d: d['expert_weights']['running'].__setitem__('ureg', -2), 'must be >= 0'),
     (lambda d: d.__setitem__('colour', 'red'), 'unknown scene keys'),
+    (lambda d: d.__setitem__('goal', [10.0, 5.0, 0.0]), 'goal must be 2 finite numbers'),
+    (lambda d: d.__setitem__('dt', 'fast'), 'dt is not a number'),
 ])
 def test_bad_scenes_raise_and_exit_2(tmp_path, capsys, change, words):
     data = yaml.safe_load(open(os.path.join(CONFIG, 'pm1.yaml')))

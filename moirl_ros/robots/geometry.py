@@ -171,6 +171,17 @@ def finite_vector(value, n: int, what: str) -> np.ndarray:
     return arr
 
 
+def positive_number(value, what: str) -> float:
+    """A positive finite float from a scene-file value, or InvalidSceneError naming ``what``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSceneError(f'{what} is not a number: {value!r}') from exc
+    if not (math.isfinite(v) and v > 0):
+        raise InvalidSceneError(f'{what} must be positive and finite, got {value!r}')
+    return v
+
+
 def one_of(data: Mapping, keys: tuple[str, ...], what: str):
     """The value of whichever of ``keys`` is in ``data`` (None if none; an error if several)."""
     found = [k for k in keys if k in data]

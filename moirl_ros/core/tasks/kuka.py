@@ -18,7 +18,6 @@ behind it, so that the arm must thread its wrist through the opening.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from collections.abc import Mapping
 
@@ -35,7 +34,8 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots import Box, RobotModel, load_robot
-from moirl_ros.robots.geometry import box_from_dict, finite_vector, load_scene_file
+from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
+                                       positive_number)
 
 #: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
 #: relative to the cost; with weights <= 1 costs are small).
@@ -79,16 +79,6 @@ class KukaScene:
 
 
 # ---------------------------------------------------------------------------- parsing
-def _positive(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidSceneError(f'{what} is not a number: {value!r}') from exc
-    if not (math.isfinite(v) and v > 0):
-        raise InvalidSceneError(f'{what} must be positive and finite, got {value!r}')
-    return v
-
-
 def feature_names(robot: RobotModel, boxes) -> tuple[str, ...]:
     """Feature order of a scene: running goal, xreg, ureg, pairs; terminal goal, xreg, pairs."""
     pairs = [f'obstacle_{c.link}_{b.name}' for c in robot.capsules[-N_FEATURE_CAPSULES:]
@@ -159,8 +149,8 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
         raise InvalidSceneError(f'horizon must be an integer >= 2, got {horizon!r}')
     scene = KukaScene(name=str(data.get('name', name)), robot=robot.name, start=q0,
                       goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,
-                      margin=_positive(data.get('margin', 0.05), 'margin'), horizon=horizon,
-                      dt=_positive(data.get('dt', 0.01), 'dt'))
+                      margin=positive_number(data.get('margin', 0.05), 'margin'), horizon=horizon,
+                      dt=positive_number(data.get('dt', 0.01), 'dt'))
     if data.get('expert_weights') is not None:
         scene = dataclasses.replace(scene, expert_weights=_expand_weights(
             data['expert_weights'], feature_names(robot, boxes)))

@@ -23,7 +23,7 @@ from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
-from moirl_ros.robots.geometry import read_scene_yaml
+from moirl_ros.robots.geometry import finite_vector, positive_number, read_scene_yaml
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
@@ -99,22 +99,7 @@ class PointMassScene:
                 raise InvalidSceneError(f'scene is missing {key!r}')
 
         def vec(key, value, n):
-            try:
-                arr = np.asarray(value, dtype=float).reshape(-1)
-            except (TypeError, ValueError) as exc:
-                raise InvalidSceneError(f'{key} is not numeric: {value!r}') from exc
-            if arr.shape != (n,) or not np.isfinite(arr).all():
-                raise InvalidSceneError(f'{key} must be {n} finite numbers, got {value!r}')
-            return tuple(float(v) for v in arr)
-
-        def positive(key, value):
-            try:
-                v = float(value)
-            except (TypeError, ValueError) as exc:
-                raise InvalidSceneError(f'{key} is not a number: {value!r}') from exc
-            if not (math.isfinite(v) and v > 0):
-                raise InvalidSceneError(f'{key} must be positive and finite, got {value!r}')
-            return v
+            return tuple(float(v) for v in finite_vector(value, n, key))
 
         obstacles = []
         if not isinstance(data['obstacles'], (list, tuple)):
@@ -123,17 +108,18 @@ class PointMassScene:
             if not isinstance(ob, dict) or set(ob) != {'centre', 'radius', 'margin'}:
                 raise InvalidSceneError(
                     f'obstacle {i} needs exactly the keys centre, radius, margin: {ob!r}')
-            obstacles.append(Obstacle(centre=vec(f'obstacle {i} centre', ob['centre'], 2),
-                                      radius=positive(f'obstacle {i} radius', ob['radius']),
-                                      margin=positive(f'obstacle {i} margin', ob['margin'])))
-        dt = positive('dt', data.get('dt', 0.05))
-        duration = positive('duration', data['duration'])
+            obstacles.append(Obstacle(
+                centre=vec(f'obstacle {i} centre', ob['centre'], 2),
+                radius=positive_number(ob['radius'], f'obstacle {i} radius'),
+                margin=positive_number(ob['margin'], f'obstacle {i} margin')))
+        dt = positive_number(data.get('dt', 0.05), 'dt')
+        duration = positive_number(data['duration'], 'duration')
         if duration / dt < 2:
             raise InvalidSceneError(f'duration {duration} s at dt {dt} s gives < 3 knots')
         scene = cls(name=str(data.get('name', name or 'scene')),
                     start=vec('start', data['start'], 2), goal=vec('goal', data['goal'], 2),
                     obstacles=tuple(obstacles), duration=duration, dt=dt,
-                    mass=positive('mass', data.get('mass', 1.0)),
+                    mass=positive_number(data.get('mass', 1.0), 'mass'),
                     rollout_box=vec('rollout_box',
                                     data.get('rollout_box', cls.rollout_box), 4))
         for label, p in (('start', scene.start), ('goal', scene.goal)):
