@@ -30,24 +30,20 @@ from typing import Callable
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidOptionsError, MoirlError, SolverDivergedError
+from moirl_ros.core.errors import MoirlError, SolverDivergedError
 from moirl_ros.core.irl.metrics import feature_distance
 from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
-from moirl_ros.core.irl.sampling import (RolloutNoise, fixed_mask, maxent_fit,
+from moirl_ros.core.irl.sampling import (SampleFitOptions, fixed_mask, maxent_fit,
                                          noisy_rollouts, sample_diffs, spread_units)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class IsIrlOptions:
-    """Options of IS-IRL.
+class IsIrlOptions(SampleFitOptions):
+    """Options of IS-IRL: those of :class:`SampleFitOptions` (fit_* per fit, oc_* per OC
+    sample), and
 
     Attributes:
-        w0: initial weight of every feature.
-        noise: the initial local sample set (20 noisy rollouts).
-        fixed: features whose weight stays at w0. Path-integral IRL takes the control cost
-            as known (PI2 ties it to the exploration noise, lambda R^-1 = Sigma); it also
-            pins the scale of w. Names missing from the problem are ignored.
         n_subsets: suffix starts whose likelihoods are summed (1 = full trajectories only,
             as in Aghasadeghi and Bretl).
         max_iter: iteration cap (OC samples added).
@@ -56,50 +52,23 @@ class IsIrlOptions:
         beta_growth: cap on beta_n / beta_{n-1} per iteration.
         delta_floor: lower bound of the minimum cost difference (an OC sample that
             reproduces the demonstration would make beta infinite).
-        l1: L1 weight on the scaled weights.
-        l2: L2 weight on the scaled weights.
-        upper_bound: optional w <= upper_bound (the paper bounds the Kuka weights by 1).
-        fit_max_iter: L-BFGS-B iteration cap per fit.
-        fit_gtol: L-BFGS-B projected-gradient tolerance.
-        oc_max_iter: SQP iteration cap per OC sample.
-        oc_tol: SQP tolerance per OC sample, per unit of max(w).
     """
 
-    w0: float = 0.01
-    noise: RolloutNoise = dataclasses.field(default_factory=RolloutNoise)
-    fixed: tuple[str, ...] = ('running/ureg',)
     n_subsets: int = 1
     max_iter: int = 35
     kappa: float = 1.0
     beta_max: float = 1e3
     beta_growth: float = 10.0
     delta_floor: float = 1e-9
-    l1: float = 1e-3
-    l2: float = 1e-2
-    upper_bound: float | None = None
-    fit_max_iter: int = 500
-    fit_gtol: float = 1e-8
-    oc_max_iter: int = 100
-    oc_tol: float = 1e-4
 
     def __post_init__(self):
-        def check(ok, what):
-            if not ok:
-                raise InvalidOptionsError(f'IsIrlOptions: {what}')
-        check(np.isfinite(self.w0) and self.w0 > 0, f'w0 must be > 0, got {self.w0}')
-        check(self.n_subsets >= 1, 'n_subsets must be >= 1')
-        check(self.max_iter >= 1, 'max_iter must be >= 1')
-        check(self.kappa > 0, 'kappa must be > 0')
-        check(self.beta_max > 1, 'beta_max must be > 1')
-        check(self.beta_growth > 1, 'beta_growth must be > 1')
-        check(self.delta_floor > 0, 'delta_floor must be > 0')
-        check(self.l1 >= 0 and self.l2 >= 0, 'l1, l2 must be >= 0')
-        check(self.upper_bound is None or self.upper_bound > 0, 'upper_bound must be > 0')
-        check(self.fit_max_iter >= 1 and self.oc_max_iter >= 1 and self.oc_tol > 0,
-              'iteration caps >= 1, oc_tol > 0')
-
-    def replace(self, **changes) -> 'IsIrlOptions':
-        return dataclasses.replace(self, **changes)
+        super().__post_init__()
+        self._check(self.n_subsets >= 1, 'n_subsets must be >= 1')
+        self._check(self.max_iter >= 1, 'max_iter must be >= 1')
+        self._check(self.kappa > 0, 'kappa must be > 0')
+        self._check(self.beta_max > 1, 'beta_max must be > 1')
+        self._check(self.beta_growth > 1, 'beta_growth must be > 1')
+        self._check(self.delta_floor > 0, 'delta_floor must be > 0')
 
 
 def min_cost_difference(w: np.ndarray, diffs: np.ndarray) -> float:

@@ -22,63 +22,29 @@ from typing import Callable
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidOptionsError, MoirlError
+from moirl_ros.core.errors import MoirlError
 from moirl_ros.core.irl.metrics import feature_distance
 from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
-from moirl_ros.core.irl.sampling import (RolloutNoise, fixed_mask, maxent_fit,
+from moirl_ros.core.irl.sampling import (SampleFitOptions, fixed_mask, maxent_fit,
                                          noisy_rollouts, sample_diffs, spread_units)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class Pi2IrlOptions:
-    """Options of PI2-IRL.
+class Pi2IrlOptions(SampleFitOptions):
+    """Options of PI2-IRL: those of :class:`SampleFitOptions` (one fit, one final OC
+    solve), and
 
     Attributes:
-        w0: initial weight of every feature (start of the fit; the value of features the
-            sample set cannot identify).
-        noise: the initial local sample set (20 noisy rollouts).
-        fixed: features whose weight stays at w0. Path-integral IRL takes the control cost
-            as known (PI2 ties it to the exploration noise, lambda R^-1 = Sigma); it also
-            pins the scale of w. Names missing from the problem are ignored.
         n_steps: time steps t whose cost-to-go likelihood is summed (equidistant suffix
             starts); None = every knot, as in Kalakrishnan et al.
-        l1: L1 weight on the scaled weights (feature selection).
-        l2: L2 weight on the scaled weights (keeps the optimum bounded when the set is
-            separable along a feature).
-        upper_bound: optional w <= upper_bound (the paper bounds the Kuka weights by 1).
-        fit_max_iter: L-BFGS-B iteration cap.
-        fit_gtol: L-BFGS-B projected-gradient tolerance.
-        oc_max_iter: SQP iteration cap of the final OC solve.
-        oc_tol: SQP tolerance of the final OC solve, per unit of max(w).
     """
 
-    w0: float = 0.01
-    noise: RolloutNoise = dataclasses.field(default_factory=RolloutNoise)
-    fixed: tuple[str, ...] = ('running/ureg',)
     n_steps: int | None = None
-    l1: float = 1e-3
-    l2: float = 1e-2
-    upper_bound: float | None = None
-    fit_max_iter: int = 500
-    fit_gtol: float = 1e-8
-    oc_max_iter: int = 100
-    oc_tol: float = 1e-4
 
     def __post_init__(self):
-        if not (np.isfinite(self.w0) and self.w0 > 0):
-            raise InvalidOptionsError(f'Pi2IrlOptions: w0 must be > 0, got {self.w0}')
-        if self.n_steps is not None and self.n_steps < 1:
-            raise InvalidOptionsError('Pi2IrlOptions: n_steps must be >= 1 or None')
-        if self.l1 < 0 or self.l2 < 0:
-            raise InvalidOptionsError('Pi2IrlOptions: l1, l2 must be >= 0')
-        if self.upper_bound is not None and not self.upper_bound > 0:
-            raise InvalidOptionsError('Pi2IrlOptions: upper_bound must be > 0')
-        if self.fit_max_iter < 1 or self.oc_max_iter < 1 or not self.oc_tol > 0:
-            raise InvalidOptionsError('Pi2IrlOptions: iteration caps >= 1, oc_tol > 0')
-
-    def replace(self, **changes) -> 'Pi2IrlOptions':
-        return dataclasses.replace(self, **changes)
+        super().__post_init__()
+        self._check(self.n_steps is None or self.n_steps >= 1, 'n_steps must be >= 1 or None')
 
 
 def pi2irl(demo: Trajectory, *, features, oc: Callable | None = None,

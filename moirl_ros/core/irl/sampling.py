@@ -111,6 +111,54 @@ class RolloutNoise:
             raise InvalidOptionsError(f'RolloutNoise.floor must be in [0, 1]: {self.floor}')
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SampleFitOptions:
+    """Options both baselines share: the initial sample set, the MaxEnt fit, the OC solves.
+
+    Attributes:
+        w0: initial weight of every feature (start of the fit; the value of features the
+            sample set cannot identify).
+        noise: the initial local sample set (20 noisy rollouts).
+        fixed: features whose weight stays at w0. Path-integral IRL takes the control cost
+            as known (PI2 ties it to the exploration noise, lambda R^-1 = Sigma); it also
+            pins the scale of w. Names missing from the problem are ignored.
+        l1: L1 weight on the scaled weights (feature selection).
+        l2: L2 weight on the scaled weights (keeps the optimum bounded when the set is
+            separable along a feature).
+        upper_bound: optional w <= upper_bound (the paper bounds the Kuka weights by 1).
+        fit_max_iter: L-BFGS-B iteration cap per fit.
+        fit_gtol: L-BFGS-B projected-gradient tolerance.
+        oc_max_iter: SQP iteration cap per OC solve.
+        oc_tol: SQP tolerance per OC solve, per unit of max(w).
+    """
+
+    w0: float = 0.01
+    noise: RolloutNoise = dataclasses.field(default_factory=RolloutNoise)
+    fixed: tuple[str, ...] = ('running/ureg',)
+    l1: float = 1e-3
+    l2: float = 1e-2
+    upper_bound: float | None = None
+    fit_max_iter: int = 500
+    fit_gtol: float = 1e-8
+    oc_max_iter: int = 100
+    oc_tol: float = 1e-4
+
+    def _check(self, ok: bool, what: str) -> None:
+        if not ok:
+            raise InvalidOptionsError(f'{type(self).__name__}: {what}')
+
+    def __post_init__(self):
+        self._check(np.isfinite(self.w0) and self.w0 > 0, f'w0 must be > 0, got {self.w0}')
+        self._check(self.l1 >= 0 and self.l2 >= 0, 'l1, l2 must be >= 0')
+        self._check(self.upper_bound is None or self.upper_bound > 0,
+                    'upper_bound must be > 0')
+        self._check(self.fit_max_iter >= 1 and self.oc_max_iter >= 1 and self.oc_tol > 0,
+                    'iteration caps >= 1, oc_tol > 0')
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+
 def noisy_rollouts(features, demo: Trajectory, *, rng: np.random.Generator,
                    noise: RolloutNoise | None = None) -> list[Trajectory]:
     """The initial local sample set: the demonstration's controls plus STOMP noise, rolled
