@@ -184,3 +184,28 @@ def plot_learning_arm(report, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_render(image, path, *, legend: dict, title: str = '') -> None:
+    """An offscreen render with its colour legend, so the PNG explains itself.
+
+    Args:
+        image: (H, W, 3) uint8 RGB render (sim_bridge.mujoco_sim.MujocoSim.image).
+        path: output PNG.
+        legend: label -> RGB(A) colour in [0, 1], one per drawn path, in drawing order.
+        title: figure title.
+    """
+    from matplotlib.lines import Line2D
+    h, w = image.shape[:2]
+    fig, ax = plt.subplots(figsize=(w / 100, h / 100 + 0.4))
+    ax.imshow(image)
+    ax.set_axis_off()
+    handles = [Line2D([], [], color=tuple(c[:3]), lw=3, label=label)
+               for label, c in legend.items()]
+    if handles:
+        ax.legend(handles=handles, loc='upper right', fontsize=9, framealpha=0.85)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout(pad=0.2)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -159,7 +159,8 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
     final configuration. With all three learners: PI2 red, MO blue, demonstration green,
     IS magenta (PATH_COLOURS order). Returns the legend."""
     from moirl_ros.robots import Scene
-    from sim_bridge.mujoco_sim import MujocoSim
+    from moirl_ros import plots
+    from sim_bridge.mujoco_sim import PATH_COLOURS, MujocoSim
     sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal),
                     q0=demo.xs[-1, :task.nq])
     order = [('pi2', None), ('mo', None), ('demo', demo), ('is', None)]
@@ -170,9 +171,14 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
                 continue
             traj = reports[name].evaluation.rollout.trajectory
         paths[name] = task.ee_positions(traj)
-    sim.render(path, paths=paths, width=800, height=600)
-    return ', '.join(f'{LABELS.get(n, "demonstration")} {c}'
-                     for n, c in zip(paths, PATH_COLOUR_NAMES))
+    # Closer than the default view: the boxes and paths fill the picture.
+    image = sim.image(paths=paths, width=800, height=600, distance=1.8,
+                      lookat=0.5 * (np.array([0.3, 0.0, 0.4]) + task.scene.goal))
+    labels = [LABELS.get(n, 'demonstration') for n in paths]
+    plots.plot_render(image, path, legend=dict(zip(labels, PATH_COLOURS)),
+                title=f"{task.name}: end-effector paths of the rollouts from the "
+                      "demonstration's start")
+    return ', '.join(f'{label} {c}' for label, c in zip(labels, PATH_COLOUR_NAMES))
 
 
 def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,

@@ -3,7 +3,10 @@ algorithm) and the Fig. 2-like PNG."""
 
 import json
 
+import numpy as np
+
 from moirl_ros import cli
+from sim_bridge.mujoco_sim import PATH_COLOURS
 
 LEARN_KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio',
               'feature_distance', 'goal_distance', 'collisions',
@@ -37,3 +40,19 @@ def test_reproduce_rejects_an_unknown_algorithm(tmp_path, capsys):
                    '--out', str(tmp_path)])
     assert rc == 2
     assert 'unknown algorithm' in capsys.readouterr().err
+
+
+def test_reproduce_kuka_renders_the_rollouts_with_a_legend(tmp_path):
+    out = tmp_path / 'rep'
+    assert cli.main(['reproduce', '--tasks', 'kuka', '--algorithms', 'mo', '--out', str(out),
+                     '--rollouts', '0']) == 0
+    data = json.loads((out / 'report.json').read_text())
+    assert data['figures']['render_kuka'] == 'render_kuka.png'
+    assert data['render_legend']['kuka'] == 'MO-IRL red, demonstration blue'
+    from PIL import Image
+    img = np.asarray(Image.open(out / 'render_kuka.png').convert('RGB')).astype(float)
+    assert img.shape[1] == 800 and img.std() > 5.0
+    # The legend's swatches are drawn in the paths' own colours (red, then blue).
+    for colour in PATH_COLOURS[:2]:
+        target = 255 * np.array(colour[:3])
+        assert (np.abs(img - target).max(axis=2) < 30).sum() > 50, colour
