@@ -209,3 +209,45 @@ def plot_render(image, path, *, legend: dict, title: str = '') -> None:
     fig.tight_layout(pad=0.2)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_teaching_demo(path, task, status, arrays, *,
+                       colours=('tab:green', 'tab:blue')) -> None:
+    """The teaching demo's figure: MO-IRL's learning curves as irl_node published them, and
+    the demonstrated and executed end-effector paths in a top and a side projection.
+
+    Args:
+        path: output PNG.
+        task: the Kuka task (boxes, goal).
+        status: moirl_msgs/IrlStatus messages in order (iteration, m1, m2, step_accepted).
+        arrays: 'demo_ee' and 'exec_ee', (N, 3) end-effector positions.
+        colours: matplotlib colours of the demonstration and the execution.
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    its = [s.iteration for s in status]
+    ax = axes[0]
+    ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-', label='m2 feature distance')
+    ax.semilogy(its, [max(s.m1, 1e-16) for s in status], 's-', label='m1 cost gap')
+    for s in status:
+        if not s.step_accepted:
+            ax.axvline(s.iteration, color='r', alpha=0.2)
+    ax.set_xlabel('MO-IRL iteration')
+    ax.set_title('learning curves (red: rejected steps)')
+    ax.legend()
+    demo_colour, exec_colour = (c[:3] if isinstance(c, tuple) else c for c in colours)
+    for ax, (view, ij) in zip(axes[1:], _ARM_VIEWS):
+        _boxes(ax, task.scene.boxes, ij)
+        ax.plot(*arrays['demo_ee'][:, ij].T, '-', color=demo_colour, lw=2,
+                label='demonstration (expert)')
+        ax.plot(*arrays['exec_ee'][:, ij].T, '--', color=exec_colour, lw=2,
+                label='executed (learned)')
+        ax.plot(task.scene.goal[ij[0]], task.scene.goal[ij[1]], '*', color=demo_colour, ms=15,
+                label='goal')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.set_xlabel('xyz'[ij[0]] + ' [m]')
+        ax.set_ylabel('xyz'[ij[1]] + ' [m]')
+        ax.set_title(f'end-effector paths, {view}')
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -171,9 +171,7 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
                 continue
             traj = reports[name].evaluation.rollout.trajectory
         paths[name] = task.ee_positions(traj)
-    # Closer than the default view: the boxes and paths fill the picture.
-    image = sim.image(paths=paths, width=800, height=600, distance=1.8,
-                      lookat=0.5 * (np.array([0.3, 0.0, 0.4]) + task.scene.goal))
+    image = sim.image(paths=paths, width=800, height=600)
     labels = [LABELS.get(n, 'demonstration') for n in paths]
     plots.plot_render(image, path, legend=dict(zip(labels, PATH_COLOURS)),
                 title=f"{task.name}: end-effector paths of the rollouts from the "

@@ -5,7 +5,8 @@ recorder as separate processes on localhost. The expert drives the simulated arm
 recorder records; that recording is the demonstration. The IRL node learns from it; then the
 simulation starts again from the same configuration and a learner mpc_node executes the task
 with the learned weights. Prints a summary and writes ``runs/<timestamp>/`` (``runs/latest``
-points to the newest): summary.json, teaching_demo.png, the bag, every process's log.
+points to the newest): summary.json, teaching_demo.png, scene.png, the bag, every
+process's log.
 """
 
 from __future__ import annotations
@@ -281,37 +282,25 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
     return summary, arrays
 
 
-def _figure(path: pathlib.Path, task, status, arrays) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+#: Path colours of the demo's pictures (RGBA): the demonstration green, the execution blue.
+DEMO_COLOUR = (0.1, 0.7, 0.2, 1.0)
+EXECUTED_COLOUR = (0.1, 0.4, 0.95, 1.0)
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    its = [s.iteration for s in status]
-    ax = axes[0]
-    ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-', label='m2 feature distance')
-    ax.semilogy(its, [max(s.m1, 1e-16) for s in status], 's-', label='m1 cost gap')
-    for s in status:
-        if not s.step_accepted:
-            ax.axvline(s.iteration, color='r', alpha=0.2)
-    ax.set_xlabel('MO-IRL iteration')
-    ax.set_title('learning curves (red: rejected steps)')
-    ax.legend()
-    for ax, (i, j), name in ((axes[1], (0, 1), 'top view (x, y)'),
-                             (axes[2], (0, 2), 'side view (x, z)')):
-        for box in task.scene.boxes:
-            lo = box.position - box.half_extents
-            ax.add_patch(plt.Rectangle((lo[i], lo[j]), 2 * box.half_extents[i],
-                                       2 * box.half_extents[j], color='0.6', alpha=0.5))
-        ax.plot(*arrays['demo_ee'][:, [i, j]].T, 'g-', lw=2, label='demonstration (expert)')
-        ax.plot(*arrays['exec_ee'][:, [i, j]].T, 'b--', lw=2, label='executed (learned)')
-        ax.plot(task.scene.goal[i], task.scene.goal[j], 'g*', ms=15, label='goal')
-        ax.set_aspect('equal')
-        ax.set_title(f'end-effector paths, {name}')
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+
+def render_scene(path: pathlib.Path, task, arrays) -> None:
+    """MuJoCo picture of the scene: the arm where the learner ended, the demonstrated and the
+    executed end-effector paths. Raises RenderError without an OpenGL backend."""
+    from moirl_ros import plots
+    from moirl_ros.robots import Scene
+    from sim_bridge.mujoco_sim import MujocoSim
+
+    sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal),
+                    q0=arrays['exec_xs'][-1, :task.nq])
+    image = sim.image(paths=[arrays['demo_ee'], arrays['exec_ee']],
+                      colours=[DEMO_COLOUR, EXECUTED_COLOUR], width=800, height=600)
+    plots.plot_render(image, path, title=f'{task.name}: the learner at the end of its run',
+                      legend={'demonstration (expert)': DEMO_COLOUR,
+                              'executed (learned)': EXECUTED_COLOUR})
 
 
 def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
@@ -321,6 +310,8 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
     Args:
         mpc_params: 'name:=value' parameters given to both mpc_nodes (expert and learner).
     """
+    from moirl_ros import plots
+    from moirl_ros.core.errors import RenderError
     from moirl_ros.core.tasks import get_task
     from moirl_ros.core.weights import save_weights_file
 
@@ -395,7 +386,12 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
             diagnostics = list(observer.diagnostics)
         summary, arrays = _summary(task, demo_msg, samples, status, diagnostics)
         summary['first_weights_after_demo_s'] = first_weights_s
-        _figure(run_dir / 'teaching_demo.png', task, status, arrays)
+        plots.plot_teaching_demo(run_dir / 'teaching_demo.png', task, status, arrays,
+                                 colours=(DEMO_COLOUR, EXECUTED_COLOUR))
+        try:
+            render_scene(run_dir / 'scene.png', task, arrays)
+        except RenderError as exc:   # the figures and the bag are worth keeping without it
+            _log(t0, f'no scene.png: {exc}')
         np.savez(run_dir / 'trajectories.npz', **arrays)
     finally:
         processes.stop_all()

@@ -317,20 +317,23 @@ class MujocoSim:
     # ------------------------------------------------------------------ pictures
     def image(self, *, width: int = 640, height: int = 480,
               paths: Mapping[str, np.ndarray] | Sequence[np.ndarray] = (),
-              path_radius: float = 0.006, azimuth: float = 135.0, elevation: float = -25.0,
-              distance: float = 2.4, lookat: Sequence[float] | None = None) -> np.ndarray:
+              colours: Sequence[Sequence[float]] | None = None, path_radius: float = 0.006,
+              azimuth: float = 135.0, elevation: float = -25.0, distance: float = 1.8,
+              lookat: Sequence[float] | None = None) -> np.ndarray:
         """Render the arm, boxes, goal and optional end-effector paths offscreen.
 
         Args:
             width: image width (px), <= 1280 (the MJCF's offscreen buffer).
             height: image height (px), <= 960.
             paths: end-effector paths, each (N, 3) world positions, drawn as thin tubes in
-                distinct colours (:data:`PATH_COLOURS`); a mapping's keys are only labels.
+                distinct colours; a mapping's keys are only labels.
+            colours: RGBA in [0, 1] per path; default :data:`PATH_COLOURS` in turn.
             path_radius: tube radius (m).
             azimuth: camera azimuth (deg).
             elevation: camera elevation (deg), negative looks down.
             distance: camera distance to ``lookat`` (m).
-            lookat: (3,) point the camera looks at; default between the base and the goal.
+            lookat: (3,) point the camera looks at; default between the goal and a point in
+                front of the base (where the arm works), so arm, boxes and paths fill the view.
 
         Returns:
             (height, width, 3) uint8 RGB image.
@@ -341,7 +344,7 @@ class MujocoSim:
         m, d = self.model, self.data
         if lookat is None:
             goal = self.goal if self.goal is not None else np.array([0.5, 0.0, 0.5])
-            lookat = 0.5 * (np.array([0.0, 0.0, 0.6]) + goal)
+            lookat = 0.5 * (np.array([0.3, 0.0, 0.4]) + goal)
         items = list(paths.values()) if isinstance(paths, Mapping) else list(paths)
         arrays = []
         for i, p in enumerate(items):
@@ -350,6 +353,9 @@ class MujocoSim:
                 raise RenderError(f'path {i} must be a finite (N, 3) array, got shape '
                                   f'{arr.shape}')
             arrays.append(arr)
+        palette = [tuple(c) for c in (PATH_COLOURS if colours is None else colours)]
+        if not palette or any(len(c) != 4 for c in palette):
+            raise RenderError(f'colours must be RGBA quadruples, got {colours!r}')
         try:
             renderer = mujoco.Renderer(m, height=int(height), width=int(width))
         except Exception as exc:  # backend-specific errors (ImportError, EGL/GL errors)
@@ -366,7 +372,7 @@ class MujocoSim:
             renderer.update_scene(d, camera=cam)
             scn = renderer.scene
             for k, arr in enumerate(arrays):
-                rgba = np.array(PATH_COLOURS[k % len(PATH_COLOURS)], dtype=np.float32)
+                rgba = np.array(palette[k % len(palette)], dtype=np.float32)
                 # Subsample long paths: the scene holds at most scn.maxgeom geoms.
                 stride = max(1, math.ceil(len(arr) / max(1, (scn.maxgeom - scn.ngeom) //
                                                          max(1, len(arrays)) - 1)))
