@@ -50,7 +50,6 @@ import time
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
@@ -62,6 +61,7 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, MoirlError
+from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import make_executor
 from sim_bridge.mujoco_sim import MujocoSim
@@ -112,10 +112,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
-        for name, (default, description) in PARAMETERS.items():
-            # dynamic_typing: a params file may write 250 for 250.0 or [0, 1, ...] for floats.
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True, dynamic_typing=True))
+        declare_parameters(self, PARAMETERS)  # read-only; a params file may write 250 for 250.0
         get = self._param
         scene_file = _resolve(str(get('scene_file') or ''))
         if scene_file:

@@ -170,6 +170,18 @@ def test_help_exits_0():
     assert 'weights_file' in done.stdout and 'rate_hz' in done.stdout
 
 
+def test_parameters_are_typed_as_their_defaults():
+    """An integer for a double parameter is taken (rclpy alone refuses it); a value of the
+    wrong type stops the node naming the parameter."""
+    runs = [subprocess.Popen([MPC_NODE, '--ros-args', *args], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+            for args in (('-p', 'rate_hz:=100', '-p', 'knots:=1'), ('-p', 'knots:=twenty'))]
+    (_, range_err), (_, type_err) = [p.communicate(timeout=60) for p in runs]
+    assert [p.returncode for p in runs] == [2, 2], range_err + type_err
+    assert 'need knots >= 2' in range_err and 'expecting type' not in range_err, range_err
+    assert "parameter knots must be an integer, got 'twenty'" in type_err, type_err
+
+
 def positions(loop, t0: float, t1: float) -> np.ndarray:
     """(n, nq) joint positions of the JointStates received in [t0, t1] (monotonic s)."""
     names = loop.probe.scene.joint_names

@@ -19,9 +19,10 @@ from pathlib import Path
 import pytest
 import rclpy
 from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters, ListParameters
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
@@ -146,6 +147,15 @@ class Graph:
                            GetParameters.Request(names=names)).values
         return {n: parameter_value(v) for n, v in zip(names, values)}
 
+    def set_parameters(self, node: str, values: dict[str, object]) -> dict[str, tuple]:
+        """name -> (successful, reason) of setting each parameter to ``values[name]``."""
+        names = [n for n, v in values.items() if v is not None]
+        request = SetParameters.Request(parameters=[
+            Parameter(n, value=values[n]).to_parameter_msg() for n in names])
+        results = self.call(self.node.create_client(SetParameters, f'/{node}/set_parameters'),
+                            request).results
+        return {n: (r.successful, r.reason) for n, r in zip(names, results)}
+
     def endpoints(self, node: str) -> dict[str, set[str]]:
         try:
             subs = {t for t, _ in self.node.get_subscriber_names_and_types_by_node(node, '/')}
@@ -197,6 +207,8 @@ def running(tmp_path_factory):
                 if procs[name].poll() is not None:
                     raise AssertionError(f'{name} exited: {(tmp / f"{name}.log").read_text()}')
                 declared[name] = graph.parameters(name)
+            # Each node is asked to set every parameter to the value it already has.
+            set_results = {name: graph.set_parameters(name, declared[name]) for name in NODES}
             rows = readme_table()
 
             def endpoints_known() -> bool:
@@ -216,7 +228,7 @@ def running(tmp_path_factory):
             except TimeoutError:
                 pass  # the comparison below names what is missing
             endpoints = {name: graph.endpoints(name) for name in NODES}
-            yield declared, endpoints
+            yield declared, endpoints, set_results
     finally:
         graph.close()
 
@@ -271,3 +283,14 @@ def test_topics_and_services_match(running, node):
         for name in sorted(names - conditional - live[column]):
             problems.append(f'{column}: {name} is in README but {node} does not have it')
     assert not problems, f'README.md row of {node}:\n  ' + '\n  '.join(problems)
+
+
+@pytest.mark.parametrize('node', NODES)
+def test_parameters_are_read_only_at_run_time(running, node):
+    """The nodes read their parameters once: a runtime set is refused, not silently ignored."""
+    results = running[2][node]
+    assert results, f'{node}: no parameter was tried'
+    accepted = sorted(n for n, (ok, _) in results.items() if ok)
+    assert not accepted, f'{node} accepted a runtime set of {accepted}'
+    reasons = {reason for _, reason in results.values()}
+    assert all('read-only' in r for r in reasons), reasons

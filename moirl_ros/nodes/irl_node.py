@@ -20,7 +20,6 @@ import time
 import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
-from rcl_interfaces.msg import ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
@@ -31,6 +30,7 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
+from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -80,51 +80,57 @@ def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
     return MoIrlOptions(**kwargs)
 
 
+TASK_PARAMETER = {
+    'task': ('kuka', 'task whose features and MO-IRL defaults are used (kuka, pm1, ...)'),
+}
+#: name -> (default, description), besides the task and the moirl.<option> parameters.
+PARAMETERS = {
+    'state_dir': ('', "directory for weights and demonstrations; '' keeps nothing"),
+    'seed': (0, 'seed of the learner (the same seed learns the same weights)'),
+    'oc_max_iter': (100, 'SQP iteration cap of each OC solve'),
+    'oc_tol': (1e-6, 'SQP tolerance of each OC solve, per unit of max(w)'),
+    'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic'),
+    'min_knots': (10, 'fewest knots a demonstration may have; a shorter one is rejected'),
+}
+
+
 class IrlNode(Node):
     """MO-IRL over topics; one learner over all demonstrations received so far."""
 
     def __init__(self) -> None:
         super().__init__('irl_node')
-        self.declare_parameter('task', 'kuka', ParameterDescriptor(
-            description='task whose features and MO-IRL defaults are used (kuka, pm1, ...)'))
-        task_name = self.get_parameter('task').value
-        self._task_name = task_name
-        self._defaults = get_task(task_name).irl_options()
-        self.declare_parameter('state_dir', '', ParameterDescriptor(
-            description="directory for weights and demonstrations; '' keeps nothing"))
-        self.declare_parameter('seed', 0)
-        self.declare_parameter('oc_max_iter', 100)
-        self.declare_parameter('oc_tol', 1e-6)
-        self.declare_parameter('demonstration_topic', '/moirl/demonstration')
-        self.declare_parameter('min_knots', 10, ParameterDescriptor(
-            description='fewest knots a demonstration may have; a shorter one is rejected'))
-        for name, value in option_parameters(self._defaults).items():
-            self.declare_parameter(name, value)
+        # The task comes first: its MO-IRL preset gives the moirl.* defaults.
+        self._task_name = declare_parameters(self, TASK_PARAMETER)['task']
+        self._defaults = get_task(self._task_name).irl_options()
+        p = declare_parameters(self, PARAMETERS)
+        moirl = declare_parameters(self, {
+            name: (value, f'MO-IRL option {name.removeprefix("moirl.")} (MoIrlOptions; '
+                          "a value <= 0 or '' unsets an optional one)")
+            for name, value in option_parameters(self._defaults).items()})
         try:
-            self._options = options_from_parameters(
-                {n: self.get_parameter(n).value for n in option_parameters(self._defaults)})
+            self._options = options_from_parameters(moirl)
         except (MoirlError, TypeError) as exc:
             raise InvalidOptionsError(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
-        self._oc_max_iter = int(self.get_parameter('oc_max_iter').value)
-        self._oc_tol = float(self.get_parameter('oc_tol').value)
+        self._oc_max_iter = p['oc_max_iter']
+        self._oc_tol = p['oc_tol']
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
             raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
-        self._min_knots = int(self.get_parameter('min_knots').value)
+        self._min_knots = p['min_knots']
         if self._min_knots < MIN_KNOTS:
             raise InvalidOptionsError(
                 f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
-        state_dir = self.get_parameter('state_dir').value
+        state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 
         self._weights_pub = self.create_publisher(CostWeights, '/moirl/weights', WEIGHTS_QOS)
         self._status_pub = self.create_publisher(IrlStatus, '/moirl/irl_status', STATUS_QOS)
-        self.create_subscription(Demonstration, self.get_parameter('demonstration_topic').value,
+        self.create_subscription(Demonstration, p['demonstration_topic'],
                                  self._on_demonstration, DEMONSTRATION_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         self._inbox: queue.Queue = queue.Queue()
         self._stop = threading.Event()
-        self._seed = int(self.get_parameter('seed').value)
+        self._seed = p['seed']
         self._n_saved = 0
         # Iterations are numbered on from the saved ones after a restart (the learner counts
         # from 1): published, saved and logged iteration = base + the learner's.
@@ -268,8 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
     parser = argparse.ArgumentParser(
         prog='irl_node', description='Learn cost weights from demonstrations with MO-IRL. '
-        'Parameters (ROS): task, state_dir, seed, oc_max_iter, oc_tol, demonstration_topic, '
-        'min_knots, '
+        f'Parameters (ROS, read at start): {", ".join([*TASK_PARAMETER, *PARAMETERS])}, '
         'moirl.<option> for every MO-IRL option; pass them with --ros-args -p NAME:=VALUE or '
         '--params-file FILE.')
     return run_node(IrlNode, parser, argv)

@@ -26,7 +26,6 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -38,6 +37,7 @@ from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.weights import load_weights_file
+from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
@@ -49,54 +49,54 @@ GUIDE_WAIT_S = 3.0
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 
 
+#: name -> (default, description); declared read-only (moirl_ros.nodes.parameters).
+PARAMETERS = {
+    'task': ('kuka', 'task whose features define the cost (its scene comes on /moirl/scene)'),
+    'knots': (20, 'knots of the problem over the time left of the task'),
+    'duration_s': (0.0, "task duration; 0 = the task's T dt (the learned weights then keep "
+                        'their meaning, see README)'),
+    'min_horizon_s': (0.2, 'shortest span of the plan; after the task time it recedes with it'),
+    'hold_horizon_s': (0.5, 'span once less than min_horizon_s of the task is left; it then '
+                            'recedes with it (longer is steadier at the goal, see README)'),
+    'hold_terminal_cost': (True, 'after the task time, also pay the terminal terms as a rate '
+                                 '(w_T / hold_horizon_s on their running twins): the arm holds '
+                                 'the goal instead of settling where the running terms balance'),
+    'rate_hz': (100.0, 'control rate: one plan and one command per tick'),
+    'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
+    'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
+    'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
+                             'teacher)'),
+    'guide_with_demonstration': (True, 'start the first plan of a task from the latest '
+                                       'demonstration of the same scene instead of standing '
+                                       'still (the taught way round the obstacles; see README)'),
+    'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic of the '
+                                                    'guide'),
+    'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic of the robot state'),
+    'command_topic': ('/effort_controller/commands', 'std_msgs/Float64MultiArray joint torque '
+                                                     'commands'),
+}
+
+
 class MpcNode(Node):
     """Model-predictive controller of the scene's robot."""
 
     def __init__(self) -> None:
         super().__init__('mpc_node')
-        self.declare_parameter('task', 'kuka', ParameterDescriptor(
-            description='task whose features define the cost (its scene comes on /moirl/scene)'))
-        self.declare_parameter('knots', 20, ParameterDescriptor(
-            description='knots of the problem over the time left of the task'))
-        self.declare_parameter('duration_s', 0.0, ParameterDescriptor(
-            description='task duration; 0 = the task\'s T dt (the learned weights then keep '
-                        'their meaning, see README)'))
-        self.declare_parameter('min_horizon_s', 0.2, ParameterDescriptor(
-            description='shortest span of the plan; after the task time it recedes with it'))
-        self.declare_parameter('hold_horizon_s', 0.5, ParameterDescriptor(
-            description='span once less than min_horizon_s of the task is left; it then '
-                        'recedes with it (longer is steadier at the goal, see README)'))
-        self.declare_parameter('hold_terminal_cost', True, ParameterDescriptor(
-            description='after the task time, also pay the terminal terms as a rate '
-                        '(w_T / hold_horizon_s on their running twins): the arm holds the '
-                        'goal instead of settling where the running terms balance'))
-        self.declare_parameter('rate_hz', 100.0)
-        self.declare_parameter('sqp_iterations', 1)
-        self.declare_parameter('weights_file', '', ParameterDescriptor(
-            description="YAML {feature name: weight}; '' waits for /moirl/weights"))
-        self.declare_parameter('listen_weights', True, ParameterDescriptor(
-            description='apply weights from /moirl/weights (false for the expert teacher)'))
-        self.declare_parameter('guide_with_demonstration', True, ParameterDescriptor(
-            description='start the first plan of a task from the latest demonstration of '
-                        'the same scene instead of standing still (the taught way round the '
-                        'obstacles; see README)'))
-        self.declare_parameter('demonstration_topic', '/moirl/demonstration')
-        self.declare_parameter('joint_states_topic', '/joint_states')
-        self.declare_parameter('command_topic', '/effort_controller/commands')
-        self._task_name = self.get_parameter('task').value
-        self._knots = int(self.get_parameter('knots').value)
-        self._duration = float(self.get_parameter('duration_s').value)
-        self._min_horizon = float(self.get_parameter('min_horizon_s').value)
-        self._hold_horizon = float(self.get_parameter('hold_horizon_s').value)
-        self._hold_terminal_cost = bool(self.get_parameter('hold_terminal_cost').value)
-        self._rate = float(self.get_parameter('rate_hz').value)
-        self._sqp_iterations = int(self.get_parameter('sqp_iterations').value)
+        p = declare_parameters(self, PARAMETERS)
+        self._task_name = p['task']
+        self._knots = p['knots']
+        self._duration = p['duration_s']
+        self._min_horizon = p['min_horizon_s']
+        self._hold_horizon = p['hold_horizon_s']
+        self._hold_terminal_cost = p['hold_terminal_cost']
+        self._rate = p['rate_hz']
+        self._sqp_iterations = p['sqp_iterations']
         if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
                 or not self._hold_horizon > 0 or not self._rate > 0
                 or self._sqp_iterations < 1):
             raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
                                       'min_horizon_s > 0, rate_hz > 0, sqp_iterations >= 1')
-        weights_file = self.get_parameter('weights_file').value
+        weights_file = p['weights_file']
         self._weights = load_weights_file(weights_file) if weights_file else None
         self._weights_from_file = self._weights is not None
 
@@ -106,25 +106,25 @@ class MpcNode(Node):
         self._joint_names: list[str] = []
         self._scene = None                    # SceneSpec of the current scene
         self._guide: tuple[str, Trajectory, object] | None = None  # (id, motion, SceneSpec)
-        self._guiding = bool(self.get_parameter('guide_with_demonstration').value)
+        self._guiding = p['guide_with_demonstration']
         self._learned_weights = False          # weights from IRL came: a demonstration exists
         self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
-            Float64MultiArray, self.get_parameter('command_topic').value, STREAM)
+            Float64MultiArray, p['command_topic'], STREAM)
         self._plan_pub = self.create_publisher(JointTrajectory, '/moirl/planned_trajectory',
                                                STREAM)
         self.create_subscription(Scene, '/moirl/scene', self._on_scene, LATCHED)
-        self.create_subscription(JointState, self.get_parameter('joint_states_topic').value,
+        self.create_subscription(JointState, p['joint_states_topic'],
                                  self._on_joint_state, STREAM)
-        if self.get_parameter('listen_weights').value:
+        if p['listen_weights']:
             self.create_subscription(CostWeights, '/moirl/weights', self._on_weights, LATCHED)
         if self._guiding:
             # Depth 1 of a transient_local topic: a late joiner gets the latest demonstration.
             self.create_subscription(Demonstration,
-                                     self.get_parameter('demonstration_topic').value,
+                                     p['demonstration_topic'],
                                      self._on_demonstration, LATCHED)
         self.create_service(Trigger, '~/restart', self._on_restart)
         self.create_timer(1.0 / self._rate, self._on_tick)
@@ -318,10 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; returns the exit status (2 for invalid parameters)."""
     parser = argparse.ArgumentParser(
         prog='mpc_node', description='Model-predictive OC with the current cost weights. '
-        'Parameters (ROS): task, knots, duration_s, min_horizon_s, hold_horizon_s, '
-        'hold_terminal_cost, rate_hz, sqp_iterations, '
-        'weights_file, listen_weights, guide_with_demonstration, demonstration_topic, '
-        'joint_states_topic, command_topic.')
+        f'Parameters (ROS, read at start): {", ".join(PARAMETERS)}; pass them with '
+        '--ros-args -p NAME:=VALUE or --params-file FILE.')
     return run_node(MpcNode, parser, argv)
 
 

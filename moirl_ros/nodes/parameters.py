@@ -1,0 +1,54 @@
+"""The nodes' parameters: declared from one table each, read-only, read back type-checked.
+
+Every node reads its parameters once, at start. Declared read-only, ``ros2 param set`` on
+them is refused with rclpy's reason ("Trying to set a read-only parameter") instead of
+succeeding without effect. Declared with dynamic typing, a params file or ``-p`` may write
+``100`` for a double parameter (rclpy refuses the integer otherwise); the value is read back
+as the default's type, and any other mismatch is an InvalidOptionsError naming the parameter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from moirl_ros.core.errors import InvalidOptionsError
+
+#: name -> (default, description); a default of None accepts any type.
+ParameterTable = Mapping[str, tuple[object, str]]
+
+
+def declare_parameters(node: Node, table: ParameterTable) -> dict[str, object]:
+    """Declare the table's parameters on ``node``, read-only; returns {name: value}.
+
+    Raises:
+        InvalidOptionsError: a value is not of its default's type (an integer is taken for a
+            float).
+    """
+    values = {}
+    for name, (default, description) in table.items():
+        node.declare_parameter(name, default, ParameterDescriptor(
+            description=description, read_only=True, dynamic_typing=True))
+        values[name] = typed_value(name, default, node.get_parameter(name).value)
+    return values
+
+
+def typed_value(name: str, default, value):
+    """``value`` as the type of ``default`` (int -> float allowed), or InvalidOptionsError."""
+    if default is None or isinstance(default, (list, tuple)):
+        return value
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, bool):
+        ok, kind = isinstance(value, bool), 'true or false'
+    elif isinstance(default, float):
+        ok, kind = number, 'a number'
+        value = float(value) if ok else value
+    elif isinstance(default, int):
+        ok, kind = number and isinstance(value, int), 'an integer'
+    else:
+        ok, kind = isinstance(value, str), 'a string'
+    if not ok:
+        raise InvalidOptionsError(f'parameter {name} must be {kind}, got {value!r}')
+    return value
