@@ -42,8 +42,8 @@ def _cmd_learn(args) -> int:
     rows = [('task', data['task']), ('algorithm', data['algorithm']),
             ('iterations', data['iterations']), ('OC solves', data['oc_solves']),
             ('wall time [s]', f'{data["wall_time_s"]:.3f}'),
-            ('cost ratio w*.Phi_MO / w*.Phi*', f'{data["cost_ratio"]:.4f}'),
-            ('feature distance ||Phi*-Phi_MO||/||Phi*||', f'{data["feature_distance"]:.4f}'),
+            ('cost ratio w*.Phi / w*.Phi* (learned / demo)', f'{data["cost_ratio"]:.4f}'),
+            ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
             ('collisions [knots]', data['collisions'])]
     width = max(len(k) for k, _ in rows)
@@ -51,12 +51,23 @@ def _cmd_learn(args) -> int:
     for key, value in rows:
         print(f'{key:<{width}}  {value}')
     print('-' * (width + 14))
-    print('learned weights (normalised by their maximum):')
-    for name, value in data['normalized_weights'].items():
-        print(f'  {name:<24} {value:.4g}')
+    learned = data['normalized_weights']
+    expert = report.task.expert_weights
+    width = max(len(n) for n in learned)
+    if expert is None or not expert.max() > 0:
+        print('learned weights (normalised by their maximum):')
+        for name, value in learned.items():
+            print(f'  {name:<{width}}  {value:.4g}')
+    else:
+        # The experimenter's view: the hidden weights, shown only now, never to the learner.
+        print('weights normalised by their maximum:')
+        print(f'  {"feature":<{width}}  {"learned":>10}  {"expert":>10}')
+        for (name, value), w_star in zip(learned.items(), expert / expert.max()):
+            print(f'  {name:<{width}}  {value:10.4g}  {w_star:10.4g}')
     n_ok = sum(r.success for r in ev.generalization)
-    print(f'generalisation: {n_ok}/{len(ev.generalization)} rollouts from other starts reach '
-          f'the goal without collision ({100 * ev.generalization_success_rate:.0f} %)')
+    if ev.generalization:
+        print(f'generalisation: {n_ok}/{len(ev.generalization)} rollouts from other starts reach '
+              f'the goal without collision ({100 * ev.generalization_success_rate:.0f} %)')
     for r in ev.generalization:
         print(f'  start ({r.start[0]:5.2f}, {r.start[1]:5.2f})  goal distance '
               f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}  '

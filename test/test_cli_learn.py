@@ -31,6 +31,21 @@ def test_learn_pm1_json_png_and_table(tmp_path, capsys):
     assert set(data['weights']) == set(builtin_scene('pm1').feature_names())
     assert 0.0 <= data['generalization_success_rate'] <= 1.0
     assert out_png.read_bytes()[:4] == b'\x89PNG'
+    # The weights table puts the hidden expert's normalised weights beside the learned ones.
+    lines = text.splitlines()
+    header = lines.index('weights normalised by their maximum:') + 1
+    assert lines[header].split() == ['feature', 'learned', 'expert']
+    rows = {ln.split()[0]: ln.split()[1:] for ln in lines[header + 1:header + 1 + len(KEYS)]}
+    expert = builtin_scene('pm1').expert_weights         # {'running/goal': ..., ...}
+    assert float(rows['running/obstacle_0'][1]) == pytest.approx(
+        expert['running/obstacle_0'] / max(expert.values()), rel=1e-3)
+    assert float(rows['running/goal'][0]) == pytest.approx(
+        data['normalized_weights']['running/goal'], rel=1e-3)
+
+
+def test_learn_without_rollouts_prints_no_generalisation_line(capsys):
+    assert cli.main(['learn', 'pm1', '--rollouts', '0']) == 0
+    assert 'generalisation' not in capsys.readouterr().out
 
 
 def test_learn_with_a_scene_file(tmp_path, capsys):
