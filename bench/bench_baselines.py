@@ -8,7 +8,13 @@ Then, per task, whether MO-IRL is faster than both baselines (by the minimum and
 median), whether its cost ratio is no worse than either (issue 4's speed section), and which
 algorithms learned a cost whose rollout reaches the goal without collision.
 
+With --experts N (Kuka tasks): success and cost-ratio range of each algorithm over N expert
+weightings (the built-in one and perturbed ones, as bench_kuka_learn.py), and for the
+baselines also with the other choice of a fixed control weight (api.baseline_options: IS-IRL
+fixes none under the Kuka's bound, PI2-IRL fixes it).
+
 Usage: python bench/bench_baselines.py [--repeats 3] [--tasks pm1 kuka] [--seed 0]
+       [--experts 6]
 """
 
 from __future__ import annotations
@@ -17,8 +23,15 @@ import argparse
 import statistics
 import sys
 
+import dataclasses
+
+import numpy as np
+
 from moirl_ros import api
+from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.tasks import get_task
 from moirl_ros.reproduce import LABELS, samples_used
+from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's directory
 
 ALGORITHMS = ('mo', 'is', 'pi2')
 
@@ -28,6 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument('--repeats', type=int, default=3)
     ap.add_argument('--tasks', nargs='+', default=['pm1', 'kuka'])
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--experts', type=int, default=0,
+                    help='expert weightings per Kuka task in the robustness table (0: none)')
     args = ap.parse_args(argv)
     verdicts = []
     for task in args.tasks:
@@ -55,12 +70,46 @@ def main(argv=None) -> int:
         reached = [LABELS[a] for a in ALGORITHMS if rows[a]['success']]
         verdicts.append((task, faster_min, faster_med, no_worse, reached))
     print()
-    for task, fmin, fmed, ok, reached in verdicts:
+    for task, fmin, fmed, no_worse, reached in verdicts:
         print(f'{task:6s} MO-IRL faster than IS-IRL and PI2-IRL: by min {"YES" if fmin else "NO"}'
               f', by median {"YES" if fmed else "NO"};  cost ratio no worse than either: '
-              f'{"YES" if ok else "NO"};  learned a cost that reaches the goal without '
+              f'{"YES" if no_worse else "NO"};  learned a cost that reaches the goal without '
               f'collision: {", ".join(reached) or "none"}')
+    kuka_tasks = [t for t in args.tasks if t.startswith('kuka')]
+    if args.experts and kuka_tasks:
+        robustness(kuka_tasks, args.experts, args.seed)
     return 0
+
+
+def robustness(tasks, n_experts: int, seed: int) -> None:
+    """Success (no collision, goal within tolerance, ratio < 1.1) over expert weightings."""
+    print(f'\nrobustness over {n_experts} expert weightings per task (built-in + perturbed '
+          'x[1/3, 3]); control weight fixed at w0 or free')
+    for name in tasks:
+        rng = np.random.default_rng(seed + 1)
+        experts = [get_task(name)] + [perturbed_task(name, rng)
+                                      for _ in range(n_experts - 1)]
+        demos = [t.demonstration() for t in experts]
+        variants = [('mo', 'preset', None)]
+        for algo in ('is', 'pi2'):
+            default = api.baseline_options(algo, name)
+            other = () if default.fixed else ('running/ureg',)
+            variants += [(algo, f'{"fixed" if default.fixed else "free"} (default)', default),
+                         (algo, 'fixed' if other else 'free',
+                          dataclasses.replace(default, fixed=other))]
+        for algo, label, options in variants:
+            n_ok, ratios = 0, []
+            for task, demo in zip(experts, demos):
+                result = api.ALGORITHMS[algo](demo, features=task.make_ocp(),
+                                              rng=np.random.default_rng(seed), callback=None,
+                                              options=options or task.irl_options())
+                ev = evaluate(task, result.weights, rng=np.random.default_rng(seed),
+                              n_rollouts=0, demo=demo)
+                n_ok += ok(ev, task.goal_tolerance)
+                ratios.append(ev.cost_ratio)
+            print(f'  {name:12} {LABELS[algo]:8} control {label:15} success {n_ok}/'
+                  f'{len(experts)}  cost ratio {min(ratios):.3f}-{max(ratios):.3f}  median '
+                  f'{statistics.median(ratios):.3f}', flush=True)
 
 
 if __name__ == '__main__':

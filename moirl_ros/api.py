@@ -43,12 +43,22 @@ BASELINE_UPPER_BOUNDS = {'kuka': 1.0, 'kuka_changed': 1.0}
 
 
 def baseline_options(algorithm: str, task_name: str):
-    """Default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'."""
+    """Default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'.
+
+    Both baselines fix the control weight at w0 (path-integral IRL takes the control cost as
+    known; it pins the scale of w). Under the Kuka's bound w <= 1 that caps every other
+    weight at 1 / w0 = 100 times the control weight, while the Kuka's trade-offs span 1e4
+    (goal against control): IS-IRL then learned costs that stop short of the goal through
+    the pillar (ratio 1.4-4.2 over 6 expert weightings, bench/bench_baselines.py
+    --experts). The bound already pins the scale (the MaxEnt likelihood grows with it), so
+    IS-IRL fixes nothing there: ratio 0.90-1.21, as the paper's IS-IRL. PI2-IRL keeps the
+    fixed control weight: free, its single fit was worse still (ratio 15-151 against 1.7-44).
+    """
     bound = BASELINE_UPPER_BOUNDS.get(task_name)
     if algorithm == 'pi2':
         return Pi2IrlOptions(upper_bound=bound)
     if algorithm == 'is':
-        return IsIrlOptions(upper_bound=bound)
+        return IsIrlOptions(upper_bound=bound, **({} if bound is None else {'fixed': ()}))
     return None
 
 

@@ -97,9 +97,23 @@ def test_baselines_are_registered_and_options_validated():
     assert {'mo', 'is', 'pi2'} <= set(api.ALGORITHMS)
     assert api.baseline_options('is', 'kuka').upper_bound == 1.0
     assert api.baseline_options('pi2', 'pm1').upper_bound is None
+    # Under the Kuka's bound IS-IRL fixes no weight; unbounded, the control weight pins the
+    # scale of w (api.baseline_options says why).
+    assert api.baseline_options('is', 'kuka').fixed == ()
+    assert api.baseline_options('is', 'pm1').fixed == ('running/ureg',)
+    assert api.baseline_options('pi2', 'kuka').fixed == ('running/ureg',)
     with pytest.raises(InvalidOptionsError):
         IsIrlOptions(beta_max=0.5)
     with pytest.raises(InvalidOptionsError):
         Pi2IrlOptions(l1=-1.0)
     with pytest.raises(InvalidOptionsError):
         RolloutNoise(n=0)
+
+
+def test_isirl_with_the_kuka_defaults_learns_a_cost_that_reaches_the_goal():
+    """The paper's IS-IRL reaches the target on the Kuka (its Table III); ours does with the
+    defaults of api.baseline_options (with the control weight fixed it did not)."""
+    rep = api.learn('kuka', algorithm='is', n_rollouts=0)
+    ev = rep.evaluation
+    assert ev.collisions == 0 and ev.goal_distance < rep.task.goal_tolerance
+    assert ev.cost_ratio < 1.1
