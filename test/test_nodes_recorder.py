@@ -319,14 +319,3 @@ def test_help_and_bad_parameters(tmp_path):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     assert "mode must be one of ('auto', 'service'), got 'sometimes'" in done.stderr
-
-
-def test_example_params_file_lists_every_parameter_at_its_default():
-    import yaml
-
-    from moirl_ros.nodes.demo_recorder import PARAMETERS
-
-    path = os.path.join(os.path.dirname(__file__), '..', 'config', 'demo_recorder.yaml')
-    with open(path) as stream:
-        params = yaml.safe_load(stream)['demo_recorder']['ros__parameters']
-    assert params == {name: default for name, (default, _) in PARAMETERS.items()}

@@ -27,6 +27,7 @@ from rclpy.parameter import Parameter
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 README = Path(__file__).resolve().parent.parent / 'README.md'
+CONFIG = README.parent / 'config'
 BIN = os.path.dirname(sys.executable)
 NODES = ('sim_node', 'demo_recorder', 'irl_node', 'mpc_node')
 COLUMNS = ('node', 'subscribes', 'publishes', 'services', 'parameters')
@@ -195,13 +196,17 @@ def documented_endpoints(row: dict[str, str]) -> dict[str, tuple[set[str], set[s
 
 @pytest.fixture(scope='module')
 def running(tmp_path_factory):
-    """The four nodes with their default parameters, and what they declare."""
+    """The four nodes with their params files (the defaults), and what they declare."""
     tmp = tmp_path_factory.mktemp('readme')
     graph = Graph()
     try:
         with ExitStack() as stack:
+            # Started with config/<node>.yaml, which lists every default (test_params_files):
+            # the files load, and what the nodes then declare must be README's defaults.
             procs = {name: stack.enter_context(process(
-                [os.path.join(BIN, name)], log_path=tmp / f'{name}.log')) for name in NODES}
+                [os.path.join(BIN, name), '--ros-args', '--params-file',
+                 str(CONFIG / f'{name}.yaml')], log_path=tmp / f'{name}.log'))
+                for name in NODES}
             declared = {}
             for name in NODES:
                 if procs[name].poll() is not None:

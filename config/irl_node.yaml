@@ -1,0 +1,42 @@
+# Parameters of irl_node (moirl_ros/nodes/irl_node.py), every one at its default:
+#   irl_node --ros-args --params-file config/irl_node.yaml
+# Every parameter is read once at start (read-only). Numbers may be written as ints.
+irl_node:
+  ros__parameters:
+    task: kuka                 # features and MO-IRL preset (kuka, kuka_changed, pm1, ...)
+    # Directory for the weights and demonstrations, reloaded at start ('' keeps nothing).
+    state_dir: ''
+    seed: 0
+    oc_max_iter: 100           # SQP iteration cap of each OC solve
+    oc_tol: 1.0e-06            # SQP tolerance of each OC solve, per unit of max(w)
+    demonstration_topic: /moirl/demonstration
+    min_knots: 10              # a shorter demonstration is rejected
+    # MO-IRL options (moirl_ros.core.irl.moirl.MoIrlOptions), here the Kuka preset; a value
+    # <= 0 or '' unsets an optional one (upper_bound 0.0: no upper bound).
+    moirl:
+      w0: 0.01
+      max_iter: 30
+      n_subsets: 1
+      l1: 0.0
+      l2: 0.0
+      window: 1
+      shrink_floor: 0.75
+      max_growth: 4.0
+      upper_bound: 0.0
+      sign_flip_damping: true
+      step_acceptance: true
+      c1: 0.0001
+      c2: 0.9
+      alpha_factor: 0.25
+      max_trials: 4
+      skip_m1_if_ascent: true
+      m2_initial: 'inf'           # quoted: ROS would read inf as a number
+      normalize_merits: true
+      feature_tol: 0.01
+      weight_tol: 0.001
+      cost_gap_tol: 0.01
+      cost_gap_one_sided: true
+      lbfgs_max_iter: 200
+      lbfgs_gtol: 1.0e-08
+      w0_jitter: 0.0
+      unidentified_prior: family_max

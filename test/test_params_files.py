@@ -1,0 +1,49 @@
+"""config/<node>.yaml of each node lists every parameter the node declares, at its default.
+
+The files are what README and the node docs point to for ``--params-file``;
+test_readme_tables.py starts the real nodes with them.
+"""
+
+import os
+
+import pytest
+import yaml
+
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
+
+
+def _flatten(params: dict, prefix: str = '') -> dict:
+    """ROS's reading of nested keys: {'moirl': {'w0': 1}} -> {'moirl.w0': 1}."""
+    out = {}
+    for key, value in params.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            out[f'{prefix}{key}'] = value
+    return out
+
+
+def declared_defaults(node: str) -> dict:
+    if node == 'sim_node':
+        from sim_bridge.sim_node import PARAMETERS
+    elif node == 'demo_recorder':
+        from moirl_ros.nodes.demo_recorder import PARAMETERS
+    elif node == 'mpc_node':
+        from moirl_ros.nodes.mpc_node import PARAMETERS
+    else:
+        from moirl_ros.core.tasks import get_task
+        from moirl_ros.nodes.irl_node import PARAMETERS, TASK_PARAMETER, option_parameters
+        return {**{n: d for n, (d, _) in {**TASK_PARAMETER, **PARAMETERS}.items()},
+                **option_parameters(get_task('kuka').irl_options())}
+    return {name: default for name, (default, _) in PARAMETERS.items()}
+
+
+@pytest.mark.parametrize('node', ['sim_node', 'demo_recorder', 'irl_node', 'mpc_node'])
+def test_params_file_lists_every_parameter_at_its_default(node):
+    with open(os.path.join(CONFIG, f'{node}.yaml')) as stream:
+        params = _flatten(yaml.safe_load(stream)[node]['ros__parameters'])
+    # A default of None (unset) is a commented-out example in the file.
+    expected = {n: v for n, v in declared_defaults(node).items() if v is not None}
+    assert params == expected
+    for name, value in params.items():   # same types too: 100.0, not 100
+        assert type(value) is type(expected[name]), (name, value)
