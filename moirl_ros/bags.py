@@ -1400,8 +1400,10 @@ class BagInfo:
         def stamp(ns: int | None) -> str:
             if ns is None:
                 return '-'
-            return time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(ns / 1e9)) + \
-                f'.{ns % 1_000_000_000:09d} ({ns / 1e9:.9f})'
+            # Integer arithmetic: ns / 1e9 printed with 9 decimals is off in the last digits.
+            sec, frac = divmod(ns, 1_000_000_000)
+            return (time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(sec))
+                    + f'.{frac:09d} ({sec}.{frac:09d})')
 
         width = max([len(t.name) for t in self.topics] + [5])
         tw = max([len(t.msgtype) for t in self.topics] + [4])

@@ -490,3 +490,12 @@ def test_replay_sends_at_recorded_times_scaled_by_rate(tmp_path, rate, every):
     assert statistics.median(np.diff(measured)) == pytest.approx(want, rel=0.05)
     assert np.polyfit(recorded, measured, 1)[0] == pytest.approx(1.0, rel=0.05)
     assert measured[-1] == pytest.approx(recorded[-1], rel=0.05)
+
+
+def test_bag_info_prints_start_and_end_to_the_nanosecond(tmp_path):
+    info = bags.bag_info(write_demo_bag(tmp_path / 'bag', 'mcap'))
+    text = info.format()
+    for label, ns in (('Start:', info.start_ns), ('End:', info.end_ns)):
+        line = next(ln for ln in text.splitlines() if ln.startswith(label))
+        # Exact, where ns / 1e9 with 9 decimals would be off in the last digits.
+        assert line.endswith(f'({ns // 10**9}.{ns % 10**9:09d})'), line
