@@ -112,9 +112,9 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
-        declare_parameters(self, PARAMETERS)  # read-only; a params file may write 250 for 250.0
-        get = self._param
-        scene_file = _resolve(str(get('scene_file') or ''))
+        # Read-only and typed as the defaults (a params file may write 250 for 250.0).
+        self._params = declare_parameters(self, PARAMETERS)
+        scene_file = _resolve(self._params['scene_file'])
         if scene_file:
             scene, ignored = load_scene(scene_file)
             if ignored:
@@ -124,7 +124,7 @@ class SimNode(Node):
             scene = default_scene()
             self.get_logger().warning('no scene_file: simulating the robot alone (no boxes, '
                                       'no goal)')
-        start = get('start_configuration')
+        start = self._params['start_configuration']
         if start is not None:
             if len(self._floats('start_configuration', start)) != len(scene.joint_names):
                 raise InvalidOptionsError(
@@ -139,7 +139,7 @@ class SimNode(Node):
         self._rate = self._positive('publish_rate')
         self._rtf = self._positive('real_time_factor')
         self._timeout = self._positive('command_timeout')
-        self._lockstep = self._bool('lockstep')
+        self._lockstep = self._params['lockstep']
         self._sim = MujocoSim(scene.robot_name, scene.geometry, q0=scene.start,
                               timestep=timestep,
                               hold_frequency=self._positive('hold_frequency'))
@@ -171,7 +171,7 @@ class SimNode(Node):
         self._joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM)
         self._scene_pub = self.create_publisher(SceneMsg, SCENE_TOPIC, LATCHED)
         self._clock_pub = None
-        if self._bool('publish_clock'):
+        if self._params['publish_clock']:
             from rosgraph_msgs.msg import Clock
             self._clock_msg = Clock()
             self._clock_pub = self.create_publisher(Clock, '/clock', STREAM)
@@ -190,21 +190,11 @@ class SimNode(Node):
                f'real-time factor {self._rtf:g}, {self._rate:g} Hz joint states, command '
                f'timeout {self._timeout:g} s'))
 
-    def _param(self, name: str):
-        return self.get_parameter(name).value
-
     def _positive(self, name: str) -> float:
-        value = self._param(name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value) or value <= 0:
+        value = self._params[name]        # a float: declare_parameters checked the type
+        if not (math.isfinite(value) and value > 0):
             raise InvalidOptionsError(f'parameter {name} must be a positive number, got '
                                       f'{value!r}')
-        return float(value)
-
-    def _bool(self, name: str) -> bool:
-        value = self._param(name)
-        if not isinstance(value, bool):
-            raise InvalidOptionsError(f'parameter {name} must be true or false, got {value!r}')
         return value
 
     def _floats(self, name: str, value) -> np.ndarray:

@@ -65,17 +65,15 @@ def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:
 
 
 def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
-    """MoIrlOptions from 'moirl.<field>' parameter values (validated by MoIrlOptions)."""
+    """MoIrlOptions from 'moirl.<field>' parameter values, typed as option_parameters'
+    defaults (declare_parameters does); validated by MoIrlOptions."""
     types = {f.name: f.type for f in dataclasses.fields(MoIrlOptions)}
-    defaults = MoIrlOptions()
     kwargs = {}
     for name, value in values.items():
         field = name.removeprefix('moirl.')
         optional = 'None' in str(types[field])
         if optional and (value == '' or (not isinstance(value, (str, bool)) and value <= 0)):
             value = None
-        elif _base_type(types[field]) == 'int' and getattr(defaults, field) is not None:
-            value = int(value)
         kwargs[field] = value
     return MoIrlOptions(**kwargs)
 
