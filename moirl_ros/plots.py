@@ -211,6 +211,29 @@ def plot_render(image, path, *, legend: dict, title: str = '') -> None:
     plt.close(fig)
 
 
+def render_task_paths(path, task, q, paths: dict, *, colours=None, title: str = '') -> None:
+    """MuJoCo offscreen picture of an arm task: the arm at q, the boxes, the goal and
+    end-effector paths, with a legend (:func:`plot_render`).
+
+    Args:
+        path: output PNG.
+        task: an arm task (robot, scene boxes and goal).
+        q: (nq,) configuration the arm is drawn in.
+        paths: label -> (N, 3) end-effector positions, drawn in order.
+        colours: RGBA per path; default sim_bridge.mujoco_sim.PATH_COLOURS in turn.
+
+    Raises:
+        RenderError: no OpenGL backend.
+    """
+    from moirl_ros.robots import Scene
+    from sim_bridge.mujoco_sim import PATH_COLOURS, MujocoSim
+    colours = list(colours or PATH_COLOURS[:len(paths)])
+    sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal),
+                    q0=q)
+    image = sim.image(paths=list(paths.values()), colours=colours, width=800, height=600)
+    plot_render(image, path, legend=dict(zip(paths, colours)), title=title)
+
+
 def plot_teaching_demo(path, task, status, arrays, *,
                        colours=('tab:green', 'tab:blue')) -> None:
     """The teaching demo's figure: MO-IRL's learning curves as irl_node published them, and
@@ -234,7 +257,7 @@ def plot_teaching_demo(path, task, status, arrays, *,
     ax.set_xlabel('MO-IRL iteration')
     ax.set_title('learning curves (red: rejected steps)')
     ax.legend()
-    demo_colour, exec_colour = (c[:3] if isinstance(c, tuple) else c for c in colours)
+    demo_colour, exec_colour = colours
     for ax, (view, ij) in zip(axes[1:], _ARM_VIEWS):
         _boxes(ax, task.scene.boxes, ij)
         ax.plot(*arrays['demo_ee'][:, ij].T, '-', color=demo_colour, lw=2,

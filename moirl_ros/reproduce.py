@@ -158,11 +158,7 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
     """MuJoCo offscreen picture of the end-effector paths, the arm at the demonstration's
     final configuration. With all three learners: PI2 red, MO blue, demonstration green,
     IS magenta (PATH_COLOURS order). Returns the legend."""
-    from moirl_ros.robots import Scene
     from moirl_ros import plots
-    from sim_bridge.mujoco_sim import PATH_COLOURS, MujocoSim
-    sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal),
-                    q0=demo.xs[-1, :task.nq])
     order = [('pi2', None), ('mo', None), ('demo', demo), ('is', None)]
     paths = {}
     for name, traj in order:
@@ -170,13 +166,11 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
             if name not in reports:
                 continue
             traj = reports[name].evaluation.rollout.trajectory
-        paths[name] = task.ee_positions(traj)
-    image = sim.image(paths=paths, width=800, height=600)
-    labels = [LABELS.get(n, 'demonstration') for n in paths]
-    plots.plot_render(image, path, legend=dict(zip(labels, PATH_COLOURS)),
-                title=f"{task.name}: end-effector paths of the rollouts from the "
-                      "demonstration's start")
-    return ', '.join(f'{label} {c}' for label, c in zip(labels, PATH_COLOUR_NAMES))
+        paths[LABELS.get(name, 'demonstration')] = task.ee_positions(traj)
+    plots.render_task_paths(path, task, demo.xs[-1, :task.nq], paths,
+                            title=f"{task.name}: end-effector paths of the rollouts from the "
+                                  "demonstration's start")
+    return ', '.join(f'{label} {c}' for label, c in zip(paths, PATH_COLOUR_NAMES))
 
 
 def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,

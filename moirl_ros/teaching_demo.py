@@ -282,7 +282,8 @@ def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, d
     return summary, arrays
 
 
-#: Path colours of the demo's pictures (RGBA): the demonstration green, the execution blue.
+#: Path colours of the demo's pictures (RGBA): the demonstration green, the execution blue
+#: (sim_bridge.mujoco_sim.PATH_COLOURS[2] and [1]).
 DEMO_COLOUR = (0.1, 0.7, 0.2, 1.0)
 EXECUTED_COLOUR = (0.1, 0.4, 0.95, 1.0)
 
@@ -291,16 +292,12 @@ def render_scene(path: pathlib.Path, task, arrays) -> None:
     """MuJoCo picture of the scene: the arm where the learner ended, the demonstrated and the
     executed end-effector paths. Raises RenderError without an OpenGL backend."""
     from moirl_ros import plots
-    from moirl_ros.robots import Scene
-    from sim_bridge.mujoco_sim import MujocoSim
 
-    sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal),
-                    q0=arrays['exec_xs'][-1, :task.nq])
-    image = sim.image(paths=[arrays['demo_ee'], arrays['exec_ee']],
-                      colours=[DEMO_COLOUR, EXECUTED_COLOUR], width=800, height=600)
-    plots.plot_render(image, path, title=f'{task.name}: the learner at the end of its run',
-                      legend={'demonstration (expert)': DEMO_COLOUR,
-                              'executed (learned)': EXECUTED_COLOUR})
+    plots.render_task_paths(
+        path, task, arrays['exec_xs'][-1, :task.nq],
+        {'demonstration (expert)': arrays['demo_ee'], 'executed (learned)': arrays['exec_ee']},
+        colours=[DEMO_COLOUR, EXECUTED_COLOUR],
+        title=f'{task.name}: the learner at the end of its run')
 
 
 def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
