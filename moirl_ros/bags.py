@@ -95,6 +95,8 @@ STATE_CLOSED = 'closed'
 _PLUGINS = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 _SUFFIXES = {'mcap': '.mcap', 'sqlite3': '.db3'}
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: Bytes of the MCAP footer record: opcode, length, summary start, summary offset start, crc.
+_MCAP_FOOTER_SIZE = 1 + 8 + 8 + 8 + 4
 _SQLITE_MAGIC = b'SQLite format 3\x00'
 _YamlDumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
 _YamlLoader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -1002,12 +1004,13 @@ def _storage_ros_distro(file: Path, storage: str) -> str | None:
             return str(row[0]) if row and row[0] else None
         with file.open('rb') as stream:
             size = stream.seek(0, os.SEEK_END)
-            stream.seek(size - len(_MCAP_MAGIC) - 29)            # the footer record
+            footer = size - len(_MCAP_MAGIC) - _MCAP_FOOTER_SIZE
+            stream.seek(footer)
             op, _, summary_start = struct.unpack('<BQQ', stream.read(17))
             if op != 0x02 or not summary_start:
                 return None
             stream.seek(summary_start)
-            summary = stream.read(size - len(_MCAP_MAGIC) - 29 - summary_start)
+            summary = stream.read(footer - summary_start)
             pos, offsets = 0, []
             while pos + 9 <= len(summary):
                 op, length = summary[pos], struct.unpack_from('<Q', summary, pos + 1)[0]
@@ -1094,9 +1097,14 @@ def _has_mcap_footer(file: Path) -> bool:
     with file.open('rb') as stream:
         if stream.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
             return True  # not MCAP at all: let the check name that
-        size = stream.seek(0, os.SEEK_END)
-        stream.seek(max(0, size - len(_MCAP_MAGIC)))
-        return size >= 2 * len(_MCAP_MAGIC) + 9 and stream.read() == _MCAP_MAGIC
+        return _mcap_closed(stream, stream.seek(0, os.SEEK_END))
+
+
+def _mcap_closed(stream, size: int) -> bool:
+    """Whether an MCAP file of ``size`` bytes ends with the closing magic (a writer that
+    died leaves none)."""
+    stream.seek(max(0, size - len(_MCAP_MAGIC)))
+    return size >= 2 * len(_MCAP_MAGIC) + 9 and stream.read() == _MCAP_MAGIC
 
 
 def _check_storage_file(file: Path, storage: str) -> None:
@@ -1107,8 +1115,7 @@ def _check_storage_file(file: Path, storage: str) -> None:
         if storage == 'mcap':
             if not head.startswith(_MCAP_MAGIC):
                 raise BagCorruptError(f'{file}: not an MCAP file (bad magic)')
-            stream.seek(max(0, size - len(_MCAP_MAGIC)))
-            if size < 2 * len(_MCAP_MAGIC) + 9 or stream.read() != _MCAP_MAGIC:
+            if not _mcap_closed(stream, size):
                 raise BagCorruptError(
                     f'{file}: truncated MCAP file ({size} bytes, no footer) in a bag marked '
                     'closed')
