@@ -72,6 +72,29 @@ def test_oc_solution_features_equal_a_fresh_evaluation(task):
     np.testing.assert_allclose(ocp.features(copy), remembered, rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize('task_name', ['pm1', 'kuka'])
+def test_solution_cost_and_values_are_those_of_the_returned_trajectory(task_name):
+    """A converged solve takes its cost and per-knot values from the solver's last evaluation
+    instead of evaluating again; a capped one evaluates again. Both must describe the
+    trajectory returned, as a fresh evaluation of a copy of it does."""
+    task = get_task(task_name)
+    ocp = task.make_ocp()
+    solve = ocp.oc(tol=1e-6)
+    rng = np.random.default_rng(3)
+    converged = set()
+    for max_iter in (100, 1, 2, 100, 1):
+        w = task.expert_weights * rng.uniform(0.2, 5.0, ocp.n_features)
+        sol = ocp.solve(w, max_iter=max_iter, tol=1e-6)
+        converged.add(sol.converged)
+        copy = Trajectory(xs=sol.trajectory.xs, us=sol.trajectory.us, dt=sol.trajectory.dt)
+        assert sol.cost == pytest.approx(w @ ocp.features(copy), rel=1e-12)
+        traj = solve(w, None)
+        remembered = ocp.features(traj)
+        copy = Trajectory(xs=traj.xs, us=traj.us, dt=traj.dt)
+        np.testing.assert_allclose(ocp.features(copy), remembered, rtol=1e-12, atol=0)
+    assert converged == {True, False}
+
+
 def test_weights_are_set_in_place(ocp, task):
     problem, model = ocp.problem, ocp.problem.runningModels[0]
     traj = task.demonstration()

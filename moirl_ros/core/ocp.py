@@ -244,7 +244,13 @@ class FeatureOCP:
                 f'SQP diverged (non-finite states or controls) after {self.solver.iter} '
                 f'iterations with weights {dict(zip(self.feature_names, self._weights))}')
         traj = Trajectory(xs=xs, us=us, dt=self.dt)
-        cost = float(self.problem.calc(list(xs), list(us)))
+        if converged:
+            # SQP stops right after evaluating the problem at its iterate (the KKT test), so
+            # the data and the solver's cost already belong to (xs, us).
+            cost = float(self.solver.cost)
+        else:
+            # The last evaluation may be a rejected line-search trial.
+            cost = float(self.problem.calc(list(xs), list(us)))
         if not np.isfinite(cost):
             self._last = None
             raise SolverDivergedError(f'SQP solution has non-finite cost {cost}')
