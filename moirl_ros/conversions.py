@@ -395,10 +395,10 @@ def demonstration_from_msg(msg) -> tuple[Trajectory, list[str], object]:
         of knots 0..T-1, dt from time_from_start; scene_msg is ``msg.scene`` itself.
 
     Raises:
-        InvalidDemonstrationError: no or duplicate joint names, trajectory joint names that
-            differ, a point with the wrong number of positions/velocities/efforts, NaN or
-            infinite values, fewer than MIN_KNOTS knots, time_from_start not starting at 0
-            or not at a constant step.
+        InvalidDemonstrationError: no or duplicate joint names, trajectory or scene joint
+            names that differ (in number or order), a point with the wrong number of
+            positions/velocities/efforts, NaN or infinite values, fewer than MIN_KNOTS
+            knots, time_from_start not starting at 0 or not at a constant step.
     """
     what = f'demonstration {getattr(msg, "id", "")!r}'
     names = [str(j) for j in msg.joint_names]
@@ -411,6 +411,15 @@ def demonstration_from_msg(msg) -> tuple[Trajectory, list[str], object]:
     if traj_names and traj_names != names:
         raise InvalidDemonstrationError(
             f'{what}: trajectory joint names {traj_names} differ from joint_names {names}')
+    # The learner and the planner read q, v and u in the scene's (the robot's) joint order.
+    scene_names = [str(j) for j in msg.scene.joint_names]
+    if scene_names and scene_names != names:
+        scene_what = f'its scene {msg.scene.name!r}'
+        if len(scene_names) != n:
+            raise InvalidDemonstrationError(f'{what} has {n} joints {names}; {scene_what} '
+                                            f'has {len(scene_names)}: {scene_names}')
+        raise InvalidDemonstrationError(
+            f'{what}: joints {names} are not in the order of {scene_what}: {scene_names}')
     points = list(msg.trajectory.points)
     if len(points) < MIN_KNOTS:
         raise InvalidDemonstrationError(

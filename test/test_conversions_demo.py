@@ -124,6 +124,11 @@ def _set(msg, case):
         msg.joint_names = NAMES[:6] + NAMES[:1]
     elif case == 'trajectory_names':
         msg.trajectory.joint_names = NAMES[::-1]
+    elif case == 'scene_order':
+        msg.joint_names = NAMES[::-1]
+        msg.trajectory.joint_names = NAMES[::-1]
+    elif case == 'scene_count':
+        msg.scene.joint_names = NAMES[:6]
     elif case == 'all_at_zero':
         for p in points:
             p.time_from_start.sec, p.time_from_start.nanosec = 0, 0
@@ -142,6 +147,8 @@ def _set(msg, case):
     ('no_names', 'no joint names'),
     ('duplicate_names', 'repeats joint names'),
     ('trajectory_names', 'trajectory joint names'),
+    ('scene_order', r"joints \['iiwa_joint_7', .* are not in the order of its scene 'kuka'"),
+    ('scene_count', r"has 7 joints .*; its scene 'kuka' has 6: \['iiwa_joint_1'"),
     ('all_at_zero', 'time step is not constant'),
 ])
 def test_bad_demonstration_messages_raise_naming_the_problem(case, match):

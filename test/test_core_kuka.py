@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import types
 
 import mujoco
 import numpy as np
@@ -150,6 +151,20 @@ def test_malformed_scenes_are_rejected():
         get_task('kuka', scene=_scene_dict(colour='red'))
     with pytest.raises(InvalidSceneError, match='outside the joint limits'):
         get_task('kuka', scene=_scene_dict(start=[0.0, 2.5, 0, 1.0, 0, 0, 0]))
+
+
+def test_scene_with_joints_out_of_the_robots_order_is_rejected(task):
+    """A scene message's start (and its demonstrations) are read in the robot's joint order,
+    so a scene naming the joints in another order is refused rather than misread."""
+    names = task.robot.joint_names
+    spec = types.SimpleNamespace(name='shuffled', robot_name='iiwa14', boxes=task.scene.boxes,
+                                 goal=task.scene.goal, start=task.scene.start,
+                                 joint_names=names[1:] + names[:1])
+    with pytest.raises(InvalidSceneError, match=r"scene 'shuffled': joint names "
+                       r"\['iiwa_joint_2', .* not those of robot 'iiwa14' in its order"):
+        get_task('kuka', scene=spec)
+    get_task('kuka', scene=types.SimpleNamespace(**{**vars(spec), 'joint_names': names}))
+    get_task('kuka', scene=types.SimpleNamespace(**{**vars(spec), 'joint_names': ()}))
 
 
 def test_demonstration_with_wrong_joint_count_is_rejected(task):

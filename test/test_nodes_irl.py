@@ -272,7 +272,13 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     wrong = demonstration(task, 'bad-joints', Trajectory(xs=traj.xs[:, six], us=traj.us[:, :6],
                                                          dt=traj.dt),
                           joint_names=task.robot.joint_names[:6])
-    for msg in (short, nan, wrong):
+    # Joint order reversed and the data with it: consistent, but not the scene's order.
+    order = list(range(6, -1, -1))
+    reordered = demonstration(task, 'bad-order',
+                              Trajectory(xs=traj.xs[:, order + [7 + i for i in order]],
+                                         us=traj.us[:, order], dt=traj.dt),
+                              joint_names=task.robot.joint_names[::-1])
+    for msg in (short, nan, wrong, reordered):
         irl.demo_pub.publish(msg)
     # A valid demonstration afterwards (a shorter one: the first 0.6 s) is still learned, on
     # top of the first: iterations go on from the last one.
@@ -290,9 +296,11 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
                in line for line in errors), errors
     assert any("demonstration 'bad-nan' rejected" in line and 'knot 5 positions' in line
                and 'NaN' in line for line in errors), errors
-    assert any("demonstration 'bad-joints' rejected" in line and '6 joints' in line
-               and "'iiwa14' has 7 joints" in line for line in errors), errors
-    assert len(errors) == 3, errors
+    assert any("demonstration 'bad-joints' rejected" in line and 'has 6 joints' in line
+               and "its scene 'kuka' has 7" in line for line in errors), errors
+    assert any("demonstration 'bad-order' rejected" in line
+               and "are not in the order of its scene 'kuka'" in line for line in errors), errors
+    assert len(errors) == 4, errors
     assert any("demonstration 'second': 60 knots, learning from 2 demonstration(s)" in line
                for line in lines), lines
     # Only the two accepted demonstrations are in the state directory.

@@ -420,6 +420,13 @@ def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected
     probe.demo_pub.publish(bad)
     loop.wait(lambda: loop.mpc_log_has('Demonstration rejected as a guide'),
               'the malformed demonstration to be rejected', timeout=DISCOVERY_TIMEOUT_S)
+    reordered = conversions.demonstration_to_msg(demo, scene_msg=probe.scene,
+                                                 joint_names=names[::-1], demo_id='demo-order')
+    probe.demo_pub.publish(reordered)
+    loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-order': joints "
+                                       f"{names[::-1]} are not in the order of its scene"),
+              'the demonstration in another joint order to be rejected',
+              timeout=DISCOVERY_TIMEOUT_S)
     other = conversions.scene_from_msg(probe.scene)
     other_msg = conversions.scene_to_msg(dataclasses.replace(other, goal=other.goal + 0.1))
     probe.demo_pub.publish(conversions.demonstration_to_msg(

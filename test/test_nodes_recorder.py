@@ -194,8 +194,13 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         check_demonstration(first, robot, t0=t0, t1=t1,
                             q_of_t=CubicSpline(stamps, rows, axis=0))
 
-        # 2: malformed samples while still: each rejected and logged, the node keeps going.
+        # A scene naming the robot's joints in another order is ignored (its start would be
+        # misread); the recorder keeps the scene it has.
         q = teacher.q
+        shuffled = Scene(robot_name='iiwa14', name='kuka_shuffled',
+                         joint_names=teacher.names[::-1], start_positions=q[::-1].tolist())
+        teacher.scene_pub.publish(shuffled)
+        # 2: malformed samples while still: each rejected and logged, the node keeps going.
         nan = teacher.joint_state(np.r_[q[:-1], np.nan])
         short = teacher.joint_state(q)
         short.position = short.position[:-1]
@@ -217,7 +222,7 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         kept = np.r_[np.arange(mid), np.arange(mid + 1, len(rows))]
         t0, t1 = expected_segment(stamps, rows[kept])
         second = teacher.demos[1]
-        assert second.id == 'test-0002'
+        assert second.id == 'test-0002' and second.scene.name == 'kuka_test'
         check_demonstration(second, robot, t0=t0, t1=t1,
                             q_of_t=CubicSpline(stamps, rows[kept], axis=0))
         assert proc.poll() is None
@@ -242,6 +247,8 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
     assert len(rejected) == 5, text  # the repeated sample is not one
     assert re.search(r'demonstration rejected, 5 samples .*at least 10 are needed', text), text
     assert len(re.findall(r'published test-000\d', text)) == 2, text
+    assert ("Scene 'kuka_shuffled' ignored: its joint names ['iiwa_joint_7', " in text
+            and "are not those of robot 'iiwa14' in its order" in text), text
 
 
 def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teacher, robot):

@@ -165,10 +165,11 @@ class DemoRecorder(Node):
         except MoirlError as exc:
             self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
             return
-        if msg.joint_names and set(msg.joint_names) != set(robot.joint_names):
+        if msg.joint_names and tuple(msg.joint_names) != tuple(robot.joint_names):
+            # Its start and the takes recorded in it are read in the robot's joint order.
             self.get_logger().error(
                 f'Scene {msg.name!r} ignored: its joint names {list(msg.joint_names)} are not '
-                f"those of robot {name!r} {list(robot.joint_names)}")
+                f"those of robot {name!r} in its order: {list(robot.joint_names)}")
             return
         names = tuple(robot.joint_names)
         if names != self._joint_names:

@@ -198,15 +198,10 @@ class MpcNode(Node):
 
     def _on_demonstration(self, msg: Demonstration) -> None:
         try:
-            trajectory, names, scene_msg = conversions.demonstration_from_msg(msg)
+            trajectory, _, scene_msg = conversions.demonstration_from_msg(msg)
             scene = conversions.scene_from_msg(scene_msg)
         except MoirlError as exc:
             self.get_logger().error(f'Demonstration rejected as a guide: {exc}')
-            return
-        if list(names) != list(scene.joint_names):
-            self.get_logger().error(f'Demonstration {msg.id!r} rejected as a guide: joints '
-                                    f'{list(names)} differ from its scene\'s '
-                                    f'{list(scene.joint_names)}')
             return
         self._guide = (msg.id, trajectory, scene)
         self.get_logger().info(f'demonstration {msg.id!r} ({trajectory.horizon} knots) will '

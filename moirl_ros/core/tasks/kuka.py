@@ -496,7 +496,8 @@ def builtin_scene(name: str) -> KukaScene:
 
 def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
     """A learner-side scene (no expert weights) from an object with the attributes of
-    moirl_ros.conversions.SceneSpec: name, robot_name, boxes, goal, start."""
+    moirl_ros.conversions.SceneSpec: name, robot_name, boxes, goal, start and optionally
+    joint_names (which, if given, must be the robot's, in its order)."""
     if spec.goal is None:
         raise InvalidSceneError('the scene has no goal: the reach task needs one')
     scene = KukaScene(name=name or spec.name or 'kuka', robot=spec.robot_name,
@@ -506,6 +507,12 @@ def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
     if scene.start.shape != (robot.nq,):
         raise InvalidSceneError(f'start has {scene.start.size} values, robot {robot.name!r} '
                                 f'has {robot.nq} joints')
+    names = tuple(getattr(spec, 'joint_names', ()))
+    if names and names != robot.joint_names:
+        # start (and every demonstration of the scene) is read in the robot's joint order.
+        raise InvalidSceneError(
+            f'scene {spec.name or scene.name!r}: joint names {list(names)} are not those of '
+            f'robot {robot.name!r} in its order: {list(robot.joint_names)}')
     check_scene(scene, robot)
     return scene
 
