@@ -15,11 +15,27 @@ def task():
     return get_task('kuka')
 
 
-def controller(task, *, knots=10, min_horizon_s=0.2):
+def controller(task, *, knots=10, min_horizon_s=0.2, **options):
     ocp = task.make_ocp(horizon=knots, dt=task.duration_s / knots)
     ocp.set_weights(task.expert_weights)
     return ModelPredictiveController(ocp, duration_s=task.duration_s,
-                                     min_horizon_s=min_horizon_s)
+                                     min_horizon_s=min_horizon_s, **options)
+
+
+def test_a_stalled_controller_pauses_the_task_clock(task):
+    """Ticks later than max_tick_gap_s advance the task by max_tick_gap_s only."""
+    mpc = controller(task, max_tick_gap_s=0.05)
+    mpc.prepare(task.x0)
+    assert mpc.step(task.x0, now_s=10.0).time_left_s == pytest.approx(task.duration_s)
+    assert mpc.step(task.x0, now_s=10.02).time_left_s == pytest.approx(task.duration_s - 0.02)
+    assert mpc.step(task.x0, now_s=10.52).time_left_s == pytest.approx(task.duration_s - 0.07)
+    assert mpc.step(task.x0, now_s=10.53).time_left_s == pytest.approx(task.duration_s - 0.08)
+    assert mpc.clock_wait_s == pytest.approx(0.45)
+    mpc.restart()
+    assert mpc.clock_wait_s == 0.0
+    assert mpc.step(task.x0, now_s=20.0).time_left_s == pytest.approx(task.duration_s)
+    with pytest.raises(ValueError, match='max_tick_gap_s must be > 0 or None'):
+        ModelPredictiveController(mpc.ocp, duration_s=1.0, max_tick_gap_s=0.0)
 
 
 def test_horizon_shrinks_to_the_task_end_then_recedes(task):
@@ -52,14 +68,22 @@ def test_bad_state_is_rejected(task):
         mpc.step(np.zeros(7), now_s=0.0)
 
 
-def test_closed_loop_reaches_the_goal_without_collision(task):
-    """Real-time iteration against the arm's own dynamics (Pinocchio ABA at 1 kHz)."""
-    mpc = controller(task)
+@pytest.mark.parametrize('stall_s', [0.0, 0.5])
+def test_closed_loop_reaches_the_goal_without_collision(task, stall_s):
+    """Real-time iteration against the arm's own dynamics (Pinocchio ABA at 1 kHz); with
+    stall_s, the controller stalls that long after its second tick while the arm is held
+    where it is (as sim_node holds it without commands): the task clock waits."""
+    mpc = controller(task, max_tick_gap_s=0.1)
     model, data = task.model, task.model.createData()
     q, v, t = task.scene.start.copy(), np.zeros(model.nv), 0.0
     mpc.prepare(np.r_[q, v])
     states = []
-    for _ in range(150):  # 1.5 s at 100 Hz
+    for tick in range(150 + int(stall_s * 100)):  # 1.5 s at 100 Hz, and the stall
+        if tick == 2 and stall_s:
+            v = np.zeros(model.nv)
+            for _ in range(int(stall_s * 100)):
+                t += 0.01
+                states.append(np.r_[q, v])
         step = mpc.step(np.r_[q, v], now_s=t)
         plan_time = t
         for _ in range(10):

@@ -12,6 +12,11 @@ demonstration never did, and settles centimetres short of it.
 Each tick warm-starts from the previous plan interpolated to the new knot times and runs a
 few SQP iterations (real-time iteration); between ticks the first knot's feedback gains give
 the torque for the latest measured state, u(t) - K(t) (x - x(t)) along the plan.
+
+The task clock follows the ticks, but by at most ``max_tick_gap_s`` from one to the next: when
+the controller stalls (a busy machine) the task waits for it, instead of the lost time being
+taken from what is left, which makes the rest of the motion a rushed one, through obstacles
+the full-time plan goes around.
 """
 
 from __future__ import annotations
@@ -88,12 +93,14 @@ class ModelPredictiveController:
             only hold_horizon_s ahead, and the arm settles where the running terms balance,
             farther the cheaper control is (20-50 mm with weights learned from a 3x-torque
             demonstration, 2-3 mm with it; bench/bench_mpc.py, README).
+        max_tick_gap_s: the most the task clock advances from one tick to the next (s);
+            None: as much as the clock passed to step() did.
     """
 
     def __init__(self, ocp: FeatureOCP, *, duration_s: float, min_horizon_s: float = 0.2,
                  hold_horizon_s: float | None = None,
                  sqp_iterations: int = 1, first_iterations: int = 50, tol: float = 1e-6,
-                 hold_terminal_cost: bool = True):
+                 hold_terminal_cost: bool = True, max_tick_gap_s: float | None = None):
         if sqp_iterations < 1 or first_iterations < 1:
             raise ValueError('SQP iteration counts must be >= 1')
         if not (duration_s > 0 and 0 < min_horizon_s <= duration_s):
@@ -105,12 +112,16 @@ class ModelPredictiveController:
         self.hold_horizon_s = float(min_horizon_s if hold_horizon_s is None else hold_horizon_s)
         if not self.hold_horizon_s > 0:
             raise ValueError(f'hold_horizon_s must be > 0, got {hold_horizon_s}')
+        if max_tick_gap_s is not None and not max_tick_gap_s > 0:
+            raise ValueError(f'max_tick_gap_s must be > 0 or None, got {max_tick_gap_s}')
+        self.max_tick_gap_s = None if max_tick_gap_s is None else float(max_tick_gap_s)
         self.sqp_iterations = int(sqp_iterations)
         self.first_iterations = int(first_iterations)
         self.tol = float(tol)
         self._last: MpcStep | None = None
-        self._last_time: float | None = None
-        self._start_time: float | None = None
+        self._last_tick: float | None = None   # now_s of the last tick; None: task not started
+        self._task_time = 0.0                  # task time at the last tick (s)
+        self._clock_wait = 0.0
         self.hold_terminal_cost = bool(hold_terminal_cost)
         self._weights = ocp.weights        # the task's weights; the hold adds to them
         self._holding = False
@@ -124,6 +135,12 @@ class ModelPredictiveController:
     def holding(self) -> bool:
         """The task time is over and the hold's weights are in the problem."""
         return self._holding
+
+    @property
+    def clock_wait_s(self) -> float:
+        """How long the task clock has waited for stalled ticks since the task started (s;
+        see max_tick_gap_s)."""
+        return self._clock_wait
 
     @property
     def last(self) -> MpcStep | None:
@@ -152,8 +169,9 @@ class ModelPredictiveController:
     def restart(self) -> None:
         """Start the task again from the next tick: full duration, cold solve."""
         self._last = None
-        self._last_time = None
-        self._start_time = None
+        self._last_tick = None
+        self._task_time = 0.0
+        self._clock_wait = 0.0
         self._set_holding(False)
         self.ocp.reset_warm_start()
 
@@ -178,7 +196,7 @@ class ModelPredictiveController:
         self.restart()
         init = None if guide is None else self._guide_init(guide)
         return self._solve(x, init=init, iterations=self.first_iterations,
-                           time_left=self.duration_s, now_s=None)
+                           time_left=self.duration_s)
 
     def _guide_init(self, guide: Trajectory) -> Trajectory:
         """The guide resampled on the problem's knots over the task duration."""
@@ -196,7 +214,8 @@ class ModelPredictiveController:
         Args:
             x: (nx,) measured state.
             now_s: time of the measurement (s, any monotonic clock); default time.monotonic().
-                The first call starts the task clock.
+                The first call starts the task clock, which then advances by the time from
+                tick to tick, at most max_tick_gap_s.
 
         Returns:
             The new plan and its first-knot gains.
@@ -206,25 +225,29 @@ class ModelPredictiveController:
             SolverDivergedError: the solve diverged (the next tick then starts cold).
         """
         now_s = time.monotonic() if now_s is None else float(now_s)
-        if self._start_time is None:
-            self._start_time = now_s
-        time_left = self.duration_s - (now_s - self._start_time)
+        advance = 0.0 if self._last_tick is None else now_s - self._last_tick
+        if self.max_tick_gap_s is not None and advance > self.max_tick_gap_s:
+            self._clock_wait += advance - self.max_tick_gap_s
+            advance = self.max_tick_gap_s
+        self._last_tick = now_s
+        self._task_time += advance
+        time_left = self.duration_s - self._task_time
         holding = time_left < self.min_horizon_s
         if holding:
             time_left = self.hold_horizon_s
         self._set_holding(holding and self.hold_terminal_cost)
         if self._last is None:
             return self._solve(x, init=None, iterations=self.first_iterations,
-                               time_left=time_left, now_s=now_s)
+                               time_left=time_left)
         dt = time_left / self.ocp.horizon
-        # A prepared plan starts now; a ticked one is shifted by the time since it was made.
-        shift = 0.0 if self._last_time is None else now_s - self._last_time
-        xs, us = _interpolate(self._last.plan, shift + dt * np.arange(self.ocp.horizon + 1))
+        # A prepared plan starts now (advance 0); a ticked one is shifted by the task time
+        # since it was made.
+        xs, us = _interpolate(self._last.plan, advance + dt * np.arange(self.ocp.horizon + 1))
         return self._solve(x, init=Trajectory(xs=xs, us=us, dt=dt),
-                           iterations=self.sqp_iterations, time_left=time_left, now_s=now_s)
+                           iterations=self.sqp_iterations, time_left=time_left)
 
-    def _solve(self, x, *, init: Trajectory | None, iterations: int, time_left: float,
-               now_s: float | None) -> MpcStep:
+    def _solve(self, x, *, init: Trajectory | None, iterations: int,
+               time_left: float) -> MpcStep:
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (self.ocp.nx,) or not np.isfinite(x).all():
             raise InvalidDemonstrationError(
@@ -242,5 +265,4 @@ class ModelPredictiveController:
         self._last = MpcStep(x0=x, plan=solution.trajectory, gains=solution.feedback_gains,
                              iterations=solution.iterations, solve_time_s=elapsed,
                              time_left_s=time_left)
-        self._last_time = now_s
         return self._last

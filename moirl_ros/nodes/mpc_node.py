@@ -62,6 +62,9 @@ PARAMETERS = {
                                  '(w_T / hold_horizon_s on their running twins): the arm holds '
                                  'the goal instead of settling where the running terms balance'),
     'rate_hz': (100.0, 'control rate: one plan and one command per tick'),
+    'max_tick_gap_s': (0.1, 'the most the task clock advances from one tick to the next: '
+                            'when the node stalls (a busy machine) the task waits instead of '
+                            'rushing the rest of the motion; 0 = no limit'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
@@ -91,11 +94,13 @@ class MpcNode(Node):
         self._hold_terminal_cost = p['hold_terminal_cost']
         self._rate = p['rate_hz']
         self._sqp_iterations = p['sqp_iterations']
+        self._max_tick_gap = p['max_tick_gap_s']
         if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
                 or not self._hold_horizon > 0 or not self._rate > 0
-                or self._sqp_iterations < 1):
+                or self._sqp_iterations < 1 or not self._max_tick_gap >= 0):
             raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
-                                      'min_horizon_s > 0, rate_hz > 0, sqp_iterations >= 1')
+                                      'min_horizon_s > 0, hold_horizon_s > 0, rate_hz > 0, '
+                                      'sqp_iterations >= 1, max_tick_gap_s >= 0')
         weights_file = p['weights_file']
         self._weights = load_weights_file(weights_file) if weights_file else None
         self._weights_from_file = self._weights is not None
@@ -142,7 +147,8 @@ class MpcNode(Node):
             controller = ModelPredictiveController(
                 ocp, duration_s=duration, min_horizon_s=min(self._min_horizon, duration),
                 hold_horizon_s=self._hold_horizon, hold_terminal_cost=self._hold_terminal_cost,
-                sqp_iterations=self._sqp_iterations)
+                sqp_iterations=self._sqp_iterations,
+                max_tick_gap_s=self._max_tick_gap or None)
         except (MoirlError, ValueError) as exc:
             self.get_logger().error(f'scene rejected: {exc}')
             return
@@ -266,8 +272,16 @@ class MpcNode(Node):
                 self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
             now = time.monotonic()
+            waited = self._controller.clock_wait_s
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
+            if self._controller.clock_wait_s > waited:
+                self.get_logger().warning(
+                    f'tick {self._controller.clock_wait_s - waited + self._max_tick_gap:.3f} s '
+                    f'after the previous one: the task clock waited '
+                    f'{self._controller.clock_wait_s - waited:.3f} s '
+                    f'({self._controller.clock_wait_s:.3f} s in this task)',
+                    throttle_duration_sec=1.0)
         except MoirlError as exc:
             self.get_logger().error(f'MPC solve failed: {exc}', throttle_duration_sec=1.0)
             return
