@@ -31,6 +31,9 @@ def test_a_stalled_controller_pauses_the_task_clock(task):
     assert mpc.step(task.x0, now_s=10.52).time_left_s == pytest.approx(task.duration_s - 0.07)
     assert mpc.step(task.x0, now_s=10.53).time_left_s == pytest.approx(task.duration_s - 0.08)
     assert mpc.clock_wait_s == pytest.approx(0.45)
+    # A clock that goes back (a reset simulation) holds the task where it is.
+    assert mpc.step(task.x0, now_s=3.0).time_left_s == pytest.approx(task.duration_s - 0.08)
+    assert mpc.step(task.x0, now_s=3.01).time_left_s == pytest.approx(task.duration_s - 0.09)
     mpc.restart()
     assert mpc.clock_wait_s == 0.0
     assert mpc.step(task.x0, now_s=20.0).time_left_s == pytest.approx(task.duration_s)

@@ -225,7 +225,8 @@ class ModelPredictiveController:
             SolverDivergedError: the solve diverged (the next tick then starts cold).
         """
         now_s = time.monotonic() if now_s is None else float(now_s)
-        advance = 0.0 if self._last_tick is None else now_s - self._last_tick
+        # A clock that went back (a reset simulation, a looped bag) does not rewind the task.
+        advance = 0.0 if self._last_tick is None else max(now_s - self._last_tick, 0.0)
         if self.max_tick_gap_s is not None and advance > self.max_tick_gap_s:
             self._clock_wait += advance - self.max_tick_gap_s
             advance = self.max_tick_gap_s

@@ -5,8 +5,9 @@ duration, same terminal time; see moirl_ros.core.mpc) from the measured joint st
 ``rate_hz``, in ``knots`` knots over the time left of the task (shrinking horizon, then
 receding with ``min_horizon_s``), warm-started from the previous plan; between solves every
 JointState gets the feedback torque u(t) - K(t) (x - x(t)) along the latest plan. The task clock
-starts at the first solve (when scene, state and weights are there); ``~/restart`` starts it
-again. New weights on
+is the node's clock (simulated time under ``use_sim_time``); it starts at the first solve (when
+scene, state and weights are there), advances at most ``max_tick_gap_s`` per tick (a stalled
+node pauses the task), and ``~/restart`` starts it again. New weights on
 ``/moirl/weights`` are applied in place (no rebuild). The first plan of each task starts from
 the latest demonstration of the same scene (``guide_with_demonstration``): the learned cost
 decides the plan, the demonstration which way round the obstacles the solver looks first.
@@ -107,7 +108,7 @@ class MpcNode(Node):
 
         self._controller: ModelPredictiveController | None = None
         self._weights_duration = 0.0  # duration_s of weights that came before the scene
-        self._plan_time: float | None = None  # monotonic time of the latest plan's first knot
+        self._plan_time: float | None = None  # node-clock time of the latest plan's first knot
         self._joint_names: list[str] = []
         self._scene = None                    # SceneSpec of the current scene
         self._guide: tuple[str, Trajectory, object] | None = None  # (id, motion, SceneSpec)
@@ -247,7 +248,8 @@ class MpcNode(Node):
         self._x = np.concatenate([q, v])
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
-            self._publish_torque(last.torque(self._x, time.monotonic() - self._plan_time))
+            self._publish_torque(last.torque(self._x, max(self._clock_s() - self._plan_time,
+                                                          0.0)))
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
@@ -271,7 +273,7 @@ class MpcNode(Node):
                                        f'({step.iterations} SQP iterations); starting')
                 self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
-            now = time.monotonic()
+            now = self._clock_s()
             waited = self._controller.clock_wait_s
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
@@ -290,6 +292,10 @@ class MpcNode(Node):
         self._publish_torque(step.plan.us[0])
         self._plan_pub.publish(conversions.plan_to_msg(
             step.plan, joint_names=self._joint_names, stamp=self.get_clock().now().to_msg()))
+
+    def _clock_s(self) -> float:
+        """The node's clock (s): the task runs on simulated time under use_sim_time."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _publish_torque(self, tau: np.ndarray) -> None:
         if not self.context.ok():

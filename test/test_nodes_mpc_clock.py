@@ -1,0 +1,101 @@
+"""mpc_node's task clock over real DDS around a real sim_node: a stall, simulated time.
+
+Once in `make demo` the expert's process did nothing for 0.35 s right after it started the
+task: sim_node held the arm (no commands for 0.2 s), and when the node came back only 0.65 s
+of the 1 s task were left. The rushed rest of the motion went through the pillar and the
+demonstration had 9 collisions. A stall now pauses the task clock (max_tick_gap_s); here the
+stall is real, SIGSTOP on the node's process. And the task runs on the node's clock, so with
+use_sim_time it follows a simulation slower than real time. Own processes, so it runs after
+(not beside) test_nodes_mpc's module-scoped loop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import time
+
+from moirl_ros import conversions
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.weights import save_weights_file
+from ros_helpers import DISCOVERY_TIMEOUT_S, process
+from test_nodes_mpc import (GOAL_TOLERANCE_M, MPC_NODE, REACH_TIMEOUT_S, SCENE_FILE, SIM_NODE,
+                            Loop, Probe, motion, positions)
+
+STALL_S = 0.5
+
+
+def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH_TIMEOUT_S):
+    """Run sim_node and mpc_node (expert weights) until the end effector is at the goal.
+
+    Args:
+        after_start: called with the mpc_node process once it has logged the task's start.
+
+    Returns:
+        (loop, start, reached): the Loop (its logs and probe), and the monotonic times of the
+        task's start and of the first JointState at the goal.
+    """
+    expert = get_task('kuka', scene=str(SCENE_FILE))
+    weights_file = tmp_path / 'expert_weights.yaml'
+    save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
+    sim_log, mpc_log = tmp_path / 'sim_node.log', tmp_path / 'mpc_node.log'
+    probe = Probe()
+    with contextlib.ExitStack() as stack:
+        stack.callback(probe.close)
+        sim = stack.enter_context(process(
+            [SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}', *sim_args],
+            log_path=sim_log))
+        loop = Loop(probe, sim, None, sim_log, mpc_log)
+        loop.wait(lambda: probe.scene is not None and probe.states,
+                  'sim_node to publish the scene and joint states',
+                  timeout=DISCOVERY_TIMEOUT_S + 15)
+        loop.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
+        loop.mpc = stack.enter_context(process(
+            [MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}', *mpc_args],
+            log_path=mpc_log))
+        loop.wait(lambda: loop.mpc_log_has('; starting'), 'mpc_node to start the task',
+                  timeout=DISCOVERY_TIMEOUT_S + 15)
+        start = time.monotonic()
+        if after_start is not None:
+            after_start(loop.mpc)
+        loop.wait(lambda: loop.ee_goal_distance(probe.states[-1][1]) < GOAL_TOLERANCE_M,
+                  f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
+                  timeout=timeout)
+        return loop, start, probe.states[-1][0]
+
+
+def assert_no_collision(loop, start: float, reached: float) -> None:
+    qs = positions(loop, start - 0.1, reached)
+    clearance = loop.task.clearance(motion(qs))
+    print(f'goal reached {reached - start:.2f} s after the start; smallest capsule-box '
+          f'clearance {clearance.min() * 1e3:.1f} mm')
+    assert loop.task.collisions(motion(qs)) == 0, \
+        f'a capsule penetrates a box by {-clearance.min() * 1e3:.1f} mm\n{loop.logs()}'
+    assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
+
+
+def test_a_node_stalled_after_the_start_finishes_the_task_without_collision(tmp_path):
+    def stall(mpc):
+        time.sleep(0.03)  # a few ticks into the task
+        mpc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(STALL_S)
+        finally:
+            mpc.send_signal(signal.SIGCONT)
+
+    loop, start, reached = reach(tmp_path, after_start=stall, timeout=REACH_TIMEOUT_S + STALL_S)
+    assert_no_collision(loop, start, reached)
+    log = loop.mpc_log.read_text(errors='replace')
+    waited = [line for line in log.splitlines() if 'the task clock waited' in line]
+    assert len(waited) == 1, log
+    assert float(waited[0].split('waited ')[1].split(' s')[0]) > STALL_S - 0.15, waited
+
+
+def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
+    """On the wall clock the task would be over when half of it was simulated (43 sim ticks
+    in contact, measured); on /clock it takes its 1 s of simulated time."""
+    loop, start, reached = reach(
+        tmp_path, sim_args=('-p', 'real_time_factor:=0.5', '-p', 'publish_clock:=true'),
+        mpc_args=('-p', 'use_sim_time:=true'), timeout=2 * REACH_TIMEOUT_S)
+    assert_no_collision(loop, start, reached)
+    assert reached - start > 1.5  # 1 s of task at half speed, and settling
