@@ -213,9 +213,10 @@ class ModelPredictiveController:
 
         Args:
             x: (nx,) measured state.
-            now_s: time of the measurement (s, any monotonic clock); default time.monotonic().
-                The first call starts the task clock, which then advances by the time from
-                tick to tick, at most max_tick_gap_s.
+            now_s: time of the measurement (s, one clock throughout, e.g. a node's clock);
+                default time.monotonic(). The first call starts the task clock, which then
+                advances by the time from tick to tick, at most max_tick_gap_s and never
+                backwards.
 
         Returns:
             The new plan and its first-knot gains.
