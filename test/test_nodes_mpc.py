@@ -8,6 +8,7 @@ and last Ctrl-C.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -135,25 +136,28 @@ def expert():
     return get_task('kuka', scene=str(SCENE_FILE))
 
 
-@pytest.fixture(scope='module')
-def loop(tmp_path_factory, expert):
-    tmp = tmp_path_factory.mktemp('mpc')
+@contextlib.contextmanager
+def running_loop(tmp: Path, expert, *, sim_args=(), mpc_args=()):
+    """sim_node, then mpc_node with the expert's weights, as processes, and the probe.
+
+    Yields the Loop once mpc_node matches the test topics; the probe heard the arm at rest
+    before mpc_node started, so it sees the whole motion.
+    """
     weights_file = tmp / 'expert_weights.yaml'
     save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
     sim_log, mpc_log = tmp / 'sim_node.log', tmp / 'mpc_node.log'
     probe = Probe()
     try:
-        with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}'],
+        with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}', *sim_args],
                      log_path=sim_log) as sim:
-            # The probe hears the arm at rest before the MPC starts: it sees the whole motion.
             lp = Loop(probe, sim, None, sim_log, mpc_log)
             lp.wait(lambda: probe.scene is not None and probe.states,
                     'sim_node to publish the scene and joint states',
                     timeout=DISCOVERY_TIMEOUT_S + 15)
             lp.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
             lp.rest = np.array(probe.states[-1][1].position)
-            with process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}'],
-                         log_path=mpc_log) as mpc:
+            with process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}',
+                          *mpc_args], log_path=mpc_log) as mpc:
                 lp.mpc = mpc
                 lp.wait(lambda: (probe.weights_pub.get_subscription_count() > 0
                                  and probe.state_pub.get_subscription_count() > 0
@@ -162,6 +166,12 @@ def loop(tmp_path_factory, expert):
                 yield lp
     finally:
         probe.close()
+
+
+@pytest.fixture(scope='module')
+def loop(tmp_path_factory, expert):
+    with running_loop(tmp_path_factory.mktemp('mpc'), expert) as lp:
+        yield lp
 
 
 def test_help_exits_0():

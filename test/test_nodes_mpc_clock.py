@@ -11,16 +11,13 @@ use_sim_time it follows a simulation slower than real time. Own processes, so it
 
 from __future__ import annotations
 
-import contextlib
 import signal
 import time
 
-from moirl_ros import conversions
 from moirl_ros.core.tasks import get_task
-from moirl_ros.core.weights import save_weights_file
-from ros_helpers import DISCOVERY_TIMEOUT_S, process
-from test_nodes_mpc import (GOAL_TOLERANCE_M, MPC_NODE, REACH_TIMEOUT_S, SCENE_FILE, SIM_NODE,
-                            Loop, Probe, motion, positions)
+from ros_helpers import DISCOVERY_TIMEOUT_S
+from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motion, positions,
+                            running_loop)
 
 STALL_S = 0.5
 
@@ -36,32 +33,16 @@ def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH
         task's start and of the first JointState at the goal.
     """
     expert = get_task('kuka', scene=str(SCENE_FILE))
-    weights_file = tmp_path / 'expert_weights.yaml'
-    save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
-    sim_log, mpc_log = tmp_path / 'sim_node.log', tmp_path / 'mpc_node.log'
-    probe = Probe()
-    with contextlib.ExitStack() as stack:
-        stack.callback(probe.close)
-        sim = stack.enter_context(process(
-            [SIM_NODE, '--ros-args', '-p', f'scene_file:={SCENE_FILE}', *sim_args],
-            log_path=sim_log))
-        loop = Loop(probe, sim, None, sim_log, mpc_log)
-        loop.wait(lambda: probe.scene is not None and probe.states,
-                  'sim_node to publish the scene and joint states',
-                  timeout=DISCOVERY_TIMEOUT_S + 15)
-        loop.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
-        loop.mpc = stack.enter_context(process(
-            [MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}', *mpc_args],
-            log_path=mpc_log))
+    with running_loop(tmp_path, expert, sim_args=sim_args, mpc_args=mpc_args) as loop:
         loop.wait(lambda: loop.mpc_log_has('; starting'), 'mpc_node to start the task',
                   timeout=DISCOVERY_TIMEOUT_S + 15)
         start = time.monotonic()
         if after_start is not None:
             after_start(loop.mpc)
-        loop.wait(lambda: loop.ee_goal_distance(probe.states[-1][1]) < GOAL_TOLERANCE_M,
+        loop.wait(lambda: loop.ee_goal_distance(loop.probe.states[-1][1]) < GOAL_TOLERANCE_M,
                   f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
                   timeout=timeout)
-        return loop, start, probe.states[-1][0]
+        return loop, start, loop.probe.states[-1][0]
 
 
 def assert_no_collision(loop, start: float, reached: float) -> None:
