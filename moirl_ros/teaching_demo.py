@@ -288,6 +288,16 @@ DEMO_COLOUR = (0.1, 0.7, 0.2, 1.0)
 EXECUTED_COLOUR = (0.1, 0.4, 0.95, 1.0)
 
 
+def demonstration_warning(task, demo) -> str | None:
+    """What to tell the user about a demonstration that collides (None if it does not): the
+    learner reproduces what it is shown, so its results are read in that light."""
+    hits = task.collisions(demo)
+    if not hits:
+        return None
+    return (f'WARNING: the demonstration collides with a box in {hits} knots; the learner '
+            'is taught that (see logs/expert.log and logs/sim.log)')
+
+
 def render_scene(path: pathlib.Path, task, arrays) -> None:
     """MuJoCo picture of the scene: the arm where the learner ended, the demonstrated and the
     executed end-effector paths. Raises RenderError without an OpenGL backend."""
@@ -307,7 +317,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
     Args:
         mpc_params: 'name:=value' parameters given to both mpc_nodes (expert and learner).
     """
-    from moirl_ros import plots
+    from moirl_ros import conversions, plots
     from moirl_ros.core.errors import RenderError
     from moirl_ros.core.tasks import get_task
     from moirl_ros.core.weights import save_weights_file
@@ -350,6 +360,9 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
                       processes=processes)
         demo_msg = observer.demonstrations[0]
         _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
+        warning = demonstration_warning(task, conversions.demonstration_from_msg(demo_msg)[0])
+        if warning:
+            _log(t0, warning)
         processes.stop('expert')
         # The recorder stays: with max_demonstrations 1 it records nothing more (the learner's
         # own motion must not become a demonstration), and its latched demonstration guides

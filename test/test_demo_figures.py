@@ -1,5 +1,6 @@
 """The teaching demo's pictures from a real Kuka demonstration: the learning-curve / path
-figure and the MuJoCo scene render with its legend."""
+figure and the MuJoCo scene render with its legend; its warning about a colliding
+demonstration."""
 
 import numpy as np
 import pytest
@@ -7,6 +8,7 @@ from PIL import Image
 
 from moirl_msgs.msg import IrlStatus
 from moirl_ros import plots, teaching_demo
+from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 
 
@@ -52,3 +54,17 @@ def test_render_rejects_colours_that_are_not_rgba(task_and_arrays):
     sim = MujocoSim(task.robot, Scene(boxes=tuple(task.scene.boxes), goal=task.scene.goal))
     with pytest.raises(RenderError, match='RGBA'):
         sim.image(paths=[arrays['demo_ee']], colours=[(1.0, 0.0, 0.0)], width=64, height=48)
+
+
+def test_a_colliding_demonstration_is_called_out(task_and_arrays):
+    task = task_and_arrays[0]
+    demo = task.demonstration()
+    assert teaching_demo.demonstration_warning(task, demo) is None
+    # Straight through joint space from the start to the demonstration's end: the pillar.
+    s = np.linspace(0.0, 1.0, demo.horizon + 1)[:, None]
+    q0, q1 = demo.xs[0, :task.nq], demo.xs[-1, :task.nq]
+    straight = Trajectory(xs=np.hstack([q0 + s * (q1 - q0), np.zeros((len(s), task.nq))]),
+                          us=np.zeros((demo.horizon, task.nq)), dt=demo.dt)
+    warning = teaching_demo.demonstration_warning(task, straight)
+    assert warning.startswith('WARNING: the demonstration collides with a box in ')
+    assert f'in {task.collisions(straight)} knots' in warning and task.collisions(straight) > 0
