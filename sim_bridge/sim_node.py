@@ -49,21 +49,18 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from rclpy.time import Time
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
-from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, MoirlError
+from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError
 from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import LATCHED
-from moirl_ros.nodes.runner import make_executor
+from moirl_ros.nodes.runner import make_executor, run_node
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
 
@@ -140,9 +137,12 @@ class SimNode(Node):
         self._rtf = self._positive('real_time_factor')
         self._timeout = self._positive('command_timeout')
         self._lockstep = self._params['lockstep']
-        self._sim = MujocoSim(scene.robot_name, scene.geometry, q0=scene.start,
-                              timestep=timestep,
-                              hold_frequency=self._positive('hold_frequency'))
+        try:
+            self._sim = MujocoSim(scene.robot_name, scene.geometry, q0=scene.start,
+                                  timestep=timestep,
+                                  hold_frequency=self._positive('hold_frequency'))
+        except NotImplementedError as exc:  # an example-robot-data arm: no MJCF to simulate
+            raise InvalidOptionsError(str(exc)) from exc
         if tuple(self._sim.joint_names) != tuple(scene.joint_names):
             raise InvalidOptionsError(f'scene joint names {scene.joint_names} differ from the '
                                       f'robot\'s {self._sim.joint_names}')
@@ -352,33 +352,10 @@ def _resolve(path: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the node until Ctrl-C; returns the exit code (0 on a clean stop)."""
-    argv = list(sys.argv if argv is None else argv)
-    _parser().parse_args(remove_ros_args(argv)[1:])  # --help exits here, before rclpy
-    rclpy.init(args=argv)
-    node = None
-    code = 0
-    executor = None
-    try:
-        node = SimNode()
-        executor = make_executor()
-        executor.add_node(node)
-        # spin_once with a timeout, not spin(): the events executor's spin() does not return
-        # to Python on SIGINT, spin_once does and the loop sees the shut-down context.
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (MoirlError, NotImplementedError) as exc:  # bad parameters, scene or robot
-        print(f'sim_node: error: {exc}', file=sys.stderr)
-        code = 1
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the node until Ctrl-C; returns the exit code (0 on a clean stop, 2 for bad
+    parameters, scene or robot)."""
+    # The events executor (half the CPU of the single-threaded one here, bench/bench_sim.py).
+    return run_node(SimNode, _parser(), argv, make_spin_executor=make_executor)
 
 
 if __name__ == '__main__':

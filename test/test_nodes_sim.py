@@ -107,9 +107,12 @@ def log_text(path) -> str:
         return fh.read()
 
 
-def stop_cleanly(proc: subprocess.Popen) -> None:
+def stop_cleanly(proc: subprocess.Popen, log) -> None:
+    """Ctrl-C: exit 0, the one-line summary logged, no callback failing on the way out."""
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 0
+    text = log_text(log)
+    assert 'stopping after' in text and 'Exception in' not in text, text
 
 
 def test_sim_node_publishes_rejects_bad_commands_and_holds_after_timeout(tmp_path, probe):
@@ -175,7 +178,7 @@ def test_sim_node_publishes_rejects_bad_commands_and_holds_after_timeout(tmp_pat
         assert np.abs(np.array(probe.latest().velocity)).max() < 5e-3
         assert q2[0] > start[0] + 0.01  # it did move before the hold
 
-        stop_cleanly(proc)
+        stop_cleanly(proc, log)
     assert 'Traceback' not in log_text(log)
 
 
@@ -215,7 +218,7 @@ def test_lockstep_advances_exactly_one_period_per_command_like_the_plain_sim(tmp
         # Exactly one state per command, none in between and none after.
         after = [stamp_ns(m) for _, m in probe.states if stamp_ns(m) > t0]
         assert after == [t0 + (k + 1) * 5_000_000 for k in range(30)]
-        stop_cleanly(proc)
+        stop_cleanly(proc, log)
     assert 'is nan' in log_text(log)
 
 
@@ -229,5 +232,5 @@ def test_sim_node_refuses_bad_parameters_naming_them(tmp_path):
     params, _ = write_params(tmp_path, publish_rate=-5.0)
     result = subprocess.run([SIM_NODE, '--ros-args', '--params-file', params],
                             capture_output=True, text=True, timeout=30)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert 'publish_rate must be a positive number' in result.stderr

@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -18,13 +18,16 @@ from moirl_ros.core.errors import MoirlError
 
 
 def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
-             argv: list[str] | None = None) -> int:
+             argv: list[str] | None = None, *,
+             make_spin_executor: Callable[[], Executor] | None = None) -> int:
     """Run a node until Ctrl-C or an external shutdown.
 
     Args:
         make_node: builds the node (after rclpy.init).
         parser: the node's --help parser; it sees the arguments that are not ROS's.
         argv: the command line, default sys.argv.
+        make_spin_executor: builds the executor that spins the node (e.g. make_executor);
+            default a SingleThreadedExecutor.
 
     Returns:
         0, or 2 when the node rejected its parameters (the message names them).
@@ -37,7 +40,8 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
     status = 0
     try:
         node = make_node()
-        spin_until_signalled(node)
+        spin_until_signalled(
+            node, executor=None if make_spin_executor is None else make_spin_executor())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (MoirlError, ParameterException) as exc:
@@ -50,19 +54,27 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
     return status
 
 
-def spin_until_signalled(node: Node) -> None:
+def spin_until_signalled(node: Node, *, executor: Executor | None = None) -> None:
     """Spin ``node`` until SIGINT or SIGTERM.
 
     rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
     message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
-    (seen on a loaded machine). Here the handler only sets a flag that this loop checks.
+    (seen on a loaded machine). With the events executor they shut the context down while a
+    timer callback runs, which then fails to publish ("Exception in 'timers' callback",
+    sim_node, 9 of 38 make demo runs). Here the handler only sets a flag that this loop checks,
+    and the context stays valid until the node is destroyed.
+
+    Args:
+        node: the node.
+        executor: what spins it; default a SingleThreadedExecutor. Not make_executor() for
+            the MPC: with the events executor its 100 Hz timer fell to ~30 Hz behind the
+            250 Hz joint-state callbacks and the arm went unstable (measured, make demo).
     """
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    # Not make_executor(): with the events executor the MPC's 100 Hz timer fell to ~30 Hz
-    # behind the 250 Hz joint-state callbacks and the arm went unstable (measured, make demo).
-    executor = SingleThreadedExecutor(context=node.context)
+    if executor is None:
+        executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
         while not stop.is_set() and node.context.ok():
