@@ -65,7 +65,8 @@ PARAMETERS = {
     'rate_hz': (100.0, 'control rate: one plan and one command per tick'),
     'max_tick_gap_s': (0.1, 'the most the task clock advances from one tick to the next: '
                             'when the node stalls (a busy machine) the task waits instead of '
-                            'rushing the rest of the motion; 0 = no limit'),
+                            'rushing the rest of the motion; 0 = no limit, else at least '
+                            'two tick periods'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
@@ -102,6 +103,11 @@ class MpcNode(Node):
             raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
                                       'min_horizon_s > 0, hold_horizon_s > 0, rate_hz > 0, '
                                       'sqp_iterations >= 1, max_tick_gap_s >= 0')
+        if 0 < self._max_tick_gap < 2.0 / self._rate:
+            # Else every on-time tick would count as a stall and the task would run slow.
+            raise InvalidOptionsError(
+                f'mpc_node: max_tick_gap_s {self._max_tick_gap:g} s must be 0 or at least two '
+                f'tick periods (2 / rate_hz = {2.0 / self._rate:g} s)')
         weights_file = p['weights_file']
         self._weights = load_weights_file(weights_file) if weights_file else None
         self._weights_from_file = self._weights is not None
