@@ -280,14 +280,14 @@ class MpcNode(Node):
                 self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
             now = self._clock_s()
-            waited = self._controller.clock_wait_s
+            waited_before = self._controller.clock_wait_s
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
-            if self._controller.clock_wait_s > waited:
+            waited = self._controller.clock_wait_s - waited_before
+            if waited > 0:
                 self.get_logger().warning(
-                    f'tick {self._controller.clock_wait_s - waited + self._max_tick_gap:.3f} s '
-                    f'after the previous one: the task clock waited '
-                    f'{self._controller.clock_wait_s - waited:.3f} s '
+                    f'tick {waited + self._max_tick_gap:.3f} s after the previous one: the '
+                    f'task clock waited {waited:.3f} s '
                     f'({self._controller.clock_wait_s:.3f} s in this task)',
                     throttle_duration_sec=1.0)
         except MoirlError as exc:
