@@ -522,11 +522,6 @@ class BagWriter:
                                 '(add_topic first)') from None
         self.write(topic, self.typestore.serialize_cdr(message, msgtype), timestamp_ns)
 
-    def message_counts(self) -> dict[str, int]:
-        """Topic -> number of messages written so far."""
-        writer = self._require_open()
-        return {name: writer.counts[conn.id] for name, conn in self._connections.items()}
-
     def checkpoint(self) -> None:
         """Make everything written so far durable and list it in a provisional metadata.yaml.
 
@@ -808,10 +803,6 @@ class BagReader:
         except _DECODE_ERRORS as exc:
             raise BagCorruptError(f'{self.path}: a {msgtype} message on {topic} does not decode:'
                                   f' {_one_line(exc)}') from None
-
-    def serialize(self, message: object, msgtype: str) -> bytes:
-        """CDR bytes of a rosbags message object (with this bag's definitions)."""
-        return bytes(self._typestore.serialize_cdr(message, msgtype))
 
     def close(self) -> None:
         """Close the storage files."""

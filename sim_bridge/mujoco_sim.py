@@ -154,11 +154,6 @@ class MujocoSim:
         return self._holding
 
     @property
-    def hold_position(self) -> np.ndarray:
-        """(nq,) the configuration held in hold mode (a copy)."""
-        return self._q_hold.copy()
-
-    @property
     def goal(self) -> np.ndarray | None:
         """(3,) goal position, or None when the scene has no goal."""
         return None if self.scene.goal is None else np.asarray(self.scene.goal, dtype=float)

@@ -50,11 +50,6 @@ class RobotModel:
         """Pinocchio frame index of :attr:`ee_frame`."""
         return self.model.getFrameId(self.ee_frame)
 
-    @property
-    def has_mjcf(self) -> bool:
-        """Whether :meth:`mjcf` can write a MuJoCo model of this robot."""
-        return self._mjcf is not None
-
     def mjcf(self, scene: Scene | None = None, *, timestep: float = 0.001,
              contacts: bool = True) -> str:
         """MuJoCo MJCF of the robot with torque actuators, optionally with a scene.

@@ -47,12 +47,6 @@ class IterationRecord:
     cost_gap: float
     converged: bool
 
-    def as_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d['weights'] = self.weights.tolist()
-        d['step'] = self.step.tolist()
-        return d
-
 
 @dataclasses.dataclass(frozen=True)
 class IrlResult:

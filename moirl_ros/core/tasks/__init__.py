@@ -21,16 +21,11 @@ TASKS: dict[str, str] = {
 }
 
 
-def task_names() -> list[str]:
-    """Registered task names."""
-    return list(TASKS)
-
-
 def get_task(name: str, **options):
     """Build a registered task.
 
     Args:
-        name: one of task_names().
+        name: a registered task name (a key of TASKS).
         **options: passed to the task module's ``make_task``.
 
     Raises:
