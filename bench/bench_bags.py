@@ -132,28 +132,31 @@ REPLAY_STATS = re.compile(r'sent (\d+)/(\d+) messages in ([\d.]+) s.*?median ([\
                           r'p99 ([\d.]+) ms, max ([\d.]+) ms')
 
 
-def bench_replay_alone(path: Path, replay_seconds: float, rate: float) -> None:
-    """The replay process with nobody subscribed: can the sender itself keep the schedule?"""
+def bench_replay_alone(path: Path, replay_seconds: float, rate: float) -> bool:
+    """The replay process with nobody subscribed: can the sender itself keep the schedule?
+    False if the replay printed no statistics (it failed)."""
     with bags.open_bag(path) as reader:
         start = max(0.0, reader.duration_s - replay_seconds)
-    argv = [sys.executable, '-m', 'moirl_ros.bag_commands', 'replay', str(path), '--rate',
+    argv = [sys.executable, '-m', 'moirl_ros.cli', 'replay', str(path), '--rate',
             str(rate), '--start', f'{start:.6f}', '--progress', '0']
     output = subprocess.run(argv, capture_output=True, text=True, check=False).stdout
     match = REPLAY_STATS.search(output)
     print(f'replay of the last {replay_seconds:g} s at rate {rate:g}, no subscriber (the sender '
           'alone):')
     if not match:
-        print('  replay output:\n' + output)
-        return
+        print('  FAILED, replay output:\n' + output)
+        return False
     sent, expected, wall = int(match.group(1)), int(match.group(2)), float(match.group(3))
     want = replay_seconds / rate
     print(f'  sent {sent}/{expected} in {wall:.3f} s vs {want:.3f} s scheduled '
           f'({100 * (wall / want - 1):+.2f} %); send lateness median {match.group(4)} ms, '
           f'p99 {match.group(5)} ms, max {match.group(6)} ms')
+    return True
 
 
-def bench_replay(path: Path, replay_seconds: float, rate: float) -> None:
-    """moirl replay in a subprocess, received here: nothing dropped, timing kept."""
+def bench_replay(path: Path, replay_seconds: float, rate: float) -> bool:
+    """moirl replay in a subprocess, received here: nothing dropped, timing kept. False if
+    the replay failed or a message was dropped."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, QoSReliabilityPolicy
@@ -174,7 +177,7 @@ def bench_replay(path: Path, replay_seconds: float, rate: float) -> None:
     resume = node.create_client(Trigger, '/moirl_replay/resume')
     executor = SingleThreadedExecutor()  # one executor: rclpy.spin_once would build one a call
     executor.add_node(node)
-    argv = [sys.executable, '-m', 'moirl_ros.bag_commands', 'replay', str(path), '--rate',
+    argv = [sys.executable, '-m', 'moirl_ros.cli', 'replay', str(path), '--rate',
             str(rate), '--start', f'{start:.6f}', '--wait-for-subscribers', '20',
             '--start-paused', '--progress', '0']
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -211,7 +214,8 @@ def bench_replay(path: Path, replay_seconds: float, rate: float) -> None:
     if match:
         print(f'  send lateness p99 {match.group(3)} ms, max {match.group(4)} ms')
     else:
-        print('  replay output:\n' + output)
+        print('  FAILED, replay output:\n' + output)
+    return bool(match) and len(arrivals) == expected == sent
 
 
 def main() -> int:
@@ -231,15 +235,16 @@ def main() -> int:
     began = time.perf_counter()
     messages = joint_states(n, 1_700_000_000_000_000_000)
     print(f'(serialising the workload took {time.perf_counter() - began:.1f} s)')
+    ok = True
     with tempfile.TemporaryDirectory(prefix='bench-bags-') as tmp:
         kept = bench_io(messages, args.storages, args.repeats, Path(tmp))
         if not args.no_replay:
             if kept is None:
                 kept = Path(tmp) / 'replay'
                 write_bag(kept, messages, 'mcap')
-            bench_replay_alone(kept, args.replay_seconds, args.rate)
-            bench_replay(kept, args.replay_seconds, args.rate)
-    return 0
+            ok = bench_replay_alone(kept, args.replay_seconds, args.rate)
+            ok = bench_replay(kept, args.replay_seconds, args.rate) and ok
+    return 0 if ok else 1  # make bench stops on a replay that failed
 
 
 if __name__ == '__main__':

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 import time
 import warnings
@@ -32,6 +33,9 @@ if TYPE_CHECKING:
 NOISE_TOPICS = frozenset({'/rosout', '/parameter_events'})
 #: How long a replay waits at its end for subscribers to acknowledge reliable messages.
 ACK_TIMEOUT_S = 5.0
+#: ``moirl replay --clock`` without a rate: the nodes' control rate (ros2 bag play: 40 Hz).
+DEFAULT_CLOCK_HZ = 100.0
+CLOCK_TOPIC = '/clock'
 
 
 # ------------------------------------------------------------------------------- argparse
@@ -60,6 +64,11 @@ def register_commands(subparsers: Any) -> None:
                    '/moirl_replay/resume) is called, e.g. once the subscribers see the topics')
     p.add_argument('--progress', type=float, default=1.0, metavar='SECONDS',
                    help='report progress every SECONDS (default 1; 0: never)')
+    p.add_argument('--clock', type=float, nargs='?', const=DEFAULT_CLOCK_HZ, default=None,
+                   metavar='HZ',
+                   help='also publish the bag time on /clock (rosgraph_msgs/Clock) at HZ '
+                   f'(default {DEFAULT_CLOCK_HZ:g}), like ros2 bag play --clock: nodes run '
+                   'with use_sim_time:=true then follow the bag, at --rate')
     p.set_defaults(func=cmd_replay)
 
     p = subparsers.add_parser(
@@ -139,6 +148,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise BagError(f'{args.bag}: --rate must be > 0, got {args.rate}')
     if not args.start >= 0:
         raise BagError(f'{args.bag}: --start must be >= 0, got {args.start}')
+    if args.clock is not None and not (args.clock > 0 and math.isfinite(args.clock)):
+        raise BagError(f'{args.bag}: --clock must be a positive rate in Hz, got {args.clock}')
     reader = _open_noting(args.bag)
     with reader:
         wanted = list(reader.topics) if not args.topics else args.topics
@@ -160,7 +171,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         stats = replay_bag(reader, classes, rate=args.rate, start_s=args.start, loop=args.loop,
                            wait_for_subscribers_s=args.wait_for_subscribers,
                            min_subscribers=args.subscribers,
-                           start_paused=args.start_paused, progress_interval_s=args.progress)
+                           start_paused=args.start_paused, progress_interval_s=args.progress,
+                           clock_hz=args.clock)
     print(f'moirl replay: {stats.format()}', flush=True)
     return 0
 
@@ -169,8 +181,12 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
                start_s: float = 0.0, loop: bool = False, wait_for_subscribers_s: float = 0.0,
                min_subscribers: int = 1,
                start_paused: bool = False, progress_interval_s: float = 1.0,
+               clock_hz: float | None = None,
                node_name: str = 'moirl_replay') -> bags.ReplayStats:
     """Publish the topics in ``classes`` (topic -> rclpy message class) of an open bag.
+
+    With ``clock_hz`` the bag time also goes out on /clock at that rate (best effort, depth 1,
+    as the subscriber of use_sim_time expects).
 
     Initialises rclpy (and shuts it down) unless it already is; Ctrl-C ends the replay cleanly.
     ``start_paused`` waits for a call of the node's ``~/resume`` service (std_srvs/Trigger):
@@ -186,6 +202,8 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
     try:
         publishers = {name: node.create_publisher(cls, name, publisher_qos(reader.topics[name]))
                       for name, cls in classes.items()}
+        # Before any wait, so a paused replay's /clock is discovered with its topics.
+        publish_time = None if clock_hz is None else _clock_publisher(node)
         if wait_for_subscribers_s > 0:
             _wait_for_subscribers(publishers, wait_for_subscribers_s, min_subscribers)
         if start_paused and not _wait_for_resume(node):
@@ -203,7 +221,9 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
             stats = bags.replay(reader, publish, topics=list(classes), rate=rate,
                                 start_s=start_s, loop=loop, should_stop=lambda: not rclpy.ok(),
                                 progress=report if progress_interval_s > 0 else None,
-                                progress_interval_s=max(progress_interval_s, 1e-3))
+                                progress_interval_s=max(progress_interval_s, 1e-3),
+                                publish_time=publish_time,
+                                time_period_s=1.0 / clock_hz if clock_hz else 0.01)
         except KeyboardInterrupt:
             return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
         if not stats.interrupted and rclpy.ok():
@@ -215,6 +235,22 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
         node.destroy_node()
         if owns_context:
             rclpy.try_shutdown()
+
+
+def _clock_publisher(node: Node) -> Callable[[int], None]:
+    """A function that publishes a time (ns) on /clock, best effort with depth 1 like the
+    subscription use_sim_time makes."""
+    from builtin_interfaces.msg import Time
+    from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    publisher = node.create_publisher(
+        Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=QoSReliabilityPolicy.BEST_EFFORT))
+
+    def publish_time(ns: int) -> None:
+        sec, nanosec = divmod(ns, 1_000_000_000)
+        publisher.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+    return publish_time
 
 
 def _wait_for_resume(node: Node) -> bool:

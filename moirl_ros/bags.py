@@ -1556,6 +1556,8 @@ def replay(reader: BagReader, publish: Callable[[BagMessage], object], *,
            loop: bool = False, should_stop: Callable[[], bool] = lambda: False,
            progress: Callable[[ReplayProgress], None] | None = None,
            progress_interval_s: float = 1.0,
+           publish_time: Callable[[int], object] | None = None,
+           time_period_s: float = 0.01,
            clock: Callable[[], float] = time.monotonic) -> ReplayStats:
     """Call ``publish`` for each message of the bag at its recorded time scaled by ``rate``.
 
@@ -1571,12 +1573,18 @@ def replay(reader: BagReader, publish: Callable[[BagMessage], object], *,
         should_stop: polled between messages and while waiting; True ends the replay.
         progress: called about every ``progress_interval_s`` and at the end.
         progress_interval_s: progress period, s.
+        publish_time: called with the bag time (ns) every ``time_period_s`` of wall time while
+            the bag plays, from its start (what ``ros2 bag play --clock`` puts on /clock);
+            each loop starts it over.
+        time_period_s: its period, s (> 0).
         clock: monotonic clock, s.
 
     Returns:
         The counts and lateness of the replay.
     """
     _check_replay_args(rate, start_s)
+    if publish_time is not None and not (time_period_s > 0 and np.isfinite(time_period_s)):
+        raise ValueError(f'time period must be a positive number, got {time_period_s}')
     topic_list = None if topics is None else list(topics)
     bag_start = reader.start_ns or 0
     origin = bag_start + round(start_s * 1e9)
@@ -1590,13 +1598,21 @@ def replay(reader: BagReader, publish: Callable[[BagMessage], object], *,
     next_report = began + progress_interval_s
     while True:
         loops += 1
-        loop_start = clock()
+        loop_start = next_time = clock()
         for msg in reader.messages(topics=topic_list, start_ns=origin):
             deadline = loop_start + (msg.timestamp_ns - origin) / 1e9 / rate
             now = clock()
-            while now < deadline and not interrupted:
+            while True:
+                if publish_time is not None and now >= next_time:
+                    publish_time(origin + round((now - loop_start) * rate * 1e9))
+                    next_time += time_period_s
+                    if next_time <= now:  # after a stall: a period from now, not a burst
+                        next_time = now + time_period_s
+                if now >= deadline or interrupted:
+                    break
                 interrupted = should_stop()
-                time.sleep(min(deadline - now, 0.05))
+                wake = deadline if publish_time is None else min(deadline, next_time)
+                time.sleep(min(max(wake - now, 0.0), 0.05))
                 now = clock()
             if interrupted or should_stop():
                 interrupted = True

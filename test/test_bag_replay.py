@@ -122,6 +122,59 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
     assert slope == pytest.approx(1.0, rel=0.05)
 
 
+def test_replay_with_clock_drives_a_use_sim_time_node(tmp_path, node):  # noqa: ARG001
+    """--clock: the bag time on /clock, so a node with use_sim_time reads the bag's time."""
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    path = tmp_path / 'bag'
+    stream = write_replay_bag(path, STEP_NS[10.0])
+    # Its own node (the fixture's is not on use_sim_time), in its own executor.
+    sim_node = rclpy.create_node('sim_time_reader', parameter_overrides=[
+        Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    executor = SingleThreadedExecutor()
+    executor.add_node(sim_node)
+    clocks: list[int] = []
+    seen: list[int] = []        # what the use_sim_time node's clock said at each /clock
+
+    def on_clock(msg: Clock) -> None:
+        clocks.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+        seen.append(sim_node.get_clock().now().nanoseconds)
+
+    sub = sim_node.create_subscription(  # best effort, as use_sim_time's own subscription
+        Clock, '/clock', on_clock,
+        QoSProfile(depth=10, reliability=QoSReliabilityPolicy.BEST_EFFORT))
+    resume = sim_node.create_client(Trigger, '/moirl_replay/resume')
+    log = tmp_path / 'replay.log'
+    argv = python_module('moirl_ros.cli', 'replay', str(path), '--rate', '5', '--clock', '50',
+                         '--topics', JS_TOPIC, '--start-paused', '--progress', '0')
+    spin = lambda: executor.spin_once(timeout_sec=0.005)  # noqa: E731
+    try:
+        with process(argv, log_path=log) as replay:
+            wait_for(lambda: replay.poll() is None and resume.service_is_ready()
+                     and sub.get_publisher_count() > 0,
+                     timeout=DISCOVERY_TIMEOUT_S, what='the replay and its /clock', spin=spin)
+            started = resume.call_async(Trigger.Request())
+            wait_for(started.done, timeout=DISCOVERY_TIMEOUT_S, what='the replay to start',
+                     spin=spin)
+            wait_for(lambda: replay.poll() is not None, spin=spin,
+                     timeout=recorded_s(stream) / 5 + 10, what='the replay to end')
+    finally:
+        executor.shutdown(timeout_sec=0)
+        sim_node.destroy_node()
+    assert replay.returncode == 0, log.read_text()
+    bag_s = (np.array(clocks) - stream[0][0]) / 1e9
+    # 5 s of bag at rate 5 = 1 s of wall at 50 Hz: about 50 clocks, 0.1 s of bag apart.
+    print(f'{len(clocks)} clocks over {bag_s[0]:.3f}..{bag_s[-1]:.3f} s of bag time')
+    assert 35 <= len(clocks) <= 55 and np.all(np.diff(bag_s) > 0)
+    assert bag_s[0] < 0.2 and bag_s[-1] == pytest.approx(recorded_s(stream), abs=0.2)
+    assert statistics.median(np.diff(bag_s)) == pytest.approx(0.1, rel=0.2)
+    # The use_sim_time node's clock is the bag's (once its own /clock subscription has the
+    # message: it runs in the same executor, so compare with the previous one).
+    assert sum(abs(s - c) < 1_000_000 or abs(s - p) < 1_000_000
+               for s, c, p in zip(seen[1:], clocks[1:], clocks)) >= len(seen) - 2, (seen, clocks)
+
+
 def _counts(path: Path) -> dict[str, int]:
     try:
         info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

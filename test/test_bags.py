@@ -286,6 +286,8 @@ def test_foreign_type_in_sqlite3_bag_is_skipped_and_named_on_replay(tmp_path, ca
     out = capsys.readouterr()
     assert 'skipping /widgets (foreign_pkg/msg/Widget, 5 messages)' in out.err
     assert 'sent 1/1 messages' in out.out
+    assert cli.main(['replay', str(path), '--clock', '0']) == 2
+    assert '--clock must be a positive rate in Hz, got 0.0' in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------- bags of ros2
@@ -490,6 +492,29 @@ def test_replay_sends_at_recorded_times_scaled_by_rate(tmp_path, rate, every):
     assert statistics.median(np.diff(measured)) == pytest.approx(want, rel=0.05)
     assert np.polyfit(recorded, measured, 1)[0] == pytest.approx(1.0, rel=0.05)
     assert measured[-1] == pytest.approx(recorded[-1], rel=0.05)
+
+
+def test_replay_publishes_the_bag_time_at_its_period(tmp_path):
+    """publish_time (moirl replay --clock): the bag time from the first message on, every
+    period of wall time, i.e. period x rate of bag time, and none after the last message."""
+    path = tmp_path / 'stream'
+    stream = m.joint_stream(0, 25 * 20 + 1)[::25]          # 21 states over 2 s of bag time
+    with bags.BagWriter(path) as bag:
+        bag.add_topic('/joint_states', bags.JOINT_STATE_TYPE)
+        for stamp, raw in stream:
+            bag.write('/joint_states', raw, stamp)
+    times: list[int] = []
+    with bags.open_bag(path) as reader:
+        stats = bags.replay(reader, lambda msg: None, rate=10.0, publish_time=times.append,
+                            time_period_s=0.005)
+        with pytest.raises(ValueError, match='time period must be a positive number'):
+            bags.replay(reader, lambda msg: None, publish_time=times.append, time_period_s=0)
+    assert stats.sent == len(stream)
+    bag_s = (np.array(times) - stream[0][0]) / 1e9
+    assert 0 <= bag_s[0] < 0.01 and np.all(np.diff(bag_s) > 0)  # within 1 ms of wall time
+    assert statistics.median(np.diff(bag_s)) == pytest.approx(0.05, rel=0.2)
+    assert bag_s[-1] <= (stream[-1][0] - stream[0][0]) / 1e9 + 0.01  # the last message's
+    assert len(times) == pytest.approx(2.0 / 0.05, rel=0.2)
 
 
 def test_bag_info_prints_start_and_end_to_the_nanosecond(tmp_path):
