@@ -137,14 +137,20 @@ def expert():
 
 
 @contextlib.contextmanager
-def running_loop(tmp: Path, expert, *, sim_args=(), mpc_args=()):
+def running_loop(tmp: Path, expert, *, sim_args=(), mpc_args=(), weights_on_topic=False):
     """sim_node, then mpc_node with the expert's weights, as processes, and the probe.
 
     Yields the Loop once mpc_node matches the test topics; the probe heard the arm at rest
-    before mpc_node started, so it sees the whole motion.
+    before mpc_node started, so it sees the whole motion. With ``weights_on_topic`` the
+    weights come on /moirl/weights (source expert) once the topics match, instead of from a
+    file: the task then starts only when the test is listening, not while it waits for
+    discovery (which took seconds after another module's processes had gone).
     """
-    weights_file = tmp / 'expert_weights.yaml'
-    save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
+    weights_args = ()
+    if not weights_on_topic:
+        weights_file = tmp / 'expert_weights.yaml'
+        save_weights_file(weights_file, expert.feature_names, expert.expert_weights)
+        weights_args = ('-p', f'weights_file:={weights_file}')
     sim_log, mpc_log = tmp / 'sim_node.log', tmp / 'mpc_node.log'
     probe = Probe()
     try:
@@ -156,13 +162,17 @@ def running_loop(tmp: Path, expert, *, sim_args=(), mpc_args=()):
                     timeout=DISCOVERY_TIMEOUT_S + 15)
             lp.task = conversions.task_from_scene_msg(probe.scene, task='kuka')
             lp.rest = np.array(probe.states[-1][1].position)
-            with process([MPC_NODE, '--ros-args', '-p', f'weights_file:={weights_file}',
-                          *mpc_args], log_path=mpc_log) as mpc:
+            with process([MPC_NODE, '--ros-args', *weights_args, *mpc_args],
+                         log_path=mpc_log) as mpc:
                 lp.mpc = mpc
                 lp.wait(lambda: (probe.weights_pub.get_subscription_count() > 0
                                  and probe.state_pub.get_subscription_count() > 0
                                  and probe.command_sub.get_publisher_count() > 0),
                         'mpc_node to match the test topics', timeout=DISCOVERY_TIMEOUT_S + 15)
+                if weights_on_topic:
+                    probe.weights_pub.publish(conversions.weights_to_msg(
+                        expert.feature_names, expert.expert_weights, iteration=0,
+                        source=CostWeights.SOURCE_EXPERT))
                 yield lp
     finally:
         probe.close()

@@ -33,7 +33,8 @@ def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH
         task's start and of the first JointState at the goal.
     """
     expert = get_task('kuka', scene=str(SCENE_FILE))
-    with running_loop(tmp_path, expert, sim_args=sim_args, mpc_args=mpc_args) as loop:
+    with running_loop(tmp_path, expert, sim_args=sim_args, mpc_args=mpc_args,
+                      weights_on_topic=True) as loop:
         loop.wait(lambda: loop.mpc_log_has('; starting'), 'mpc_node to start the task',
                   timeout=DISCOVERY_TIMEOUT_S + 15)
         start = time.monotonic()
@@ -42,7 +43,10 @@ def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH
         loop.wait(lambda: loop.ee_goal_distance(loop.probe.states[-1][1]) < GOAL_TOLERANCE_M,
                   f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
                   timeout=timeout)
-        return loop, start, loop.probe.states[-1][0]
+        reached = loop.probe.states[-1][0]
+        # The whole motion came after the start: the stall and the timing hit the task.
+        assert all(loop.ee_goal_distance(m) > 0.1 for t, m in loop.probe.states if t <= start)
+        return loop, start, reached
 
 
 def assert_no_collision(loop, start: float, reached: float) -> None:
