@@ -35,7 +35,8 @@ STALL_AFTER_S = 0.03
 
 
 def run_once(task, scene: pathlib.Path, weights: pathlib.Path, logs: pathlib.Path, *,
-             stall_s: float, max_tick_gap_s: float, seconds: float) -> dict:
+             stall_s: float, max_tick_gap_s: float, seconds: float,
+             target: str = 'mpc') -> dict:
     """One sim_node + mpc_node run with a stall; the figures of its executed motion."""
     for old in logs.glob('*.log'):
         old.unlink()
@@ -46,18 +47,19 @@ def run_once(task, scene: pathlib.Path, weights: pathlib.Path, logs: pathlib.Pat
         observer.wait(lambda: observer.scene is not None and observer.joint_state_count > 125,
                       timeout=60, what='the simulation', processes=processes)
         observer.recording = True
-        mpc = processes.start('mpc', 'mpc_node', *ros, '-p', f'weights_file:={weights}',
-                              '-p', f'max_tick_gap_s:={max_tick_gap_s}')
+        processes.start('mpc', 'mpc_node', *ros, '-p', f'weights_file:={weights}',
+                        '-p', f'max_tick_gap_s:={max_tick_gap_s}')
+        stalled = processes.running[target]
         mpc_log = logs / 'mpc.log'
         observer.wait(lambda: '; starting' in mpc_log.read_text(errors='replace'), timeout=60,
                       what='mpc_node to start the task', processes=processes)
         if stall_s:
             time.sleep(STALL_AFTER_S)
-            mpc.send_signal(signal.SIGSTOP)
+            stalled.send_signal(signal.SIGSTOP)
             try:
                 time.sleep(stall_s)
             finally:
-                mpc.send_signal(signal.SIGCONT)
+                stalled.send_signal(signal.SIGCONT)
         started = time.monotonic()
         observer.wait(lambda: time.monotonic() - started > seconds, timeout=seconds + 30,
                       what='the run', processes=processes)
@@ -82,6 +84,9 @@ def main(argv=None) -> int:
     ap.add_argument('--seconds', type=float, default=3.0,
                     help='run time after the stall (the task is 1 s long)')
     ap.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml')
+    ap.add_argument('--target', choices=('mpc', 'sim'), default='mpc',
+                    help='the process that stalls: mpc_node, or sim_node (a simulation '
+                    'that falls behind)')
     args = ap.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
@@ -96,7 +101,7 @@ def main(argv=None) -> int:
         for stall in args.stalls:
             for gap in (0.0, 0.1):
                 r = run_once(task, args.scene, weights, tmp / 'logs', stall_s=stall,
-                             max_tick_gap_s=gap, seconds=args.seconds)
+                             max_tick_gap_s=gap, seconds=args.seconds, target=args.target)
                 label = 'off' if gap == 0 else f'{gap:g}'
                 print(f'{stall:7.2f}  {label:>14}  {r["collisions"]:15d}  '
                       f'{r["contact_ticks"]:20d}  {r["goal_mm"]:7.1f}  {r["waited_s"]:14.3f}',

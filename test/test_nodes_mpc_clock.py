@@ -14,6 +14,8 @@ from __future__ import annotations
 import signal
 import time
 
+import pytest
+
 from moirl_ros.core.tasks import get_task
 from ros_helpers import DISCOVERY_TIMEOUT_S
 from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motion, positions,
@@ -26,7 +28,7 @@ def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH
     """Run sim_node and mpc_node (expert weights) until the end effector is at the goal.
 
     Args:
-        after_start: called with the mpc_node process once it has logged the task's start.
+        after_start: called with the Loop once mpc_node has logged the task's start.
 
     Returns:
         (loop, start, reached): the Loop (its logs and probe), and the monotonic times of the
@@ -39,7 +41,7 @@ def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH
                   timeout=DISCOVERY_TIMEOUT_S + 15)
         start = time.monotonic()
         if after_start is not None:
-            after_start(loop.mpc)
+            after_start(loop)
         loop.wait(lambda: loop.ee_goal_distance(loop.probe.states[-1][1]) < GOAL_TOLERANCE_M,
                   f'the end effector within {GOAL_TOLERANCE_M * 100:g} cm of the goal',
                   timeout=timeout)
@@ -59,14 +61,18 @@ def assert_no_collision(loop, start: float, reached: float) -> None:
     assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
 
 
-def test_a_node_stalled_after_the_start_finishes_the_task_without_collision(tmp_path):
-    def stall(mpc):
+@pytest.mark.parametrize('stalled', ['mpc', 'sim'])
+def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled):
+    """mpc_node stalls (no ticks), or sim_node does (no states, as a simulation that falls
+    behind): the task clock, the arrival time of the states, waits either way."""
+    def stall(loop):
+        process = loop.mpc if stalled == 'mpc' else loop.sim
         time.sleep(0.03)  # a few ticks into the task
-        mpc.send_signal(signal.SIGSTOP)
+        process.send_signal(signal.SIGSTOP)
         try:
             time.sleep(STALL_S)
         finally:
-            mpc.send_signal(signal.SIGCONT)
+            process.send_signal(signal.SIGCONT)
 
     loop, start, reached = reach(tmp_path, after_start=stall, timeout=REACH_TIMEOUT_S + STALL_S)
     assert_no_collision(loop, start, reached)

@@ -5,9 +5,10 @@ duration, same terminal time; see moirl_ros.core.mpc) from the measured joint st
 ``rate_hz``, in ``knots`` knots over the time left of the task (shrinking horizon, then
 receding with ``min_horizon_s``), warm-started from the previous plan; between solves every
 JointState gets the feedback torque u(t) - K(t) (x - x(t)) along the latest plan. The task clock
-is the node's clock (simulated time under ``use_sim_time``); it starts at the first solve (when
-scene, state and weights are there), advances at most ``max_tick_gap_s`` per tick (a stalled
-node pauses the task), and ``~/restart`` starts it again. New weights on
+is the arrival time, on the node's clock (simulated time under ``use_sim_time``), of the state
+each plan starts from; it starts at the first solve (when scene, state and weights are there),
+advances at most ``max_tick_gap_s`` per tick (a stalled node or state stream pauses the task),
+and ``~/restart`` starts it again. New weights on
 ``/moirl/weights`` are applied in place (no rebuild). The first plan of each task starts from
 the latest demonstration of the same scene (``guide_with_demonstration``): the learned cost
 decides the plan, the demonstration which way round the obstacles the solver looks first.
@@ -63,8 +64,9 @@ PARAMETERS = {
                                  '(w_T / hold_horizon_s on their running twins): the arm holds '
                                  'the goal instead of settling where the running terms balance'),
     'rate_hz': (100.0, 'control rate: one plan and one command per tick'),
-    'max_tick_gap_s': (0.1, 'the most the task clock advances from one tick to the next: '
-                            'when the node stalls (a busy machine) the task waits instead of '
+    'max_tick_gap_s': (0.1, 'the most the task clock (the arrival time of the states the '
+                            'plans start from) advances from one tick to the next: when the '
+                            'node or the state stream stalls the task waits instead of '
                             'rushing the rest of the motion; 0 = no limit, else at least '
                             'two tick periods'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
@@ -122,6 +124,7 @@ class MpcNode(Node):
         self._learned_weights = False          # weights from IRL came: a demonstration exists
         self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
+        self._x_time = 0.0  # node-clock time the latest state arrived: the task's time
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
@@ -252,6 +255,7 @@ class MpcNode(Node):
             self.get_logger().error(f'JointState rejected: {exc}', throttle_duration_sec=1.0)
             return
         self._x = np.concatenate([q, v])
+        self._x_time = self._clock_s()
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
             self._publish_torque(last.torque(self._x, max(self._clock_s() - self._plan_time,
@@ -279,15 +283,17 @@ class MpcNode(Node):
                                        f'({step.iterations} SQP iterations); starting')
                 self._last_report = max(self._last_report, time.monotonic())  # rate from here
                 return
-            now = self._clock_s()
+            # The task runs on the arrival of states, not on the ticks: when the robot's
+            # state stops coming (a simulation that falls behind, a sensor gap) it waits too.
+            now = self._x_time
             waited_before = self._controller.clock_wait_s
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
             waited = self._controller.clock_wait_s - waited_before
             if waited > 0:
                 self.get_logger().warning(
-                    f'tick {waited + self._max_tick_gap:.3f} s after the previous one: the '
-                    f'task clock waited {waited:.3f} s '
+                    f'{waited + self._max_tick_gap:.3f} s between the states of two ticks (this '
+                    f'node or the state stream stalled): the task clock waited {waited:.3f} s '
                     f'({self._controller.clock_wait_s:.3f} s in this task)',
                     throttle_duration_sec=1.0)
         except MoirlError as exc:
