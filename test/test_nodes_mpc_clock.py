@@ -64,14 +64,20 @@ def assert_no_collision(loop, start: float, reached: float) -> None:
 @pytest.mark.parametrize('stalled', ['mpc', 'sim'])
 def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled):
     """mpc_node stalls (no ticks), or sim_node does (no states, as a simulation that falls
-    behind): the task clock, the arrival time of the states, waits either way."""
+    behind): the task clock, the arrival time of the states, waits either way; and without
+    fresh states mpc_node stops commanding."""
+    window = []
+
     def stall(loop):
         process = loop.mpc if stalled == 'mpc' else loop.sim
         time.sleep(0.03)  # a few ticks into the task
         process.send_signal(signal.SIGSTOP)
+        window.append(time.monotonic())
         try:
-            time.sleep(STALL_S)
+            while time.monotonic() < window[0] + STALL_S:
+                loop.probe.spin()  # commands are stamped as they arrive, during the stall
         finally:
+            window.append(time.monotonic())
             process.send_signal(signal.SIGCONT)
 
     loop, start, reached = reach(tmp_path, after_start=stall, timeout=REACH_TIMEOUT_S + STALL_S)
@@ -80,6 +86,14 @@ def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled)
     waited = [line for line in log.splitlines() if 'the task clock waited' in line]
     assert len(waited) == 1, log
     assert float(waited[0].split('waited ')[1].split(' s')[0]) > STALL_S - 0.15, waited
+    if stalled == 'sim':
+        # The watchdog: from max_tick_gap_s (0.1 s) into the gap, no command (a tick's was
+        # 10 ms apart) until a state comes again; and afterwards commands resume.
+        t0, t1 = window
+        during = [t for t, _ in loop.probe.commands if t0 + 0.15 < t < t1]
+        assert during == [], f'{len(during)} commands on states older than 0.1 s'
+        assert any(t > t1 for t, _ in loop.probe.commands)
+        assert 's old (more than max_tick_gap_s 0.1 s): no plan and no command' in log, log
 
 
 def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):

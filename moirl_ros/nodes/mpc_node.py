@@ -67,8 +67,9 @@ PARAMETERS = {
     'max_tick_gap_s': (0.1, 'the most the task clock (the arrival time of the states the '
                             'plans start from) advances from one tick to the next: when the '
                             'node or the state stream stalls the task waits instead of '
-                            'rushing the rest of the motion; 0 = no limit, else at least '
-                            'two tick periods'),
+                            'rushing the rest of the motion; and the oldest state a plan '
+                            'starts from: no command on an older one. 0 = no limit, else at '
+                            'least two tick periods'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
@@ -263,6 +264,15 @@ class MpcNode(Node):
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
+            return
+        age = self._clock_s() - self._x_time
+        if self._max_tick_gap and age > self._max_tick_gap:
+            # A watchdog: torques planned from a stale state are open loop for a robot that
+            # may still move; without commands the driver's own timeout holds it (sim_node).
+            self.get_logger().warning(
+                f'the latest joint state is {age:.3f} s old (more than max_tick_gap_s '
+                f'{self._max_tick_gap:g} s): no plan and no command until a new one arrives',
+                throttle_duration_sec=1.0)
             return
         try:
             if self._controller.last is None:
