@@ -300,6 +300,10 @@ def test_planned_trajectory_and_diagnostics(loop):
                for p in plan.points)
     assert plan.points[0].time_from_start.sec == plan.points[0].time_from_start.nanosec == 0
     assert all(math.isfinite(x) for p in plan.points for x in (*p.positions, *p.effort))
+    # Stamped at the first knot's time, the arrival of the state it starts from: never
+    # zero, never going back.
+    stamps = [p.header.stamp.sec + 1e-9 * p.header.stamp.nanosec for p in probe.plans[-50:]]
+    assert min(stamps) > 0 and all(b >= a for a, b in zip(stamps, stamps[1:]))
 
     def solver_values():
         for array in reversed(probe.diagnostics):

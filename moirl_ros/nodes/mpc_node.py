@@ -126,6 +126,7 @@ class MpcNode(Node):
         self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
         self._x_time = 0.0  # node-clock time the latest state arrived: the task's time
+        self._x_stamp = None  # the same as an rclpy Time
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
@@ -256,7 +257,8 @@ class MpcNode(Node):
             self.get_logger().error(f'JointState rejected: {exc}', throttle_duration_sec=1.0)
             return
         self._x = np.concatenate([q, v])
-        self._x_time = self._clock_s()
+        self._x_stamp = self.get_clock().now()
+        self._x_time = self._x_stamp.nanoseconds * 1e-9
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
             self._publish_torque(last.torque(self._x, max(self._clock_s() - self._plan_time,
@@ -312,8 +314,8 @@ class MpcNode(Node):
         self._solve_ms.append(step.solve_time_s * 1e3)
         self._ticks += 1
         self._publish_torque(step.plan.us[0])
-        self._plan_pub.publish(conversions.plan_to_msg(
-            step.plan, joint_names=self._joint_names, stamp=self.get_clock().now().to_msg()))
+        self._plan_pub.publish(conversions.plan_to_msg(  # stamped at its first knot's time
+            step.plan, joint_names=self._joint_names, stamp=self._x_stamp.to_msg()))
 
     def _clock_s(self) -> float:
         """The node's clock (s): the task runs on simulated time under use_sim_time."""
