@@ -125,8 +125,7 @@ class MpcNode(Node):
         self._learned_weights = False          # weights from IRL came: a demonstration exists
         self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
-        self._x_time = 0.0  # node-clock time the latest state arrived: the task's time
-        self._x_stamp = None  # the same as an rclpy Time
+        self._x_stamp = None  # node-clock Time the latest state arrived: the task's time
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
@@ -258,16 +257,15 @@ class MpcNode(Node):
             return
         self._x = np.concatenate([q, v])
         self._x_stamp = self.get_clock().now()
-        self._x_time = self._x_stamp.nanoseconds * 1e-9
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
-            self._publish_torque(last.torque(self._x, max(self._clock_s() - self._plan_time,
+            self._publish_torque(last.torque(self._x, max(self._x_time() - self._plan_time,
                                                           0.0)))
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
             return
-        age = self._clock_s() - self._x_time
+        age = self._clock_s() - self._x_time()
         if self._max_tick_gap and age > self._max_tick_gap:
             # A watchdog: torques planned from a stale state are open loop for a robot that
             # may still move; without commands the driver's own timeout holds it (sim_node).
@@ -297,7 +295,7 @@ class MpcNode(Node):
                 return
             # The task runs on the arrival of states, not on the ticks: when the robot's
             # state stops coming (a simulation that falls behind, a sensor gap) it waits too.
-            now = self._x_time
+            now = self._x_time()
             waited_before = self._controller.clock_wait_s
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
@@ -320,6 +318,10 @@ class MpcNode(Node):
     def _clock_s(self) -> float:
         """The node's clock (s): the task runs on simulated time under use_sim_time."""
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _x_time(self) -> float:
+        """When the latest state arrived, on the node's clock (s)."""
+        return self._x_stamp.nanoseconds * 1e-9
 
     def _publish_torque(self, tau: np.ndarray) -> None:
         if not self.context.ok():
