@@ -245,12 +245,11 @@ def mpc_rate_hz(windows: list[dict]) -> float | None:
     return sum(w['solves'] for w in windows) / seconds if seconds else None
 
 
-def _summary(task, demo_msg, joint_states, status, diagnostics) -> tuple[dict, dict]:
-    """The figures of the run (and the arrays the figure needs)."""
-    from moirl_ros import conversions
+def _summary(task, demo, joint_states, status, diagnostics) -> tuple[dict, dict]:
+    """The figures of the run (and the arrays the figure needs); demo is the
+    demonstration's Trajectory."""
     from moirl_ros.core.irl.metrics import cost_ratio, feature_distance
 
-    demo, _, _ = conversions.demonstration_from_msg(demo_msg)
     executed_all = executed_motion(task, joint_states, dt=demo.dt)
     horizon = min(demo.horizon, executed_all.horizon)
     cut = type(demo)(xs=executed_all.xs[:horizon + 1], us=executed_all.us[:horizon], dt=demo.dt)
@@ -360,7 +359,8 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
                       processes=processes)
         demo_msg = observer.demonstrations[0]
         _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
-        warning = demonstration_warning(task, conversions.demonstration_from_msg(demo_msg)[0])
+        demo, _, _ = conversions.demonstration_from_msg(demo_msg)
+        warning = demonstration_warning(task, demo)
         if warning:
             _log(t0, warning)
         processes.stop('expert')
@@ -394,7 +394,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
             samples = list(observer.joint_states)
             status = list(observer.status)
             diagnostics = list(observer.diagnostics)
-        summary, arrays = _summary(task, demo_msg, samples, status, diagnostics)
+        summary, arrays = _summary(task, demo, samples, status, diagnostics)
         summary['first_weights_after_demo_s'] = first_weights_s
         plots.plot_teaching_demo(run_dir / 'teaching_demo.png', task, status, arrays,
                                  colours=(DEMO_COLOUR, EXECUTED_COLOUR))
