@@ -165,11 +165,9 @@ class DemoRecorder(Node):
         except MoirlError as exc:
             self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
             return
-        if msg.joint_names and tuple(msg.joint_names) != tuple(robot.joint_names):
-            # Its start and the takes recorded in it are read in the robot's joint order.
-            self.get_logger().error(
-                f'Scene {msg.name!r} ignored: its joint names {list(msg.joint_names)} are not '
-                f"those of robot {name!r} in its order: {list(robot.joint_names)}")
+        # Its start and the takes recorded in it are read in the robot's joint order.
+        if msg.joint_names and (problem := robot.joint_order_problem(msg.joint_names)):
+            self.get_logger().error(f'Scene {msg.name!r} ignored: its {problem}')
             return
         names = tuple(robot.joint_names)
         if names != self._joint_names:

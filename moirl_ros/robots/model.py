@@ -50,6 +50,14 @@ class RobotModel:
         """Pinocchio frame index of :attr:`ee_frame`."""
         return self.model.getFrameId(self.ee_frame)
 
+    def joint_order_problem(self, names) -> str | None:
+        """Why values listed for ``names`` cannot be read in this robot's configuration
+        order (a scene's start, its demonstrations), or None if they can."""
+        if tuple(names) == self.joint_names:
+            return None
+        return (f'joint names {list(names)} are not those of robot {self.name!r} in its '
+                f'order: {list(self.joint_names)}')
+
     def mjcf(self, scene: Scene | None = None, *, timestep: float = 0.001,
              contacts: bool = True) -> str:
         """MuJoCo MJCF of the robot with torque actuators, optionally with a scene.

@@ -508,11 +508,9 @@ def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
         raise InvalidSceneError(f'start has {scene.start.size} values, robot {robot.name!r} '
                                 f'has {robot.nq} joints')
     names = tuple(getattr(spec, 'joint_names', ()))
-    if names and names != robot.joint_names:
-        # start (and every demonstration of the scene) is read in the robot's joint order.
-        raise InvalidSceneError(
-            f'scene {spec.name or scene.name!r}: joint names {list(names)} are not those of '
-            f'robot {robot.name!r} in its order: {list(robot.joint_names)}')
+    # start (and every demonstration of the scene) is read in the robot's joint order.
+    if names and (problem := robot.joint_order_problem(names)):
+        raise InvalidSceneError(f'scene {spec.name or scene.name!r}: {problem}')
     check_scene(scene, robot)
     return scene
 
