@@ -13,8 +13,9 @@ Each tick warm-starts from the previous plan interpolated to the new knot times 
 few SQP iterations (real-time iteration); between ticks the first knot's feedback gains give
 the torque for the latest measured state, u(t) - K(t) (x - x(t)) along the plan.
 
-The task clock follows the ticks, but by at most ``max_tick_gap_s`` from one to the next: when
-the controller stalls (a busy machine) the task waits for it, instead of the lost time being
+The task clock follows the measurement times given to ``step`` (mpc_node: when each state
+arrived), but by at most ``max_tick_gap_s`` from one to the next: when the controller or the
+state stream stalls (a busy machine) the task waits for it, instead of the lost time being
 taken from what is left, which makes the rest of the motion a rushed one, through obstacles
 the full-time plan goes around.
 """

@@ -347,8 +347,9 @@ class FeatureOCP:
             eff = tol * float(np.max(w)) if relative_tol else tol
             traj = self.solve(w, x0=start, init=init, max_iter=max_iter,
                               tol=max(eff, 1e-12)).trajectory
-            # solve() evaluated the problem at traj last (for its cost): keep the per-knot
-            # values, so the learner's features of this sample need no second evaluation.
+            # After solve() the problem's data belong to traj (the solver's last evaluation,
+            # or solve()'s own for a capped solve): keep the per-knot values, so the
+            # learner's features of this sample need no second evaluation.
             self._knot_memo = (traj, *self._read_knot_values())
             return traj
         return solve
