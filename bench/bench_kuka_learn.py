@@ -12,12 +12,21 @@ of 8 rollouts from other starts that reach the goal (2 cm) without collision.
 Then the changed environment with the weights learned on 'kuka' (obstacle pairs of the new
 boxes get the largest learned obstacle weight, or the weight of the pair at the same index),
 a robustness table over perturbed expert weightings (success: no collision, goal < 2 cm,
-cost ratio < 1.1), and the unidentified-feature prior on the point-mass tasks.
+cost ratio < 1.1), the expert's local optima (below), and the unidentified-feature prior on
+the point-mass tasks.
+
+Local optima: the demonstration is the expert's SQP solution from standing still, one local
+optimum of w*. Per expert weighting: its cost under w* against w* solved again from the
+learned rollout (another optimum, if cheaper), and the learned weights' rollout cold (the
+cost ratio above) and warm-started from the demonstration (what mpc_node's
+guide_with_demonstration does); then all of it again with the cheaper optimum as the
+demonstration.
 
 Targets (issues #4, #5): learned in <= 5 s, cost ratio <= 1.10 on 'kuka', goal reached with
 no collision; one iteration <= 250 ms; demonstration to first accepted step <= 1 s.
 
-Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--no-pointmass]
+Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--local-optima 3]
+       [--no-pointmass]
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ import numpy as np
 import pinocchio  # noqa: F401  (before mim_solvers)
 
 from moirl_ros.core.irl.identifiability import transfer_weights
-from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.irl.metrics import ROLLOUT_MAX_ITER, ROLLOUT_TOL, evaluate
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.kuka import KukaTask, builtin_scene
@@ -69,12 +78,38 @@ def ok(ev, tol: float) -> bool:
     return ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
 
 
+def guided_rollout(task, ocp, weights, demo):
+    """The weights' rollout warm-started from the demonstration (evaluate()'s tolerance)."""
+    w = np.asarray(weights, dtype=float)
+    return ocp.solve(w, x0=demo.xs[0], init=demo, tol=ROLLOUT_TOL * float(w.max()),
+                     max_iter=ROLLOUT_MAX_ITER).trajectory
+
+
+def local_optima_row(task, demo) -> tuple[str, object]:
+    """One line of the local-optima table, and the cheaper optimum of w* (or None)."""
+    ocp = task.make_ocp()
+    w_star = task.expert_weights
+    res, _, _, _ = learn_timed(task, demo, task.irl_options())
+    ev = evaluate(task, res.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=demo)
+    other = ocp.solve(w_star, init=ev.rollout.trajectory, tol=task.demo_tol,
+                      max_iter=task.demo_max_iter).trajectory
+    guided = guided_rollout(task, ocp, res.weights, demo)
+    demo_cost, other_cost = ocp.cost(demo, w_star), ocp.cost(other, w_star)
+    line = (f'demo {1e4 * demo_cost:7.2f}  other optimum {other_cost / demo_cost:6.3f} x  '
+            f'learned: cold {ev.cost_ratio:6.3f} ({ev.collisions} coll)  from demo '
+            f'{ocp.cost(guided, w_star) / demo_cost:6.3f} ({task.collisions(guided)} coll)')
+    cheaper = other if other_cost < demo_cost * (1 - 1e-3) and not task.collisions(other) else None
+    return line, cheaper
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=3)
     ap.add_argument('--experts', type=int, default=5,
                     help='expert weightings in the robustness table (the built-in first)')
     ap.add_argument('--tasks', nargs='+', default=['kuka', 'kuka_changed'])
+    ap.add_argument('--local-optima', type=int, default=3,
+                    help='expert weightings in the local-optima table (0: none)')
     ap.add_argument('--no-pointmass', action='store_true',
                     help='skip the unidentified-prior table on PM1-PM3')
     ap.add_argument('--seed', type=int, default=0)
@@ -143,6 +178,20 @@ def main(argv=None) -> int:
                 print(f'  {name:12} {variant:8} success {n_ok}/{len(tasks)}  median ratio '
                       f'{statistics.median(ratios):8.4f}  median wall '
                       f'{statistics.median(walls):6.2f} s', flush=True)
+    if args.local_optima:
+        print(f'\nlocal optima of w* over {args.local_optima} expert weightings (cost x 1e4; '
+              'ratios to the demonstration under w*; "other optimum": w* solved from the '
+              'learned cold rollout)')
+        for name in args.tasks:
+            rng = np.random.default_rng(args.seed + 1)
+            tasks = [get_task(name)] + [perturbed_task(name, rng)
+                                        for _ in range(args.local_optima - 1)]
+            for k, t in enumerate(tasks):
+                line, cheaper = local_optima_row(t, t.demonstration())
+                print(f'  {name:12} expert {k}  {line}', flush=True)
+                if cheaper is not None:
+                    line, _ = local_optima_row(t, cheaper)
+                    print(f'  {"":12} as demo   {line}', flush=True)
     if not args.no_pointmass:
         print('\nunidentified-feature prior on the point mass (MoIrlOptions() vs '
               "unidentified_prior='family_max'; gen = share of 8 other starts)")
