@@ -211,7 +211,7 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
             say(f'[{name}] {LABELS.get(algo, algo):8s} {e["iterations"]:3d} it  '
                 f'{e["wall_time_s"]:7.2f} s  samples {e["samples"]:3d}  cost ratio '
                 f'{e["cost_ratio"]:9.4f}  goal {e["goal_distance"]:.3f} m  collisions '
-                f'{e["collisions"]}  {"ok" if e["reached_target"] else "MISSED"}')
+                f'{e["collisions"]}  {"reached" if e["reached_target"] else "MISSED"} target')
         all_reports[name] = reports
         data['tasks'][name] = entry
         png = os.path.join(out_dir, f'iterations_{name}.png')
