@@ -435,15 +435,21 @@ def test_kill_9_mid_demonstration_keeps_earlier_ones_and_says_what_was_cut(tmp_p
     assert info.demonstrations == 3
     counts = {t.name: t.count for t in info.topics}
     assert counts[bags.JOINT_STATES_TOPIC] == 3 * 120 + int(cut.group(1))
-    with bags.open_bag(path) as reader:  # the unfinished one's joint states are intact too
+    with pytest.warns(bags.BagRecoveredWarning) as reopened:
+        reader = bags.open_bag(path)
+    assert [str(w.message) for w in reopened] == notes  # every open says the same
+    with reader:  # the unfinished one's joint states are intact too
         stream = list(reader.messages(topics=[bags.JOINT_STATES_TOPIC]))[3 * 120:]
         assert [bags.message_to_dict(x.message) for x in stream[:5]] == \
             [message_to_dict(m.joint_state(3, j)) for j in range(5)]
     # `moirl bag info` prints the notes.
     assert all(n in info.format() for n in notes)
     if storage == 'mcap':  # the bare storage file (no metadata.yaml) recovers the same way
-        with pytest.warns(bags.BagRecoveredWarning, match='not closed by its writer'):
+        with pytest.warns(bags.BagRecoveredWarning) as bare:
             reader = bags.open_bag(path / 'killed.mcap')
+        bare_text = '\n'.join(str(w.message) for w in bare)
+        assert 'not closed by its writer' in bare_text
+        assert 'cut: an unfinished demonstration' in bare_text
         with reader:
             assert reader.topics[bags.DEMONSTRATION_TOPIC].count == 3
             assert reader.message_count == sum(counts.values())
