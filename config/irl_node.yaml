@@ -11,6 +11,7 @@ irl_node:
     oc_tol: 1.0e-06            # SQP tolerance of each OC solve, per unit of max(w)
     demonstration_topic: /moirl/demonstration
     min_knots: 10              # a shorter demonstration is rejected
+    max_knots: 10000           # a longer one is rejected too (~0.34 MB a knot, Kuka)
     # MO-IRL options (moirl_ros.core.irl.moirl.MoIrlOptions), here the Kuka preset; a value
     # <= 0 or '' unsets an optional one (upper_bound 0.0: no upper bound).
     moirl:

@@ -31,6 +31,8 @@ from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 IRL_NODE = os.path.join(os.path.dirname(sys.executable), 'irl_node')
 #: One MO-IRL run on the Kuka demonstration: ~15 iterations of ~0.2 s, slower under load.
 LEARN_TIMEOUT_S = 60.0
+#: The module node's max_knots: above the 101 knots of the demonstrations it learns from.
+MAX_KNOTS = 150
 
 
 @pytest.fixture(scope='module')
@@ -110,15 +112,19 @@ def log_lines(log) -> list[str]:
 
 
 # ------------------------------------------------------------------------------ command line
-def test_help_exits_0_and_an_invalid_moirl_parameter_exits_non_zero_naming_it():
+def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     runs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for argv in ([IRL_NODE, '--help'], irl_argv('-p', 'moirl.c1:=2.0'))]
-    (help_out, help_err), (bad_out, bad_err) = [p.communicate(timeout=60) for p in runs]
+            for argv in ([IRL_NODE, '--help'], irl_argv('-p', 'moirl.c1:=2.0'),
+                         irl_argv('-p', 'max_knots:=5'))]
+    (help_out, help_err), (bad_out, bad_err), (_, knots_err) = [p.communicate(timeout=60)
+                                                                for p in runs]
     assert runs[0].returncode == 0, help_err
     assert 'state_dir' in help_out and 'moirl.' in help_out
-    assert runs[1].returncode not in (0, None), bad_out + bad_err
+    assert runs[1].returncode == 2, bad_out + bad_err
     assert 'invalid MO-IRL parameter' in bad_err and 'c1' in bad_err, bad_err
     assert '2.0' in bad_err, bad_err
+    assert runs[2].returncode == 2, knots_err
+    assert 'max_knots (5) must be >= min_knots (10)' in knots_err, knots_err
 
 
 # ------------------------------------------------------------------------------ kill -9
@@ -193,8 +199,8 @@ def irl(tmp_path_factory):
     teacher = Teacher('irl_teacher')
     teacher.state, teacher.log = state, log
     try:
-        with process(irl_argv('-p', f'state_dir:={state}', '-p', 'seed:=0'),
-                     log_path=log) as proc:
+        with process(irl_argv('-p', f'state_dir:={state}', '-p', 'seed:=0',
+                              '-p', f'max_knots:={MAX_KNOTS}'), log_path=log) as proc:
             teacher.proc = proc
             teacher.wait_for_node(proc, log)
             yield teacher
@@ -278,7 +284,11 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
                               Trajectory(xs=traj.xs[:, order + [7 + i for i in order]],
                                          us=traj.us[:, order], dt=traj.dt),
                               joint_names=task.robot.joint_names[::-1])
-    for msg in (short, nan, wrong, reordered):
+    # Longer than max_knots: rejected before its problem is built.
+    long = demonstration(task, 'bad-long', Trajectory(xs=np.vstack([traj.xs, traj.xs[1:]]),
+                                                      us=np.vstack([traj.us, traj.us]),
+                                                      dt=traj.dt))
+    for msg in (short, long, nan, wrong, reordered):
         irl.demo_pub.publish(msg)
     # A valid demonstration afterwards (a shorter one: the first 0.6 s) is still learned, on
     # top of the first: iterations go on from the last one.
@@ -294,13 +304,16 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     errors = [line for line in lines if 'rejected' in line]
     assert any("demonstration 'bad-short' rejected: it has 3 knots; at least 10 are needed"
                in line for line in errors), errors
+    assert any(f"demonstration 'bad-long' rejected: it has {2 * traj.horizon + 1} knots; at "
+               f'most {MAX_KNOTS} are learned from (parameter max_knots)' in line
+               for line in errors), errors
     assert any("demonstration 'bad-nan' rejected" in line and 'knot 5 positions' in line
                and 'NaN' in line for line in errors), errors
     assert any("demonstration 'bad-joints' rejected" in line and 'has 6 joints' in line
                and "its scene 'kuka' has 7" in line for line in errors), errors
     assert any("demonstration 'bad-order' rejected" in line
                and "are not in the order of its scene 'kuka'" in line for line in errors), errors
-    assert len(errors) == 4, errors
+    assert len(errors) == 5, errors
     assert any("demonstration 'second': 60 knots, learning from 2 demonstration(s)" in line
                for line in lines), lines
     # Only the two accepted demonstrations are in the state directory.

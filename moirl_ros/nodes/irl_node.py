@@ -89,6 +89,9 @@ PARAMETERS = {
     'oc_tol': (1e-6, 'SQP tolerance of each OC solve, per unit of max(w)'),
     'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic'),
     'min_knots': (10, 'fewest knots a demonstration may have; a shorter one is rejected'),
+    'max_knots': (10000, 'most knots a demonstration may have; a longer one is rejected '
+                         '(its problem is kept while learning: about 0.34 MB a knot on the '
+                         'Kuka)'),
 }
 
 
@@ -114,9 +117,13 @@ class IrlNode(Node):
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
             raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
         self._min_knots = p['min_knots']
+        self._max_knots = p['max_knots']
         if self._min_knots < MIN_KNOTS:
             raise InvalidOptionsError(
                 f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
+        if self._max_knots < self._min_knots:
+            raise InvalidOptionsError(f'irl_node: max_knots ({self._max_knots}) must be >= '
+                                      f'min_knots ({self._min_knots})')
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -177,6 +184,13 @@ class IrlNode(Node):
             self.get_logger().error(
                 f'demonstration {msg.id!r} rejected: it has {knots} knots; at least '
                 f'{self._min_knots} are needed (parameter min_knots)')
+            return
+        if knots > self._max_knots:
+            # Checked before the problem is built: its memory grows with the knots (a typo'd
+            # recording of minutes would take gigabytes and could end the node).
+            self.get_logger().error(
+                f'demonstration {msg.id!r} rejected: it has {knots} knots; at most '
+                f'{self._max_knots} are learned from (parameter max_knots)')
             return
         try:
             trajectory = self._learning.add(msg)
