@@ -151,6 +151,14 @@ def test_malformed_scenes_are_rejected():
         get_task('kuka', scene=_scene_dict(colour='red'))
     with pytest.raises(InvalidSceneError, match='outside the joint limits'):
         get_task('kuka', scene=_scene_dict(start=[0.0, 2.5, 0, 1.0, 0, 0, 0]))
+    with pytest.raises(InvalidSceneError, match=r'horizon must be an integer in \[2, 10000\], '
+                       r'got 100000000 \(a problem takes about 0.34 MB a knot\)'):
+        get_task('kuka', scene=_scene_dict(horizon=100_000_000))   # before any allocation
+    boxes = list(kuka.SCENES['kuka']['boxes'])
+    boxes[0] = dict(boxes[0], size=[0.12, -0.12, 0.5])
+    with pytest.raises(InvalidSceneError, match=r"box 0 \('pillar'\): size must be 3 positive "
+                       r'numbers, got \[0.12, -0.12, 0.5\]'):
+        get_task('kuka', scene=_scene_dict(boxes=boxes))
 
 
 def test_scene_with_joints_out_of_the_robots_order_is_rejected(task):

@@ -151,7 +151,8 @@ def test_scene_without_goal_round_trips():
 
 @pytest.mark.parametrize('text, match', [
     ('boxes: [{position: [0, 0, 1]}]\n', 'no size'),
-    ('boxes: [{position: [0, 0, 1], size: [0.1, -0.1, 0.1]}]\n', 'half_extents must be'),
+    ('boxes: [{position: [0, 0, 1], size: [0.1, -0.1, 0.1]}]\n',
+     r'size must be 3 positive numbers, got \[0.1, -0.1, 0.1\]'),
     ('boxes: [{position: [0, 0], size: [0.1, 0.1, 0.1]}]\n', 'position must be 3'),
     ('boxes: [{position: [0, 0, 1], size: [1, 1, 1], colour: red}]\n', 'unknown keys'),
     ('start: [0, 0]\n', 'start configuration'),

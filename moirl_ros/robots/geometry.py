@@ -79,7 +79,7 @@ class Box:
                                     f'got {self.position!r}')
         if half.shape != (3,) or not np.all(np.isfinite(half)) or np.any(half <= 0.0):
             raise InvalidSceneError(f'box {self.name!r}: half_extents must be 3 positive '
-                                    f'numbers, got {self.half_extents!r}')
+                                    f'numbers, got {half.tolist()}')
         if rot.shape != (3, 3) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) \
                 or np.linalg.det(rot) < 0.0:
             raise InvalidSceneError(f'box {self.name!r}: rotation must be a 3x3 rotation '
@@ -216,8 +216,12 @@ def box_from_dict(i: int, data) -> Box:
     size = one_of(merged, ('size', 'half_extents'), what)
     if size is None:
         raise InvalidSceneError(f'{what} has no size (full edge lengths) or half_extents')
-    half = finite_vector(size, 3, f'{what} size')
-    if 'size' in merged:
+    key = 'size' if 'size' in merged else 'half_extents'
+    half = finite_vector(size, 3, f'{what} {key}')
+    if np.any(half <= 0.0):  # named as the file wrote it (Box would say half_extents)
+        raise InvalidSceneError(f'{what}: {key} must be 3 positive numbers, got '
+                                f'{half.tolist()}')
+    if key == 'size':
         half = 0.5 * half
     quat = one_of(merged, ('quaternion', 'orientation'), what)
     rpy = merged.get('rpy')
