@@ -42,7 +42,7 @@ import numpy as np
 import pinocchio  # noqa: F401  (before mim_solvers)
 
 from moirl_ros.core.irl.identifiability import transfer_weights
-from moirl_ros.core.irl.metrics import ROLLOUT_MAX_ITER, ROLLOUT_TOL, evaluate
+from moirl_ros.core.irl.metrics import evaluate
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.kuka import KukaTask, builtin_scene
@@ -78,13 +78,6 @@ def ok(ev, tol: float) -> bool:
     return ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
 
 
-def guided_rollout(task, ocp, weights, demo):
-    """The weights' rollout warm-started from the demonstration (evaluate()'s tolerance)."""
-    w = np.asarray(weights, dtype=float)
-    return ocp.solve(w, x0=demo.xs[0], init=demo, tol=ROLLOUT_TOL * float(w.max()),
-                     max_iter=ROLLOUT_MAX_ITER).trajectory
-
-
 def local_optima_row(task, demo) -> tuple[str, object]:
     """One line of the local-optima table, and the cheaper optimum of w* (or None)."""
     ocp = task.make_ocp()
@@ -93,11 +86,10 @@ def local_optima_row(task, demo) -> tuple[str, object]:
     ev = evaluate(task, res.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=demo)
     other = ocp.solve(w_star, init=ev.rollout.trajectory, tol=task.demo_tol,
                       max_iter=task.demo_max_iter).trajectory
-    guided = guided_rollout(task, ocp, res.weights, demo)
     demo_cost, other_cost = ocp.cost(demo, w_star), ocp.cost(other, w_star)
     line = (f'demo {1e4 * demo_cost:7.2f}  other optimum {other_cost / demo_cost:6.3f} x  '
             f'learned: cold {ev.cost_ratio:6.3f} ({ev.collisions} coll)  from demo '
-            f'{ocp.cost(guided, w_star) / demo_cost:6.3f} ({task.collisions(guided)} coll)')
+            f'{ev.guided_cost_ratio:6.3f} ({ev.guided.collisions} coll)')
     cheaper = other if other_cost < demo_cost * (1 - 1e-3) and not task.collisions(other) else None
     return line, cheaper
 

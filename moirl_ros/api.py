@@ -86,6 +86,8 @@ class LearnReport:
             'feature_distance': ev.feature_distance,
             'goal_distance': ev.goal_distance,
             'collisions': ev.collisions,
+            'guided_cost_ratio': ev.guided_cost_ratio,
+            'guided_collisions': ev.guided.collisions,
             'generalization_success_rate': ev.generalization_success_rate,
             'converged': self.result.converged,
             'message': self.result.message,
@@ -162,7 +164,8 @@ def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuk
         # Score with the learned weights themselves: only the ratio needs the expert.
         task.expert_weights = result.weights
         ev = dataclasses.replace(evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts,
-                                          demo=demo), cost_ratio=float('nan'))
+                                          demo=demo), cost_ratio=float('nan'),
+                                 guided_cost_ratio=float('nan'))
         task.expert_weights = None
     else:
         ev = evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts, demo=demo)

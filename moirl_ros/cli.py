@@ -45,7 +45,9 @@ def _cmd_learn(args) -> int:
             ('cost ratio w*.Phi / w*.Phi* (learned / demo)', f'{data["cost_ratio"]:.4f}'),
             ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
-            ('collisions [knots]', data['collisions'])]
+            ('collisions [knots]', data['collisions']),
+            ('cost ratio, warm-started from the demo',
+             f'{data["guided_cost_ratio"]:.4f} ({data["guided_collisions"]} colliding knots)')]
     width = max(len(k) for k, _ in rows)
     print('-' * (width + 14))
     for key, value in rows:

@@ -310,9 +310,14 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                                                  for a in algs) + ' | ' + ' | '.join(
             _f(PAPER_TIME.get(name, {}).get(a), '.2f') for a in algs) + ' |')
     lines += ['', '## Per run', '',
+              'Cost ratio: the learned weights solved from standing still (the paper\'s '
+              'measure, as above); from demo: the same weights warm-started from the '
+              'demonstration, as mpc_node plans. They differ where the cold solve finds '
+              'another local optimum than the demonstration (README: the Kuka\'s ratio below '
+              '1).', '',
               '| task | algorithm | iterations | OC solves | samples (paper) | wall [s] | '
-              'cost ratio | feature dist. | goal dist. [m] | reached target | collisions | '
-              'generalisation | stopped |', '|---' * 13 + '|']
+              'cost ratio | from demo | feature dist. | goal dist. [m] | reached target | '
+              'collisions | generalisation | stopped |', '|---' * 14 + '|']
     for name, entry in tasks.items():
         for a in algs:
             e = entry[a]
@@ -322,7 +327,8 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                 f'| {name} | {LABELS.get(a, a)} | {e["iterations"]}'
                 + (f' ({pit})' if pit else '') + f' | {e["oc_solves"]} | {e["samples"]}'
                 + (f' ({ps})' if ps else '') + f' | {e["wall_time_s"]:.2f} | '
-                f'{e["cost_ratio"]:.4f} | {e["feature_distance"]:.4f} | '
+                f'{e["cost_ratio"]:.4f} | {e["guided_cost_ratio"]:.4f} | '
+                f'{e["feature_distance"]:.4f} | '
                 f'{e["goal_distance"]:.3f} | {"yes" if e["reached_target"] else "no"} | '
                 f'{e["collisions"]} | {_f(e["generalization_success_rate"], ".0%")} | '
                 f'{e["message"]} |')

@@ -12,7 +12,8 @@ from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',
-        'goal_distance', 'collisions', 'generalization_success_rate', 'weights'}
+        'goal_distance', 'collisions', 'generalization_success_rate', 'weights',
+        'guided_cost_ratio', 'guided_collisions'}
 
 
 def test_learn_pm1_json_png_and_table(tmp_path, capsys):

@@ -10,7 +10,8 @@ from sim_bridge.mujoco_sim import PATH_COLOURS
 
 LEARN_KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio',
               'feature_distance', 'goal_distance', 'collisions',
-              'generalization_success_rate', 'weights'}
+              'generalization_success_rate', 'weights',
+        'guided_cost_ratio', 'guided_collisions'}
 
 
 def test_reproduce_pm1_writes_the_report(tmp_path, capsys):

@@ -51,6 +51,27 @@ def test_kuka_learned_to_the_targets(task, demo, learned):
     assert np.isclose(w[run_obs].max(), np.median(w[run_obs]))
 
 
+def test_guided_ratio_scores_the_demonstrations_own_optimum(task, demo, learned):
+    """The demonstration is one local optimum of w*. Made the demonstration instead, the
+    cheaper one that w* reaches from the learned rollout is reproduced warm-started from it
+    (guided ratio 1), while the cold rollout of w* finds the original one (README: the Kuka's
+    ratio below 1)."""
+    ev = evaluate(task, learned.weights, rng=np.random.default_rng(0), n_rollouts=0,
+                  demo=demo)
+    assert ev.guided.collisions == 0 and ev.guided_cost_ratio <= 1.10
+    ocp = task.make_ocp()
+    w_star = task.expert_weights
+    cheaper = ocp.solve(w_star, init=ev.rollout.trajectory, tol=task.demo_tol,
+                        max_iter=task.demo_max_iter).trajectory
+    assert ocp.cost(cheaper, w_star) < 0.9 * ocp.cost(demo, w_star)
+    on_cheaper = evaluate(task, w_star, rng=np.random.default_rng(0), n_rollouts=0,
+                          demo=cheaper)
+    assert on_cheaper.guided_cost_ratio == pytest.approx(1.0, abs=1e-3)
+    assert on_cheaper.cost_ratio == pytest.approx(ocp.cost(demo, w_star)
+                                                  / ocp.cost(cheaper, w_star), rel=1e-3)
+    assert on_cheaper.cost_ratio > 1.1
+
+
 def test_paper_setting_is_one_option_away(task):
     paper = task.irl_options('paper')
     assert paper == kuka.PAPER_IRL_OPTIONS

@@ -47,11 +47,12 @@ class Rollout:
     converged: bool
 
 
-def rollout(task, ocp, weights, x0) -> Rollout:
-    """Cold-started SQP solve with the given weights from x0, scored by the task."""
+def rollout(task, ocp, weights, x0, *, init: Trajectory | None = None) -> Rollout:
+    """SQP solve with the given weights from x0, scored by the task: cold (x0 held still,
+    zero controls) or warm-started from ``init`` (e.g. the demonstration)."""
     w = ocp.check_weights(weights)
     ocp.reset_warm_start()
-    sol = ocp.solve(w, x0=x0, tol=max(ROLLOUT_TOL * float(np.max(w)), 1e-12),
+    sol = ocp.solve(w, x0=x0, init=init, tol=max(ROLLOUT_TOL * float(np.max(w)), 1e-12),
                     max_iter=ROLLOUT_MAX_ITER)
     traj = sol.trajectory
     return Rollout(start=np.asarray(x0, dtype=float).copy(), trajectory=traj,
@@ -69,6 +70,11 @@ class Evaluation:
         goal_distance: m, final distance to the goal from the demonstration's start.
         collisions: knots in collision from the demonstration's start.
         rollout: that rollout.
+        guided_cost_ratio: the same ratio for the solve warm-started from the demonstration
+            (as mpc_node plans by default). The cold rollout may find another local optimum
+            than the demonstration's (README: the Kuka's ratio below 1); this one tells
+            whether the weights explain the demonstration where it went.
+        guided: that rollout.
         generalization: rollouts from other starts.
         generalization_success_rate: share of them reaching the goal without collision.
     """
@@ -78,6 +84,8 @@ class Evaluation:
     goal_distance: float
     collisions: int
     rollout: Rollout
+    guided_cost_ratio: float
+    guided: Rollout
     generalization: tuple[Rollout, ...]
     generalization_success_rate: float
 
@@ -98,10 +106,13 @@ def evaluate(task, weights, *, rng: np.random.Generator, n_rollouts: int = 8,
     demo = task.demonstration() if demo is None else demo
     ocp = task.make_ocp(horizon=demo.horizon)
     main = rollout(task, ocp, weights, demo.xs[0])
+    guided = rollout(task, ocp, weights, demo.xs[0], init=demo)
     others = tuple(rollout(task, ocp, weights, x0) for x0 in task.rollout_starts(rng, n_rollouts))
     rate = float(np.mean([r.success for r in others])) if others else float('nan')
     return Evaluation(
         cost_ratio=cost_ratio(ocp, task.expert_weights, main.trajectory, demo),
         feature_distance=feature_distance(ocp.features(demo), ocp.features(main.trajectory)),
         goal_distance=main.goal_distance, collisions=main.collisions, rollout=main,
+        guided_cost_ratio=cost_ratio(ocp, task.expert_weights, guided.trajectory, demo),
+        guided=guided,
         generalization=others, generalization_success_rate=rate)
