@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from typing import Callable
 
 import numpy as np
 
-from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidOptionsError
+from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
 from moirl_ros.core.irl.metrics import Evaluation, evaluate
 from moirl_ros.core.irl.isirl import IsIrlOptions, isirl
 from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
@@ -134,31 +135,64 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
 
 def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuka',
               scene: str | None = None, seed: int = 0, n_rollouts: int = 8,
-              callback: Callable[[IterationRecord], None] | None = None) -> LearnReport:
+              min_knots: int = DEFAULT_MIN_KNOTS, max_knots: int = MAX_KNOTS,
+              callback: Callable[[IterationRecord], None] | None = None,
+              on_rejected: Callable[[str, MoirlError], None] | None = None) -> LearnReport:
     """Learn from the demonstrations in a rosbag2, offline, exactly as irl_node does online.
+
+    As irl_node, a demonstration that does not fit (malformed, too short or long, another
+    robot) is skipped and the others are learned from.
 
     Args:
         bag: rosbag2 directory (MCAP or sqlite3).
         topic: the moirl_msgs/Demonstration topic in it.
         task_name: task whose features and MO-IRL preset apply.
         scene: scene YAML with the hidden expert weights, to score against; default the
-            bag's scene, whose expert is unknown (the table's cost ratio is then NaN).
+            scene of the last demonstration learned from, whose expert is unknown (the
+            table's cost ratio is then NaN).
         seed: seeds the learner (same seed, same weights as irl_node's ``seed``).
         n_rollouts: generalisation rollouts from other starts.
+        min_knots: fewest knots a demonstration may have (irl_node's ``min_knots``).
+        max_knots: most knots a demonstration may have (irl_node's ``max_knots``).
         callback: progress, one IterationRecord per iteration.
+        on_rejected: called with the id and the error of each skipped demonstration;
+            default a warning.
+
+    Raises:
+        InvalidDemonstrationError: no demonstration in the bag could be learned from (the
+            message names the first one's reason).
+        InvalidOptionsError: min_knots or max_knots out of range.
     """
     from moirl_ros import bags, conversions
     from moirl_ros.learning import DemonstrationLearner
 
     messages = bags.read_demonstrations(bag, topic=topic)
-    learning = DemonstrationLearner(task=task_name, seed=seed, callback=callback)
+    learning = DemonstrationLearner(task=task_name, seed=seed, callback=callback,
+                                    min_knots=min_knots, max_knots=max_knots)
     t0 = time.perf_counter()
-    trajectories = [t for t in (learning.add(m) for m in messages) if t is not None]
+    learned, rejected = [], []
+    for message in messages:
+        try:
+            trajectory = learning.add(message)
+        except MoirlError as exc:
+            rejected.append((message.id, exc))
+            if on_rejected is None:
+                warnings.warn(f'demonstration {message.id!r} skipped: {exc}', stacklevel=2)
+            else:
+                on_rejected(message.id, exc)
+            continue
+        if trajectory is not None:
+            learned.append((message, trajectory))
+    if not learned:
+        first_id, first_exc = rejected[0]
+        raise InvalidDemonstrationError(
+            f'{bag}: none of the {len(messages)} demonstration(s) on {topic} could be learned '
+            f'from; the first, {first_id!r}: {first_exc}')
     result = learning.run()
     wall = time.perf_counter() - t0
-    demo = trajectories[-1]
+    last_message, demo = learned[-1]
     task = (get_task(task_name, scene=scene) if scene
-            else conversions.task_from_scene_msg(messages[-1].scene, task=task_name))
+            else conversions.task_from_scene_msg(last_message.scene, task=task_name))
     rng = np.random.default_rng(seed)
     if task.expert_weights is None:
         # Score with the learned weights themselves: only the ratio needs the expert.

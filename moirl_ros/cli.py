@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import MoirlError
 
 
@@ -26,10 +27,15 @@ def _cmd_learn(args) -> int:
     def progress(record):
         print(_fmt_record(record), flush=True)
 
+    def rejected(demo_id, exc):
+        print(f'moirl learn: demonstration {demo_id!r} skipped: {exc}', file=sys.stderr,
+              flush=True)
+
     if args.bag:
         report = api.learn_bag(args.bag, topic=args.demo_topic, task_name=args.task or 'kuka',
                                scene=args.scene, seed=args.seed, n_rollouts=args.rollouts,
-                               callback=progress)
+                               min_knots=args.min_knots, max_knots=args.max_knots,
+                               callback=progress, on_rejected=rejected)
     elif args.task is None:
         raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
     else:
@@ -99,6 +105,12 @@ def add_learn(subparsers) -> None:
                    '(offline, the same code path as irl_node)')
     p.add_argument('--demo-topic', default='/moirl/demonstration',
                    help='Demonstration topic in the bag (default /moirl/demonstration)')
+    p.add_argument('--min-knots', type=int, default=DEFAULT_MIN_KNOTS,
+                   help='with --bag: skip a demonstration with fewer knots, as irl_node\'s '
+                   f'min_knots (default {DEFAULT_MIN_KNOTS})')
+    p.add_argument('--max-knots', type=int, default=MAX_KNOTS,
+                   help='with --bag: skip a demonstration with more knots, as irl_node\'s '
+                   f'max_knots (default {MAX_KNOTS})')
     p.add_argument('--json', metavar='FILE', help='write the figures as JSON')
     p.add_argument('--png', metavar='FILE', help='write a figure like the paper\'s Fig. 1')
     p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')

@@ -10,12 +10,21 @@ from __future__ import annotations
 import numpy as np
 
 from moirl_ros import conversions
-from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError
+from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, MIN_KNOTS, Trajectory
+from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
 from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.ocp import FeatureOCP
 from moirl_ros.core.tasks import get_task
+
+
+def check_knot_limits(min_knots: int, max_knots: int) -> None:
+    """Raise InvalidOptionsError unless MIN_KNOTS <= min_knots <= max_knots."""
+    if min_knots < MIN_KNOTS:
+        raise InvalidOptionsError(f'min_knots must be >= {MIN_KNOTS}, got {min_knots}')
+    if max_knots < min_knots:
+        raise InvalidOptionsError(f'max_knots ({max_knots}) must be >= min_knots '
+                                  f'({min_knots})')
 
 
 class DemonstrationLearner:
@@ -29,11 +38,21 @@ class DemonstrationLearner:
         oc_tol: SQP tolerance of each OC solve.
         weights0: (n,) weights to start from (e.g. resumed), default the options' w0.
         callback: called with each IterationRecord.
+        min_knots: fewest knots a demonstration may have (at least MIN_KNOTS).
+        max_knots: most knots a demonstration may have (checked before its problem is
+            built, since the problem's memory grows with the knots).
+
+    Raises:
+        InvalidOptionsError: min_knots < MIN_KNOTS or max_knots < min_knots.
     """
 
     def __init__(self, *, task: str = 'kuka', options: MoIrlOptions | None = None,
                  seed: int = 0, oc_max_iter: int = 100, oc_tol: float = 1e-6,
-                 weights0=None, callback=None):
+                 weights0=None, callback=None, min_knots: int = DEFAULT_MIN_KNOTS,
+                 max_knots: int = MAX_KNOTS):
+        check_knot_limits(min_knots, max_knots)
+        self.min_knots = int(min_knots)
+        self.max_knots = int(max_knots)
         self.task_name = task
         self.options = options if options is not None else get_task(task).irl_options()
         self.rng = np.random.default_rng(seed)
@@ -54,10 +73,18 @@ class DemonstrationLearner:
 
         Raises:
             InvalidDemonstrationError, InvalidSceneError, InvalidWeightsError: the message
-                is malformed or does not fit the task (nothing is changed then).
+                is malformed, has fewer than min_knots or more than max_knots knots, or does
+                not fit the task (nothing is changed then).
         """
         if msg.id in self.seen_ids:
             return None
+        knots = len(msg.trajectory.points)
+        if knots < self.min_knots:
+            raise InvalidDemonstrationError(f'it has {knots} knots; at least {self.min_knots} '
+                                            'are needed (min_knots)')
+        if knots > self.max_knots:
+            raise InvalidDemonstrationError(f'it has {knots} knots; at most {self.max_knots} '
+                                            'are learned from (max_knots)')
         trajectory, _, scene = conversions.demonstration_from_msg(msg)
         ocp = self._ocp(scene, trajectory)
         if self.learner is None:

@@ -305,7 +305,7 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     assert any("demonstration 'bad-short' rejected: it has 3 knots; at least 10 are needed"
                in line for line in errors), errors
     assert any(f"demonstration 'bad-long' rejected: it has {2 * traj.horizon + 1} knots; at "
-               f'most {MAX_KNOTS} are learned from (parameter max_knots)' in line
+               f'most {MAX_KNOTS} are learned from (max_knots)' in line
                for line in errors), errors
     assert any("demonstration 'bad-nan' rejected" in line and 'knot 5 positions' in line
                and 'NaN' in line for line in errors), errors

@@ -54,7 +54,9 @@ from sensor_msgs.msg import JointState
 
 from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import bag_commands, bags, conversions
-from moirl_ros.core.errors import BagMessageTypeError
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.errors import (BagMessageTypeError, InvalidDemonstrationError,
+                                   InvalidOptionsError)
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.msg_utils import message_to_dict
@@ -348,6 +350,86 @@ def test_moirl_learn_bag_learns_from_the_recorded_demonstration_as_from_the_mess
     learned = json.loads(out.read_text())
     assert learned['weights'] == online.weights_by_name()  # same seed, same weights, exactly
     assert learned['iterations'] == online.iterations
+
+
+def _demonstration_bag(path, scene, demos):
+    with rec.Ros2BagRecord(path, storage='mcap') as bag:
+        bag.add_topic(bags.SCENE_TOPIC, bags.SCENE_TYPE, qos=[LATCHED])
+        bag.add_topic(bags.DEMONSTRATION_TOPIC, bags.DEMONSTRATION_TYPE, qos=[LATCHED])
+        bag.write(bags.SCENE_TOPIC, rec.wire_cdr(scene), 1_700_000_002_000_000_000)
+        for i, demo in enumerate(demos):
+            bag.write(bags.DEMONSTRATION_TOPIC, rec.wire_cdr(demo),
+                      1_700_000_003_000_000_000 + i * 1_000_000_000)
+
+
+def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
+                                                                      kuka_demonstration):
+    demo, scene, online = kuka_demonstration
+    task = get_task('kuka')
+    traj = task.demonstration()
+    names = list(task.robot.joint_names)
+
+    def variant(demo_id, xs, us):
+        return conversions.demonstration_to_msg(
+            Trajectory(xs=xs, us=us, dt=traj.dt), scene_msg=scene, joint_names=names,
+            demo_id=demo_id)
+
+    slip = variant('slip', traj.xs[:5], traj.us[:4])                    # 5 knots
+    long = variant('long', np.vstack([traj.xs, traj.xs[1:]]), np.vstack([traj.us, traj.us]))
+    path = tmp_path / 'session'
+    _demonstration_bag(path, scene, [slip, demo, long])
+    out = tmp_path / 'learned.json'
+    proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--seed', '0', '--rollouts', '0',
+                           '--max-knots', '150', '--json', str(out)], capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert ("demonstration 'slip' skipped: it has 5 knots; at least 10 are needed (min_knots)"
+            in proc.stderr), proc.stderr
+    assert (f"demonstration 'long' skipped: it has {2 * traj.horizon + 1} knots; at most 150 "
+            'are learned from (max_knots)' in proc.stderr), proc.stderr
+    learned = json.loads(out.read_text())
+    # The rejected ones change nothing: the weights of the good demonstration alone, exactly.
+    assert learned['weights'] == online.weights_by_name()
+    assert learned['iterations'] == online.iterations
+
+    # Through the API without on_rejected: a warning per skipped demonstration.
+    from moirl_ros import api
+    with pytest.warns(UserWarning) as caught:
+        report = api.learn_bag(path, seed=0, n_rollouts=0, max_knots=150)
+    assert [str(w.message).split(':')[0] for w in caught] == [
+        "demonstration 'slip' skipped", "demonstration 'long' skipped"]
+    assert report.result.weights_by_name() == online.weights_by_name()
+
+    # Nothing to learn from: exit 2, naming the first demonstration's reason.
+    only_bad = tmp_path / 'only_bad'
+    _demonstration_bag(only_bad, scene, [slip])
+    proc = subprocess.run([MOIRL, 'learn', '--bag', str(only_bad), '--rollouts', '0'],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert ("none of the 1 demonstration(s) on /moirl/demonstration could be learned from; "
+            "the first, 'slip': it has 5 knots; at least 10 are needed" in proc.stderr), (
+        proc.stderr)
+    # Limits out of range: exit 2 before the bag is learned from.
+    proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--max-knots', '5'],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 2 and 'max_knots (5) must be >= min_knots (10)' in proc.stderr, (
+        proc.stderr)
+
+
+def test_demonstration_learner_rejects_knot_counts_out_of_its_limits(kuka_demonstration):
+    demo, _, _ = kuka_demonstration
+    with pytest.raises(InvalidOptionsError, match=r'min_knots must be >= 3, got 2'):
+        DemonstrationLearner(task='kuka', min_knots=2)
+    with pytest.raises(InvalidOptionsError, match=r'max_knots \(20\) must be >= min_knots '
+                       r'\(30\)'):
+        DemonstrationLearner(task='kuka', min_knots=30, max_knots=20)
+    learner = DemonstrationLearner(task='kuka', max_knots=100)
+    with pytest.raises(InvalidDemonstrationError,
+                       match=r'it has 101 knots; at most 100 are learned from \(max_knots\)'):
+        learner.add(demo)
+    # Nothing accepted: no learner, the id unseen (the same message is taken once allowed).
+    assert learner.learner is None and not learner.seen_ids and not learner.busy
+    assert DemonstrationLearner(task='kuka', max_knots=101).add(demo) is not None
 
 
 # ------------------------------------------------------------------------------- metadata

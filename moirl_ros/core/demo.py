@@ -16,6 +16,12 @@ from moirl_ros.core.errors import InvalidDemonstrationError
 DT_RTOL = 1e-6
 #: Fewest knots (states) a demonstration may have: x_0, x_1, x_2.
 MIN_KNOTS = 3
+#: Default fewest knots of a demonstration learned from (irl_node, moirl learn --bag).
+DEFAULT_MIN_KNOTS = 10
+#: Default cap on a learned demonstration's knots (100 s at dt 0.01): its problem is kept
+#: while learning, about 0.34 MB a knot on the Kuka, so a recording of minutes would take
+#: gigabytes.
+MAX_KNOTS = 10000
 
 
 def _frozen_array(value, *, name: str, ndim: int) -> np.ndarray:

@@ -24,11 +24,11 @@ from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
-from moirl_ros.core.demo import MIN_KNOTS
+from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import get_task
-from moirl_ros.learning import DemonstrationLearner
+from moirl_ros.learning import DemonstrationLearner, check_knot_limits
 from moirl_ros.learning_state import LearningState
 from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
@@ -88,10 +88,11 @@ PARAMETERS = {
     'oc_max_iter': (100, 'SQP iteration cap of each OC solve'),
     'oc_tol': (1e-6, 'SQP tolerance of each OC solve, per unit of max(w)'),
     'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic'),
-    'min_knots': (10, 'fewest knots a demonstration may have; a shorter one is rejected'),
-    'max_knots': (10000, 'most knots a demonstration may have; a longer one is rejected '
-                         '(its problem is kept while learning: about 0.34 MB a knot on the '
-                         'Kuka)'),
+    'min_knots': (DEFAULT_MIN_KNOTS, 'fewest knots a demonstration may have; a shorter one '
+                                     'is rejected'),
+    'max_knots': (MAX_KNOTS, 'most knots a demonstration may have; a longer one is rejected '
+                             '(its problem is kept while learning: about 0.34 MB a knot on '
+                             'the Kuka)'),
 }
 
 
@@ -118,12 +119,10 @@ class IrlNode(Node):
             raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']
-        if self._min_knots < MIN_KNOTS:
-            raise InvalidOptionsError(
-                f'irl_node: min_knots must be >= {MIN_KNOTS}, got {self._min_knots}')
-        if self._max_knots < self._min_knots:
-            raise InvalidOptionsError(f'irl_node: max_knots ({self._max_knots}) must be >= '
-                                      f'min_knots ({self._min_knots})')
+        try:
+            check_knot_limits(self._min_knots, self._max_knots)
+        except InvalidOptionsError as exc:
+            raise InvalidOptionsError(f'irl_node: {exc}') from exc
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -176,22 +175,10 @@ class IrlNode(Node):
     def _new_learning(self, weights0=None) -> DemonstrationLearner:
         return DemonstrationLearner(task=self._task_name, options=self._options,
                                     seed=self._seed, oc_max_iter=self._oc_max_iter,
-                                    oc_tol=self._oc_tol, weights0=weights0)
+                                    oc_tol=self._oc_tol, weights0=weights0,
+                                    min_knots=self._min_knots, max_knots=self._max_knots)
 
     def _add(self, msg: Demonstration, arrived: float | None) -> None:
-        knots = len(msg.trajectory.points)
-        if knots < self._min_knots:
-            self.get_logger().error(
-                f'demonstration {msg.id!r} rejected: it has {knots} knots; at least '
-                f'{self._min_knots} are needed (parameter min_knots)')
-            return
-        if knots > self._max_knots:
-            # Checked before the problem is built: its memory grows with the knots (a typo'd
-            # recording of minutes would take gigabytes and could end the node).
-            self.get_logger().error(
-                f'demonstration {msg.id!r} rejected: it has {knots} knots; at most '
-                f'{self._max_knots} are learned from (parameter max_knots)')
-            return
         try:
             trajectory = self._learning.add(msg)
         except MoirlError as exc:
