@@ -105,7 +105,8 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
     Args:
         task_name: a registered task ('pm1', ...).
         scene: optional scene file replacing the built-in scene.
-        seed: seeds the np.random.Generator (learner and generalisation starts).
+        seed: seeds the learner's np.random.Generator and, in a generator of its own, the
+            generalisation starts (the same for every algorithm).
         algorithm: a key of ALGORITHMS.
         options: learner options (MoIrlOptions, Pi2IrlOptions, IsIrlOptions); default the
             algorithm's, with the paper's weight bound for the baselines on the Kuka.
@@ -128,7 +129,10 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
     result = ALGORITHMS[algorithm](demo, features=features, rng=rng, callback=callback,
                                    **kwargs)
     wall = time.perf_counter() - t0
-    ev = evaluate(task, result.weights, rng=rng, n_rollouts=n_rollouts, demo=demo)
+    # Its own generator: every algorithm is scored from the same generalisation starts,
+    # whatever its learner drew.
+    ev = evaluate(task, result.weights, rng=np.random.default_rng(seed), n_rollouts=n_rollouts,
+                  demo=demo)
     return LearnReport(task=task, algorithm=algorithm, demonstration=demo, result=result,
                        evaluation=ev, wall_time_s=wall)
 
@@ -166,9 +170,10 @@ def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuk
     from moirl_ros import bags, conversions
     from moirl_ros.learning import DemonstrationLearner
 
-    messages = bags.read_demonstrations(bag, topic=topic)
+    # The learner first: it refuses a task or knot limits before the bag is read.
     learning = DemonstrationLearner(task=task_name, seed=seed, callback=callback,
                                     min_knots=min_knots, max_knots=max_knots)
+    messages = bags.read_demonstrations(bag, topic=topic)
     t0 = time.perf_counter()
     learned, rejected = [], []
     for message in messages:

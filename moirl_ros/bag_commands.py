@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import sys
 import time
 import warnings
@@ -23,6 +22,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from moirl_ros import bags
+from moirl_ros.argtypes import nonnegative_float, positive_float, positive_int
 from moirl_ros.core.errors import BagError, BagTopicError
 
 if TYPE_CHECKING:
@@ -48,23 +48,24 @@ def register_commands(subparsers: Any) -> None:
         'by --rate. Topics whose message type is not installed are skipped with a note.')
     p.add_argument('bag', help='bag directory (or a .mcap / .db3 file)')
     p.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
-    p.add_argument('--rate', type=float, default=1.0,
+    p.add_argument('--rate', type=positive_float, default=1.0,
                    help='speed factor, e.g. 10 for ten times faster (default 1)')
-    p.add_argument('--start', type=float, default=0.0, metavar='S',
+    p.add_argument('--start', type=nonnegative_float, default=0.0, metavar='S',
                    help='start S seconds into the bag (default 0)')
     p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
-    p.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='TIMEOUT',
+    p.add_argument('--wait-for-subscribers', type=nonnegative_float, default=0.0,
+                   metavar='TIMEOUT',
                    help='first wait up to TIMEOUT s until every topic has --subscribers '
                    'subscribers (default 0: do not wait)')
-    p.add_argument('--subscribers', type=int, default=1, metavar='N',
+    p.add_argument('--subscribers', type=positive_int, default=1, metavar='N',
                    help='how many subscribers per topic --wait-for-subscribers waits for '
                    '(default 1)')
     p.add_argument('--start-paused', action='store_true',
                    help='after that, wait until the ~/resume service (std_srvs/Trigger, '
                    '/moirl_replay/resume) is called, e.g. once the subscribers see the topics')
-    p.add_argument('--progress', type=float, default=1.0, metavar='SECONDS',
+    p.add_argument('--progress', type=nonnegative_float, default=1.0, metavar='SECONDS',
                    help='report progress every SECONDS (default 1; 0: never)')
-    p.add_argument('--clock', type=float, nargs='?', const=DEFAULT_CLOCK_HZ, default=None,
+    p.add_argument('--clock', type=positive_float, nargs='?', const=DEFAULT_CLOCK_HZ, default=None,
                    metavar='HZ',
                    help='also publish the bag time on /clock (rosgraph_msgs/Clock) at HZ '
                    f'(default {DEFAULT_CLOCK_HZ:g}), like ros2 bag play --clock: nodes run '
@@ -81,7 +82,8 @@ def register_commands(subparsers: Any) -> None:
                    help='topics to record (default: every topic, as they appear)')
     p.add_argument('--storage', choices=bags.STORAGES, default='mcap',
                    help='storage plugin (default mcap)')
-    p.add_argument('--checkpoint-interval', type=float, default=1.0, metavar='SECONDS',
+    p.add_argument('--checkpoint-interval', type=positive_float, default=1.0,
+                   metavar='SECONDS',
                    help='make what was recorded durable every SECONDS (default 1)')
     p.set_defaults(func=cmd_record)
 
@@ -144,14 +146,12 @@ def publisher_qos(topic: bags.BagTopic) -> QoSProfile:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """``moirl replay BAG [--topics ...] [--rate R] [--start S] [--loop]``."""
-    if not args.rate > 0:
-        raise BagError(f'{args.bag}: --rate must be > 0, got {args.rate}')
-    if not args.start >= 0:
-        raise BagError(f'{args.bag}: --start must be >= 0, got {args.start}')
-    if args.clock is not None and not (args.clock > 0 and math.isfinite(args.clock)):
-        raise BagError(f'{args.bag}: --clock must be a positive rate in Hz, got {args.clock}')
+    # --rate, --start, --clock and the waits are checked by argparse (moirl_ros.argtypes).
     reader = _open_noting(args.bag)
     with reader:
+        if args.start > reader.duration_s:
+            raise BagError(f'{reader.path}: --start {args.start:g} s is past the end of the '
+                           f'bag ({reader.duration_s:.3f} s long)')
         wanted = list(reader.topics) if not args.topics else args.topics
         if missing := [t for t in wanted if t not in reader.topics]:
             raise BagTopicError(f'{reader.path}: no topic {", ".join(missing)} in the bag (it '
@@ -210,22 +210,20 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
             return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
 
         def publish(msg: bags.BagMessage) -> None:
-            publishers[msg.topic].publish(bytes(msg.raw))
+            _publish_unless_shut_down(publishers[msg.topic], bytes(msg.raw))
 
         def report(p: bags.ReplayProgress) -> None:
             print(f'moirl replay: {p.sent}/{p.total} messages, bag time {p.bag_time_s:.1f}/'
                   f'{p.bag_duration_s:.1f} s' + (f', loop {p.loop}' if p.loop > 1 else ''),
                   file=sys.stderr, flush=True)
 
-        try:
-            stats = bags.replay(reader, publish, topics=list(classes), rate=rate,
-                                start_s=start_s, loop=loop, should_stop=lambda: not rclpy.ok(),
-                                progress=report if progress_interval_s > 0 else None,
-                                progress_interval_s=max(progress_interval_s, 1e-3),
-                                publish_time=publish_time,
-                                time_period_s=1.0 / clock_hz if clock_hz else 0.01)
-        except KeyboardInterrupt:
-            return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
+        # Ctrl-C ends bags.replay with its counts so far (interrupted).
+        stats = bags.replay(reader, publish, topics=list(classes), rate=rate,
+                            start_s=start_s, loop=loop, should_stop=lambda: not rclpy.ok(),
+                            progress=report if progress_interval_s > 0 else None,
+                            progress_interval_s=max(progress_interval_s, 1e-3),
+                            publish_time=publish_time,
+                            time_period_s=1.0 / clock_hz if clock_hz else 0.01)
         if not stats.interrupted and rclpy.ok():
             # A reliable writer must outlive the repairs of its last samples: leaving at once
             # would drop what a subscriber has not acknowledged yet.
@@ -249,8 +247,20 @@ def _clock_publisher(node: Node) -> Callable[[int], None]:
 
     def publish_time(ns: int) -> None:
         sec, nanosec = divmod(ns, 1_000_000_000)
-        publisher.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        _publish_unless_shut_down(publisher, Clock(clock=Time(sec=sec, nanosec=nanosec)))
     return publish_time
+
+
+def _publish_unless_shut_down(publisher: Any, msg: Any) -> None:
+    """publisher.publish(msg), or nothing if a signal has just shut rclpy down (its handler
+    invalidates the context between the replay's should_stop() and this publish)."""
+    import rclpy
+
+    try:
+        publisher.publish(msg)
+    except Exception:   # rclpy's RCLError: 'publisher's context is invalid'
+        if rclpy.ok():
+            raise
 
 
 def _wait_for_resume(node: Node) -> bool:
@@ -417,8 +427,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    if not args.checkpoint_interval > 0:
-        raise BagError(f'{args.out}: --checkpoint-interval must be > 0')
+    topics = None if args.topics is None else [_full_topic_name(t) for t in args.topics]
     bag = bags.BagWriter(args.out, storage=args.storage)
     bag.open()
     try:
@@ -427,7 +436,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            BagRecorder(node, bag, topics=args.topics,
+            BagRecorder(node, bag, topics=topics,
                         checkpoint_interval_s=args.checkpoint_interval)
             print(f'moirl record: writing {args.out} ({args.storage}); Ctrl-C stops',
                   file=sys.stderr, flush=True)
@@ -444,6 +453,24 @@ def cmd_record(args: argparse.Namespace) -> int:
     print(f'moirl record: wrote {sum(counts.values())} messages on {len(counts)} topics to '
           f'{args.out}', flush=True)
     return 0
+
+
+def _full_topic_name(name: str) -> str:
+    """A --topics name as the graph lists it ('chatter' -> '/chatter').
+
+    Raises:
+        BagError: not a valid ROS topic name.
+    """
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    try:
+        full = expand_topic_name(name, 'moirl_record', '/')
+        validate_full_topic_name(full)
+    except (InvalidTopicNameException, ValueError) as exc:
+        raise BagError(f'--topics: {name!r} is not a valid topic name: {exc}') from None
+    return full
 
 
 def _final_counts(path: str) -> dict[str, int]:

@@ -1570,7 +1570,8 @@ def replay(reader: BagReader, publish: Callable[[BagMessage], object], *,
         topics: only these topics (default: all).
         rate, start_s: see :func:`replay_schedule`.
         loop: start over at the end until ``should_stop``.
-        should_stop: polled between messages and while waiting; True ends the replay.
+        should_stop: polled between messages and while waiting; True ends the replay, as
+            KeyboardInterrupt does.
         progress: called about every ``progress_interval_s`` and at the end.
         progress_interval_s: progress period, s.
         publish_time: called with the bag time (ns) every ``time_period_s`` of wall time while
@@ -1596,36 +1597,39 @@ def replay(reader: BagReader, publish: Callable[[BagMessage], object], *,
     interrupted = False
     began = clock()
     next_report = began + progress_interval_s
-    while True:
-        loops += 1
-        loop_start = next_time = clock()
-        for msg in reader.messages(topics=topic_list, start_ns=origin):
-            deadline = loop_start + (msg.timestamp_ns - origin) / 1e9 / rate
-            now = clock()
-            while True:
-                if publish_time is not None and now >= next_time:
-                    publish_time(origin + round((now - loop_start) * rate * 1e9))
-                    next_time += time_period_s
-                    if next_time <= now:  # after a stall: a period from now, not a burst
-                        next_time = now + time_period_s
-                if now >= deadline or interrupted:
-                    break
-                interrupted = should_stop()
-                wake = deadline if publish_time is None else min(deadline, next_time)
-                time.sleep(min(max(wake - now, 0.0), 0.05))
+    try:  # Ctrl-C ends the replay as should_stop does, with the counts so far
+        while True:
+            loops += 1
+            loop_start = next_time = clock()
+            for msg in reader.messages(topics=topic_list, start_ns=origin):
+                deadline = loop_start + (msg.timestamp_ns - origin) / 1e9 / rate
                 now = clock()
-            if interrupted or should_stop():
-                interrupted = True
+                while True:
+                    if publish_time is not None and now >= next_time:
+                        publish_time(origin + round((now - loop_start) * rate * 1e9))
+                        next_time += time_period_s
+                        if next_time <= now:  # after a stall: a period from now, not a burst
+                            next_time = now + time_period_s
+                    if now >= deadline or interrupted:
+                        break
+                    interrupted = should_stop()
+                    wake = deadline if publish_time is None else min(deadline, next_time)
+                    time.sleep(min(max(wake - now, 0.0), 0.05))
+                    now = clock()
+                if interrupted or should_stop():
+                    interrupted = True
+                    break
+                publish(msg)
+                lateness.append(now - deadline)
+                sent += 1
+                bag_time = (msg.timestamp_ns - bag_start) / 1e9
+                if progress is not None and now >= next_report:
+                    next_report = now + progress_interval_s
+                    progress(ReplayProgress(sent, per_loop * loops, bag_time, duration, loops))
+            if interrupted or not loop or per_loop == 0:
                 break
-            publish(msg)
-            lateness.append(now - deadline)
-            sent += 1
-            bag_time = (msg.timestamp_ns - bag_start) / 1e9
-            if progress is not None and now >= next_report:
-                next_report = now + progress_interval_s
-                progress(ReplayProgress(sent, per_loop * loops, bag_time, duration, loops))
-        if interrupted or not loop or per_loop == 0:
-            break
+    except KeyboardInterrupt:
+        interrupted = True
     expected = per_loop * loops
     if progress is not None:
         progress(ReplayProgress(sent, expected, bag_time, duration, loops))

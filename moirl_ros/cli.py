@@ -7,11 +7,12 @@ it to SUBCOMMANDS.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from moirl_ros.argtypes import nonnegative_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import MoirlError
+from moirl_ros.output import IMAGE_SUFFIXES, check_output_file, write_json
 
 
 def _fmt_record(r) -> str:
@@ -31,7 +32,15 @@ def _cmd_learn(args) -> int:
         print(f'moirl learn: demonstration {demo_id!r} skipped: {exc}', file=sys.stderr,
               flush=True)
 
+    # Checked before learning: a run must not be lost to a path it cannot write at the end.
+    if args.json:
+        check_output_file(args.json, what='--json')
+    if args.png:
+        check_output_file(args.png, what='--png', suffixes=IMAGE_SUFFIXES)
     if args.bag:
+        if args.algorithm not in (None, 'mo'):
+            raise MoirlError(f'--algorithm {args.algorithm}: --bag learns with MO-IRL, as '
+                             'irl_node does; the baselines learn a task (moirl learn TASK)')
         report = api.learn_bag(args.bag, topic=args.demo_topic, task_name=args.task or 'kuka',
                                scene=args.scene, seed=args.seed, n_rollouts=args.rollouts,
                                min_knots=args.min_knots, max_knots=args.max_knots,
@@ -40,7 +49,7 @@ def _cmd_learn(args) -> int:
         raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
     else:
         report = api.learn(args.task, scene=args.scene, seed=args.seed,
-                           algorithm=args.algorithm, n_rollouts=args.rollouts,
+                           algorithm=args.algorithm or 'mo', n_rollouts=args.rollouts,
                            callback=progress)
     data = report.to_json()
     ev = report.evaluation
@@ -76,13 +85,15 @@ def _cmd_learn(args) -> int:
     if ev.generalization:
         print(f'generalisation: {n_ok}/{len(ev.generalization)} rollouts from other starts reach '
               f'the goal without collision ({100 * ev.generalization_success_rate:.0f} %)')
+    # A start's configuration: the point mass's (x, y), the arm's joint angles.
+    n_start = getattr(report.task, 'nq', 2)
     for r in ev.generalization:
-        print(f'  start ({r.start[0]:5.2f}, {r.start[1]:5.2f})  goal distance '
+        start = ', '.join(f'{v:5.2f}' for v in r.start[:n_start])
+        print(f'  start ({start})  goal distance '
               f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}  '
               f'{"ok" if r.success else "FAIL"}')
     if args.json:
-        with open(args.json, 'w', encoding='utf-8') as fh:
-            json.dump(data, fh, indent=2)
+        write_json(args.json, data)
         print(f'wrote {args.json}')
     if args.png:
         from moirl_ros import plots
@@ -105,18 +116,18 @@ def add_learn(subparsers) -> None:
                    '(offline, the same code path as irl_node)')
     p.add_argument('--demo-topic', default='/moirl/demonstration',
                    help='Demonstration topic in the bag (default /moirl/demonstration)')
-    p.add_argument('--min-knots', type=int, default=DEFAULT_MIN_KNOTS,
+    p.add_argument('--min-knots', type=nonnegative_int, default=DEFAULT_MIN_KNOTS,
                    help='with --bag: skip a demonstration with fewer knots, as irl_node\'s '
                    f'min_knots (default {DEFAULT_MIN_KNOTS})')
-    p.add_argument('--max-knots', type=int, default=MAX_KNOTS,
+    p.add_argument('--max-knots', type=nonnegative_int, default=MAX_KNOTS,
                    help='with --bag: skip a demonstration with more knots, as irl_node\'s '
                    f'max_knots (default {MAX_KNOTS})')
     p.add_argument('--json', metavar='FILE', help='write the figures as JSON')
     p.add_argument('--png', metavar='FILE', help='write a figure like the paper\'s Fig. 1')
-    p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
-    p.add_argument('--algorithm', default='mo',
+    p.add_argument('--seed', type=nonnegative_int, default=0, help='random seed (default 0)')
+    p.add_argument('--algorithm',
                    help='learner: mo (MO-IRL, default), is (IS-IRL) or pi2 (PI2-IRL)')
-    p.add_argument('--rollouts', type=int, default=8,
+    p.add_argument('--rollouts', type=nonnegative_int, default=8,
                    help='generalisation rollouts from other starts (default 8)')
     p.set_defaults(func=_cmd_learn)
 
@@ -143,8 +154,8 @@ def add_reproduce(subparsers) -> None:
                    help='tasks (default: pm1 pm2 pm3 kuka kuka_changed)')
     p.add_argument('--algorithms', nargs='+', metavar='ALG',
                    help='algorithms (default: mo is pi2)')
-    p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
-    p.add_argument('--rollouts', type=int, default=8,
+    p.add_argument('--seed', type=nonnegative_int, default=0, help='random seed (default 0)')
+    p.add_argument('--rollouts', type=nonnegative_int, default=8,
                    help='generalisation rollouts per run (default 8)')
     p.add_argument('--no-render', action='store_true', help='skip the MuJoCo renders')
     p.set_defaults(func=_cmd_reproduce)
@@ -192,6 +203,9 @@ def main(argv=None) -> int:
     except MoirlError as exc:
         print(f'moirl {args.command}: error: {exc}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f'moirl {args.command}: interrupted', file=sys.stderr)
+        return 130
 
 
 if __name__ == '__main__':

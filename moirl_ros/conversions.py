@@ -538,10 +538,12 @@ def task_from_scene_msg(msg, *, task: str = 'kuka'):
         A :class:`moirl_ros.core.tasks.base.Task`.
 
     Raises:
+        InvalidOptionsError: task is not an arm task.
         InvalidSceneError: the scene is malformed or impossible for the robot.
     """
-    from moirl_ros.core.tasks import get_task
+    from moirl_ros.core.tasks import check_arm_task, get_task
 
+    check_arm_task(task)
     return get_task(task, scene=scene_from_msg(msg))
 
 

@@ -15,7 +15,7 @@ from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
 from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.ocp import FeatureOCP
-from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks import check_arm_task, get_task
 
 
 def check_knot_limits(min_knots: int, max_knots: int) -> None:
@@ -43,13 +43,15 @@ class DemonstrationLearner:
             built, since the problem's memory grows with the knots).
 
     Raises:
-        InvalidOptionsError: min_knots < MIN_KNOTS or max_knots < min_knots.
+        InvalidOptionsError: task is not an arm task, min_knots < MIN_KNOTS or
+            max_knots < min_knots.
     """
 
     def __init__(self, *, task: str = 'kuka', options: MoIrlOptions | None = None,
                  seed: int = 0, oc_max_iter: int = 100, oc_tol: float = 1e-6,
                  weights0=None, callback=None, min_knots: int = DEFAULT_MIN_KNOTS,
                  max_knots: int = MAX_KNOTS):
+        check_arm_task(task)
         check_knot_limits(min_knots, max_knots)
         self.min_knots = int(min_knots)
         self.max_knots = int(max_knots)

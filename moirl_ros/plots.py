@@ -8,6 +8,19 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
 
+#: The learner's own per-iteration feature distance (IterationRecord.feature_distance):
+#: normalised per feature like its merit m2, so not the raw one `moirl learn` prints.
+SAMPLE_DISTANCE_LABEL = 'feature distance of the sample, per-feature normalised (m2)'
+
+
+def _generalisation(ev) -> str:
+    """' (n/N from other starts ok)' for a title, or '' without generalisation rollouts."""
+    if not ev.generalization:
+        return ''
+    ok = sum(r.success for r in ev.generalization)
+    return f' ({ok}/{len(ev.generalization)} from other starts ok)'
+
+
 def _scene(ax, scene) -> None:
     for ob in scene.obstacles:
         ax.add_patch(plt.Circle(ob.centre, ob.radius + ob.margin, color='0.85', zorder=0))
@@ -47,12 +60,12 @@ def plot_learning(report, path) -> None:
                 color='tab:blue' if ok else 'tab:red', lw=1.2)
         ax.plot(*r.start[:2], 'o', color='k', ms=3)
     ax.plot(demo.xs[:, 0], demo.xs[:, 1], '-', color='tab:green', lw=2.5)
-    ax.set_title(f'rollouts, learned weights ({100 * ev.generalization_success_rate:.0f} % ok)')
+    ax.set_title(f'rollouts, learned weights{_generalisation(ev)}')
     ax = axes[2]
     hist = report.result.history
     it = [r.iteration for r in hist]
-    ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='cost gap')
-    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label='feature distance')
+    ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='|cost gap|')
+    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label=SAMPLE_DISTANCE_LABEL)
     ax.set_xlabel('iteration')
     ax.set_title(f'cost ratio {ev.cost_ratio:.4f}')
     ax.legend(fontsize=8)
@@ -85,18 +98,28 @@ def plot_iterations(curves: dict, path, *, title: str = '', labels: dict | None 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     colours = {'mo': 'tab:blue', 'is': 'tab:orange', 'pi2': 'tab:red'}
     for ax, (key, ylabel) in zip(axes, keys):
-        for algo, c in curves.items():
+        # The hidden-weight cost gap keeps its sign (below 0: the rollout is cheaper under w*
+        # than the demonstration, another local optimum): a symmetric log scale shows both.
+        signed = key == 'expert_cost_gap'
+        values = [np.asarray(c[key], dtype=float) for c in curves.values()]
+        for (algo, c), y in zip(curves.items(), values):
             it = np.asarray(c['iteration'], dtype=float)
-            y = np.abs(np.asarray(c[key], dtype=float))
-            y = np.where(y > 0, y, np.nan)
+            y = y if signed else np.where(np.abs(y) > 0, np.abs(y), np.nan)
             colour = colours.get(algo)
             label = labels.get(algo, algo)
             if it.size == 1:
                 ax.axhline(y[0], ls='--', color=colour or 'tab:red', label=label)
                 continue
-            ax.semilogy(it, y, 'o-', ms=3, color=colour, label=label)
+            ax.plot(it, y, 'o-', ms=3, color=colour, label=label)
             ax.axvline(it[-1], ls=':', color=colour or '0.5', lw=1)
-        ax.set_yscale('log')
+        if signed:
+            magnitudes = np.abs(np.concatenate(values)) if values else np.zeros(0)
+            magnitudes = magnitudes[np.isfinite(magnitudes) & (magnitudes > 0)]
+            floor = magnitudes.min() if magnitudes.size else 1.0
+            ax.set_yscale('symlog', linthresh=10.0 ** np.floor(np.log10(floor)))
+            ax.axhline(0.0, color='0.3', lw=0.8)
+        else:
+            ax.set_yscale('log')
         ax.set_xlabel('iteration')
         ax.set_ylabel(ylabel)
         ax.grid(True, which='both', alpha=0.3)
@@ -155,8 +178,7 @@ def plot_learning_arm(report, path) -> None:
                     ax.plot(p[:, ij[0]], p[:, ij[1]], '-', lw=1.2,
                             color='tab:blue' if r.collisions == 0 else 'tab:red')
                     ax.plot(p[0, ij[0]], p[0, ij[1]], 'o', color='k', ms=3)
-                ax.set_title(f'{view}: rollouts, learned weights '
-                             f'({100 * ev.generalization_success_rate:.0f} % ok)')
+                ax.set_title(f'{view}: rollouts, learned weights{_generalisation(ev)}')
             ax.plot(demo_p[:, ij[0]], demo_p[:, ij[1]], '--' if row == 0 else '-',
                     color='tab:green', lw=2.2, label='demonstration')
             ax.plot(goal[ij[0]], goal[ij[1]], '*', color='tab:green', ms=14, zorder=5)
@@ -168,7 +190,7 @@ def plot_learning_arm(report, path) -> None:
     hist = report.result.history
     it = [r.iteration for r in hist]
     ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='|cost gap|')
-    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label='feature distance')
+    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label=SAMPLE_DISTANCE_LABEL)
     ax.set_xlabel('iteration')
     ax.set_title(f'cost ratio {ev.cost_ratio:.4f}, collisions {ev.collisions}')
     ax.legend(fontsize=8)

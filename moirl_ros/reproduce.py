@@ -10,7 +10,6 @@ paper's Tables I-III.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from typing import Callable, Sequence
 
@@ -20,6 +19,7 @@ from moirl_ros import api
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, RenderError
 from moirl_ros.core.irl.metrics import evaluate, feature_distance
+from moirl_ros.output import write_json
 
 TASKS = ('pm1', 'pm2', 'pm3', 'kuka', 'kuka_changed')
 ALGORITHMS = ('mo', 'is', 'pi2')
@@ -237,8 +237,7 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
             a: {k: v for k, v in d.items() if k != 'trajectory'} for a, d in tr.items()}
         say('[kuka->kuka_changed] ' + '  '.join(
             f'{LABELS.get(a, a)} ratio {d["cost_ratio"]:.3f}' for a, d in tr.items()))
-    with open(os.path.join(out_dir, 'report.json'), 'w', encoding='utf-8') as fh:
-        json.dump(data, fh, indent=2)
+    write_json(os.path.join(out_dir, 'report.json'), data)
     with open(os.path.join(out_dir, 'report.md'), 'w', encoding='utf-8') as fh:
         fh.write(markdown(data, algorithms))
     return data
@@ -248,6 +247,8 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
 def _f(value, fmt='.4f', missed=False) -> str:
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return '-'
+    if fmt == '.4g' and abs(value) >= 1e4:
+        fmt = '.0f'      # a table scaled by 1e4 reads 89850, not 8.985e+04
     return f'{value:{fmt}}' + ('+' if missed else '')
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
-import json
 import os
 import pathlib
 import signal
@@ -25,6 +24,8 @@ import threading
 import time
 
 import numpy as np
+
+from moirl_ros.output import write_json
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent
@@ -408,7 +409,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         observer.close()
     summary['wall_time_s'] = time.monotonic() - t0
     summary['run_dir'] = str(run_dir)
-    (run_dir / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    write_json(run_dir / 'summary.json', summary)
     return summary
 
 

@@ -286,8 +286,17 @@ def test_foreign_type_in_sqlite3_bag_is_skipped_and_named_on_replay(tmp_path, ca
     out = capsys.readouterr()
     assert 'skipping /widgets (foreign_pkg/msg/Widget, 5 messages)' in out.err
     assert 'sent 1/1 messages' in out.out
-    assert cli.main(['replay', str(path), '--clock', '0']) == 2
-    assert '--clock must be a positive rate in Hz, got 0.0' in capsys.readouterr().err
+    for option, value, error in (('--clock', '0', 'must be > 0, got 0'),
+                                 ('--rate', 'inf', 'must be a finite number, got inf'),
+                                 ('--start', '-1', 'must be >= 0, got -1'),
+                                 ('--subscribers', '0', 'must be >= 1, got 0'),
+                                 ('--progress', 'x', "'x' is not a number")):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(['replay', str(path), option, value])
+        assert exit_.value.code == 2
+        assert f'argument {option}: {error}' in capsys.readouterr().err
+    assert cli.main(['replay', str(path), '--start', '100']) == 2
+    assert '--start 100 s is past the end of the bag (0.010 s long)' in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------- bags of ros2
@@ -521,6 +530,63 @@ def test_replay_publishes_the_bag_time_at_its_period(tmp_path):
     assert statistics.median(np.diff(bag_s)) == pytest.approx(0.05, rel=0.2)
     assert bag_s[-1] <= (stream[-1][0] - stream[0][0]) / 1e9 + 0.01  # the last message's
     assert len(times) == pytest.approx(2.0 / 0.05, rel=0.2)
+
+
+def _joint_state_bag(path: Path, n: int, every: int) -> list[tuple[int, bytes]]:
+    stream = m.joint_stream(0, every * (n - 1) + 1)[::every]
+    with bags.BagWriter(path) as bag:
+        bag.add_topic('/joint_states', bags.JOINT_STATE_TYPE)
+        for stamp, raw in stream:
+            bag.write('/joint_states', raw, stamp)
+    return stream
+
+
+def test_replay_interrupted_by_ctrl_c_returns_its_counts_so_far(tmp_path):
+    path = tmp_path / 'stream'
+    _joint_state_bag(path, 20, 5)
+    sent = []
+
+    def publish(msg):
+        if len(sent) == 7:
+            raise KeyboardInterrupt      # Ctrl-C while publishing the 8th
+        sent.append(msg)
+    with bags.open_bag(path) as reader:
+        stats = bags.replay(reader, publish, rate=100.0)
+    assert stats.interrupted and stats.sent == 7 and stats.expected == 20 and stats.loops == 1
+
+
+@pytest.mark.parametrize('inherit_ignored', [False, True], ids=['terminal', 'background-job'])
+def test_moirl_replay_clock_stops_on_sigint_with_its_counts(tmp_path, inherit_ignored):
+    """SIGINT mid-replay, with --clock: exit 0, the messages sent so far, no traceback.
+
+    'background-job': started with SIGINT ignored, as `cmd &` in a script starts it (Python
+    then raises no KeyboardInterrupt; rclpy's handler shuts the context down under a publish).
+    """
+    path = tmp_path / 'stream'
+    stream = _joint_state_bag(path, 200, 5)                   # 200 states over 4 s
+    log = tmp_path / 'replay.log'
+    with open(log, 'w') as out:
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'moirl_ros.cli', 'replay', str(path), '--clock',
+             '--progress', '0.1'], stdout=out, stderr=subprocess.STDOUT,
+            preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+            if inherit_ignored else None)
+        try:
+            wait_for(lambda: proc.poll() is None and re.search(
+                r'moirl replay: [1-9]\d*/200 messages', log.read_text()),
+                timeout=30, what='the replay to send')
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=15)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    text = log.read_text()
+    assert proc.returncode == 0, text
+    assert 'Traceback' not in text, text
+    summary = re.search(r'moirl replay: sent (\d+)/(\d+) messages .*\(interrupted\)', text)
+    assert summary, text
+    assert 0 < int(summary.group(1)) < len(stream) and int(summary.group(2)) == len(stream)
 
 
 def test_bag_info_prints_start_and_end_to_the_nanosecond(tmp_path):

@@ -68,6 +68,10 @@ def test_learn_with_a_scene_file(tmp_path, capsys):
     (lambda d: d.__setitem__('colour', 'red'), 'unknown scene keys'),
     (lambda d: d.__setitem__('goal', [10.0, 5.0, 0.0]), 'goal must be 2 finite numbers'),
     (lambda d: d.__setitem__('dt', 'fast'), 'dt is not a number'),
+    (lambda d: d.__setitem__('duration', 1.0e6),
+     r'duration 1e\+06 s at dt 0.05 s gives 20000000 knots; at most 10000 are allowed'),
+    (lambda d: d.__setitem__('rollout_box', [2.0, -1.0, 1.0, 9.0]),
+     r'rollout_box must be \[xmin, xmax, ymin, ymax\] with xmin < xmax'),
 ])
 def test_bad_scenes_raise_and_exit_2(tmp_path, capsys, change, words):
     data = yaml.safe_load(open(os.path.join(CONFIG, 'pm1.yaml')))
@@ -88,3 +92,45 @@ def test_config_files_are_the_builtin_scenes(name):
 def test_unknown_task_exits_2(capsys):
     assert cli.main(['learn', 'pm9']) == 2
     assert 'unknown task' in capsys.readouterr().err
+
+
+def test_output_paths_are_checked_before_learning(tmp_path, capsys):
+    for option, path, words in (
+            ('--json', tmp_path / 'missing' / 'x.json', 'does not exist'),
+            ('--json', tmp_path, 'is a directory'),
+            ('--png', tmp_path / 'missing' / 'x.png', 'does not exist'),
+            ('--png', tmp_path / 'x.txt', 'must end in one of .png')):
+        assert cli.main(['learn', 'pm1', option, str(path)]) == 2
+        out = capsys.readouterr()
+        assert f'moirl learn: error: {option} ' in out.err and words in out.err, out.err
+        assert 'iter' not in out.out                   # refused before any iteration
+    assert not (tmp_path / 'x.txt').exists()
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['pm1', '--seed', '-1'], 'argument --seed: must be >= 0, got -1'),
+    (['pm1', '--rollouts', '-3'], 'argument --rollouts: must be >= 0, got -3'),
+    (['pm1', '--rollouts', 'many'], "argument --rollouts: 'many' is not an integer"),
+])
+def test_bad_numbers_are_refused_by_argparse(capsys, argv, words):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(['learn', *argv])
+    assert exit_.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_bag_learning_refuses_a_baseline_and_a_point_mass_task(tmp_path, capsys):
+    bag = tmp_path / 'no_bag'      # refused before the bag is opened
+    assert cli.main(['learn', '--bag', str(bag), '--algorithm', 'is']) == 2
+    assert '--bag learns with MO-IRL, as irl_node does' in capsys.readouterr().err
+    assert cli.main(['learn', 'pm1', '--bag', str(bag)]) == 2
+    assert ("task 'pm1' is a point-mass task with no robot: scenes and demonstrations from "
+            'messages need an arm task (kuka, kuka_changed)') in capsys.readouterr().err
+
+
+def test_json_has_null_where_a_figure_is_not_a_number(tmp_path):
+    from moirl_ros.output import dumps_json, write_json
+    path = tmp_path / 'x.json'
+    write_json(path, {'cost_ratio': float('nan'), 'rows': [1.5, float('inf')], 'n': 2})
+    assert json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(c)) == {
+        'cost_ratio': None, 'rows': [1.5, None], 'n': 2}
+    assert 'NaN' not in dumps_json({'a': [float('-inf')]})

@@ -115,9 +115,9 @@ def log_lines(log) -> list[str]:
 def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     runs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             for argv in ([IRL_NODE, '--help'], irl_argv('-p', 'moirl.c1:=2.0'),
-                         irl_argv('-p', 'max_knots:=5'))]
-    (help_out, help_err), (bad_out, bad_err), (_, knots_err) = [p.communicate(timeout=60)
-                                                                for p in runs]
+                         irl_argv('-p', 'max_knots:=5'), irl_argv('-p', 'task:=pm1'))]
+    (help_out, help_err), (bad_out, bad_err), (_, knots_err), (_, task_err) = [
+        p.communicate(timeout=60) for p in runs]
     assert runs[0].returncode == 0, help_err
     assert 'state_dir' in help_out and 'moirl.' in help_out
     assert runs[1].returncode == 2, bad_out + bad_err
@@ -125,6 +125,9 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     assert '2.0' in bad_err, bad_err
     assert runs[2].returncode == 2, knots_err
     assert 'max_knots (5) must be >= min_knots (10)' in knots_err, knots_err
+    assert runs[3].returncode == 2, task_err
+    assert ("irl_node: parameter task 'pm1' is a point-mass task with no robot" in task_err
+            and 'Traceback' not in task_err), task_err
 
 
 # ------------------------------------------------------------------------------ kill -9

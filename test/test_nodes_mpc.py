@@ -196,10 +196,12 @@ def test_parameters_are_typed_as_their_defaults():
     runs = [subprocess.Popen([MPC_NODE, '--ros-args', *args], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
             for args in (('-p', 'rate_hz:=100', '-p', 'knots:=1'), ('-p', 'knots:=twenty'),
-                         ('-p', 'max_tick_gap_s:=-0.5'), ('-p', 'rate_hz:=10'))]
-    (_, range_err), (_, type_err), (_, gap_err), (_, slow_err) = [
+                         ('-p', 'max_tick_gap_s:=-0.5'), ('-p', 'rate_hz:=10'),
+                         ('-p', 'task:=pm2'))]
+    (_, range_err), (_, type_err), (_, gap_err), (_, slow_err), (_, task_err) = [
         p.communicate(timeout=60) for p in runs]
-    assert [p.returncode for p in runs] == [2, 2, 2, 2], range_err + type_err + gap_err
+    assert [p.returncode for p in runs] == [2, 2, 2, 2, 2], range_err + type_err + gap_err
+    assert "mpc_node: parameter task 'pm2' is a point-mass task with no robot" in task_err
     assert 'need knots >= 2' in range_err and 'expecting type' not in range_err, range_err
     assert 'max_tick_gap_s >= 0' in gap_err, gap_err
     # At 10 Hz the default 0.1 s cap would hold back every tick.

@@ -27,7 +27,7 @@ from moirl_ros import conversions
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.core.irl.moirl import MoIrlOptions
-from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner, check_knot_limits
 from moirl_ros.learning_state import LearningState
 from moirl_ros.nodes.parameters import declare_parameters
@@ -79,7 +79,8 @@ def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
 
 
 TASK_PARAMETER = {
-    'task': ('kuka', 'task whose features and MO-IRL defaults are used (kuka, pm1, ...)'),
+    'task': ('kuka', 'arm task whose features and MO-IRL defaults are used (kuka, '
+                     'kuka_changed)'),
 }
 #: name -> (default, description), besides the task and the moirl.<option> parameters.
 PARAMETERS = {
@@ -103,6 +104,7 @@ class IrlNode(Node):
         super().__init__('irl_node')
         # The task comes first: its MO-IRL preset gives the moirl.* defaults.
         self._task_name = declare_parameters(self, TASK_PARAMETER)['task']
+        check_arm_task(self._task_name, what='irl_node: parameter task')
         self._defaults = get_task(self._task_name).irl_options()
         p = declare_parameters(self, PARAMETERS)
         moirl = declare_parameters(self, {

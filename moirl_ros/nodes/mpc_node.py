@@ -38,6 +38,7 @@ from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
 from moirl_ros.core.mpc import ModelPredictiveController
+from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import LATCHED
@@ -53,7 +54,8 @@ STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 
 #: name -> (default, description); declared read-only (moirl_ros.nodes.parameters).
 PARAMETERS = {
-    'task': ('kuka', 'task whose features define the cost (its scene comes on /moirl/scene)'),
+    'task': ('kuka', 'arm task whose features define the cost (kuka, kuka_changed; its scene '
+                     'comes on /moirl/scene)'),
     'knots': (20, 'knots of the problem over the time left of the task'),
     'duration_s': (0.0, "task duration; 0 = the task's T dt (the learned weights then keep "
                         'their meaning, see README)'),
@@ -92,6 +94,7 @@ class MpcNode(Node):
         super().__init__('mpc_node')
         p = declare_parameters(self, PARAMETERS)
         self._task_name = p['task']
+        check_arm_task(self._task_name, what='mpc_node: parameter task')
         self._knots = p['knots']
         self._duration = p['duration_s']
         self._min_horizon = p['min_horizon_s']

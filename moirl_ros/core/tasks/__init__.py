@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-from moirl_ros.core.errors import InvalidSceneError
+from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError
 
 #: name -> module path; the module defines ``make_task(name, **options) -> Task``.
 TASKS: dict[str, str] = {
@@ -19,6 +19,18 @@ TASKS: dict[str, str] = {
     'kuka': 'moirl_ros.core.tasks.kuka',
     'kuka_changed': 'moirl_ros.core.tasks.kuka',
 }
+
+#: The tasks of a robot arm: their scenes and demonstrations travel as messages (Scene,
+#: JointState, Demonstration), so the nodes and ``moirl learn --bag`` take only these.
+ARM_TASKS = ('kuka', 'kuka_changed')
+
+
+def check_arm_task(name: str, *, what: str = 'task') -> None:
+    """Raise InvalidOptionsError unless name is one of ARM_TASKS."""
+    if name not in ARM_TASKS:
+        kind = 'a point-mass task with no robot' if name in TASKS else 'unknown'
+        raise InvalidOptionsError(f'{what} {name!r} is {kind}: scenes and demonstrations '
+                                  f'from messages need an arm task ({", ".join(ARM_TASKS)})')
 
 
 def get_task(name: str, **options):

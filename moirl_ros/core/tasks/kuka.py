@@ -27,7 +27,7 @@ import pinocchio as pin
 import crocoddyl
 
 from moirl_ros.core import residuals
-from moirl_ros.core.demo import Trajectory, validate_trajectory
+from moirl_ros.core.demo import MAX_KNOTS, Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
                                    UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
@@ -41,9 +41,6 @@ from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_
 #: relative to the cost; with weights <= 1 costs are small).
 DEMO_TOL = 1e-8
 DEMO_MAX_ITER = 300
-#: Longest scene horizon (knots): 100 s at dt = 0.01 s. A problem takes about 0.34 MB a knot
-#: (each knot has its own Pinocchio and cost data), so a typo'd horizon would exhaust memory.
-MAX_HORIZON = 10000
 #: Capsules that get obstacle features: the last four links (paper).
 N_FEATURE_CAPSULES = 4
 #: Joint perturbation (rad, uniform) of the generalisation starts.
@@ -148,8 +145,10 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
         raise InvalidSceneError(f'boxes must be a list, got {boxes_data!r}')
     boxes = tuple(box_from_dict(i, b) for i, b in enumerate(boxes_data))
     horizon = data.get('horizon', 100)
-    if not isinstance(horizon, int) or not 2 <= horizon <= MAX_HORIZON:
-        raise InvalidSceneError(f'horizon must be an integer in [2, {MAX_HORIZON}], got '
+    # MAX_KNOTS: each knot has its own Pinocchio and cost data, so a typo'd horizon would
+    # exhaust memory.
+    if not isinstance(horizon, int) or not 2 <= horizon <= MAX_KNOTS:
+        raise InvalidSceneError(f'horizon must be an integer in [2, {MAX_KNOTS}], got '
                                 f'{horizon!r} (a problem takes about 0.34 MB a knot)')
     scene = KukaScene(name=str(data.get('name', name)), robot=robot.name, start=q0,
                       goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import crocoddyl
 
-from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.demo import MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
@@ -116,12 +116,21 @@ class PointMassScene:
         duration = positive_number(data['duration'], 'duration')
         if duration / dt < 2:
             raise InvalidSceneError(f'duration {duration} s at dt {dt} s gives < 3 knots')
+        if duration / dt > MAX_KNOTS:
+            # Every knot has its own problem data: a typo'd duration would exhaust memory.
+            raise InvalidSceneError(f'duration {duration:g} s at dt {dt:g} s gives '
+                                    f'{duration / dt:.0f} knots; at most {MAX_KNOTS} are '
+                                    'allowed')
         scene = cls(name=str(data.get('name', name or 'scene')),
                     start=vec('start', data['start'], 2), goal=vec('goal', data['goal'], 2),
                     obstacles=tuple(obstacles), duration=duration, dt=dt,
                     mass=positive_number(data.get('mass', 1.0), 'mass'),
                     rollout_box=vec('rollout_box',
                                     data.get('rollout_box', cls.rollout_box), 4))
+        xmin, xmax, ymin, ymax = scene.rollout_box
+        if not (xmin < xmax and ymin < ymax):
+            raise InvalidSceneError(f'rollout_box must be [xmin, xmax, ymin, ymax] with '
+                                    f'xmin < xmax and ymin < ymax, got {list(scene.rollout_box)}')
         for label, p in (('start', scene.start), ('goal', scene.goal)):
             for i, ob in enumerate(scene.obstacles):
                 if math.dist(p, ob.centre) <= ob.radius:
