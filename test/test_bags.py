@@ -589,6 +589,15 @@ def test_moirl_replay_clock_stops_on_sigint_with_its_counts(tmp_path, inherit_ig
     assert 0 < int(summary.group(1)) < len(stream) and int(summary.group(2)) == len(stream)
 
 
+def test_record_refuses_an_invalid_topic_name_before_creating_the_bag(tmp_path, capsys):
+    for name in ('not a topic', '/a//b'):
+        out = tmp_path / 'never'
+        assert cli.main(['record', str(out), '--topics', name]) == 2
+        assert f"--topics: {name!r} is not a valid topic name" in capsys.readouterr().err
+        assert not out.exists()
+    assert bag_commands._full_topic_name('chatter') == '/chatter'   # as the graph lists it
+
+
 def test_bag_info_prints_start_and_end_to_the_nanosecond(tmp_path):
     info = bags.bag_info(write_demo_bag(tmp_path / 'bag', 'mcap'))
     text = info.format()
