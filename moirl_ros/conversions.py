@@ -475,6 +475,12 @@ def _checked_weights(names, values) -> tuple[list[str], np.ndarray]:
     return names, vals
 
 
+def _check_weights_duration(duration_s: float) -> None:
+    if not (math.isfinite(duration_s) and duration_s >= 0):
+        raise InvalidWeightsError(f'duration_s must be finite and >= 0 (0 = unknown), got '
+                                  f'{duration_s}')
+
+
 def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
                    duration_s: float = 0.0):
     """A moirl_msgs/CostWeights, validated like :func:`weights_from_msg`.
@@ -495,8 +501,7 @@ def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
     names, vals = _checked_weights(names, values)
     if int(iteration) < 0:
         raise InvalidWeightsError(f'iteration must be >= 0, got {iteration}')
-    if not (math.isfinite(duration_s) and duration_s >= 0):
-        raise InvalidWeightsError(f'duration_s must be finite and >= 0, got {duration_s}')
+    _check_weights_duration(duration_s)
     msg = CostWeights(iteration=int(iteration), feature_names=names, values=vals.tolist(),
                       source=str(source), duration_s=float(duration_s))
     if stamp is not None:
@@ -515,10 +520,11 @@ def weights_from_msg(msg) -> dict[str, float]:
 
     Raises:
         InvalidWeightsError: lengths differ, a name is empty or repeated, a value is
-            negative, NaN or infinite. (Unknown names are for the receiver's problem to
-            reject: only it knows its features.)
+            negative, NaN or infinite, or duration_s is negative, NaN or infinite. (Unknown
+            names are for the receiver's problem to reject: only it knows its features.)
     """
     names, vals = _checked_weights(msg.feature_names, msg.values)
+    _check_weights_duration(msg.duration_s)
     return {name: float(v) for name, v in zip(names, vals)}
 
 

@@ -43,8 +43,8 @@ class DemonstrationLearner:
             built, since the problem's memory grows with the knots).
 
     Raises:
-        InvalidOptionsError: task is not an arm task, min_knots < MIN_KNOTS or
-            max_knots < min_knots.
+        InvalidOptionsError: task is not an arm task, min_knots < MIN_KNOTS,
+            max_knots < min_knots or seed < 0.
     """
 
     def __init__(self, *, task: str = 'kuka', options: MoIrlOptions | None = None,
@@ -53,6 +53,8 @@ class DemonstrationLearner:
                  max_knots: int = MAX_KNOTS):
         check_arm_task(task)
         check_knot_limits(min_knots, max_knots)
+        if seed < 0:
+            raise InvalidOptionsError(f'seed must be >= 0, got {seed}')
         self.min_knots = int(min_knots)
         self.max_knots = int(max_knots)
         self.task_name = task

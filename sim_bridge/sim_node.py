@@ -70,6 +70,8 @@ SCENE_TOPIC = '/moirl/scene'
 #: Largest lag behind the wall clock caught up in one tick (wall s); beyond it the backlog is
 #: dropped (a burst of catch-up physics would only delay the next publishes further).
 MAX_LAG_S = 0.1
+#: Smallest physics step (s): 100 000 steps per simulated second.
+MIN_TIMESTEP = 1e-5
 #: Seconds between two log lines of the same kind (rejected commands, contacts, lag).
 LOG_PERIOD_S = 1.0
 
@@ -133,6 +135,11 @@ class SimNode(Node):
                               frame_id=scene.frame_id)
         self._scene = scene
         timestep = self._positive('timestep')
+        if timestep < MIN_TIMESTEP:
+            # A smaller step cannot keep up with the wall clock: the node would spin at 100 %
+            # CPU, unable to serve even SIGINT between its steps.
+            raise InvalidOptionsError(f'parameter timestep must be >= {MIN_TIMESTEP:g} s, got '
+                                      f'{timestep:g}')
         self._rate = self._positive('publish_rate')
         self._rtf = self._positive('real_time_factor')
         self._timeout = self._positive('command_timeout')

@@ -195,6 +195,16 @@ def test_bad_weights_raise(names, values, match):
         conversions.weights_to_msg(names, values, iteration=0, source='file')
 
 
+@pytest.mark.parametrize('duration', [math.inf, math.nan, -0.05])
+def test_weights_with_a_bad_duration_raise(duration):
+    msg = CostWeights(feature_names=['a'], values=[1.0], duration_s=duration)
+    with pytest.raises(InvalidWeightsError, match=r'duration_s must be finite and >= 0'):
+        conversions.weights_from_msg(msg)
+    with pytest.raises(InvalidWeightsError, match=r'duration_s must be finite and >= 0'):
+        conversions.weights_to_msg(['a'], [1.0], iteration=0, source='file',
+                                   duration_s=duration)
+
+
 def test_joint_state_arrays_reorders_by_name():
     msg = JointState(name=NAMES[::-1], position=list(range(7)), velocity=[0.5] * 7)
     q, v, tau = conversions.joint_state_arrays(msg, joint_names=NAMES)

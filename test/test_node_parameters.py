@@ -23,3 +23,28 @@ def test_values_of_the_default_type_are_taken(default, value, expected):
 def test_other_types_are_refused_naming_the_parameter(default, value, words):
     with pytest.raises(InvalidOptionsError, match=f'parameter p {words}'):
         typed_value('p', default, value)
+
+
+def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
+    """By process: rcl's and rclpy's own errors are named without a traceback."""
+    import os
+    import subprocess
+    import sys
+    bin_dir = os.path.dirname(sys.executable)
+    cases = [
+        (['sim_node', '--ros-args', '--params-file', str(tmp_path / 'missing.yaml')],
+         "sim_node: invalid ROS arguments: Failed to parse ROS arguments: Couldn't parse "
+         'params file'),
+        (['demo_recorder', '--ros-args', '-p', 'joint_states_topic:=/1bad'],
+         'demo_recorder: invalid parameters: Invalid topic name: topic name token must not '
+         'start with a number'),
+        (['irl_node', '--ros-args', '-p', 'seed:=-1'],
+         'irl_node: invalid parameters: seed must be >= 0, got -1'),
+    ]
+    runs = [subprocess.Popen([os.path.join(bin_dir, argv[0]), *argv[1:]],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for argv, _ in cases]
+    for proc, (argv, words) in zip(runs, cases):
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 2, (argv, err)
+        assert words in err and 'Traceback' not in err, (argv, err)

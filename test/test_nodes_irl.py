@@ -126,8 +126,8 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     assert runs[2].returncode == 2, knots_err
     assert 'max_knots (5) must be >= min_knots (10)' in knots_err, knots_err
     assert runs[3].returncode == 2, task_err
-    assert ("irl_node: parameter task 'pm1' is a point-mass task with no robot" in task_err
-            and 'Traceback' not in task_err), task_err
+    assert ("irl_node: invalid parameters: parameter task 'pm1' is a point-mass task with no "
+            'robot' in task_err and 'Traceback' not in task_err), task_err
 
 
 # ------------------------------------------------------------------------------ kill -9

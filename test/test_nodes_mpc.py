@@ -201,9 +201,11 @@ def test_parameters_are_typed_as_their_defaults():
     (_, range_err), (_, type_err), (_, gap_err), (_, slow_err), (_, task_err) = [
         p.communicate(timeout=60) for p in runs]
     assert [p.returncode for p in runs] == [2, 2, 2, 2, 2], range_err + type_err + gap_err
-    assert "mpc_node: parameter task 'pm2' is a point-mass task with no robot" in task_err
-    assert 'need knots >= 2' in range_err and 'expecting type' not in range_err, range_err
-    assert 'max_tick_gap_s >= 0' in gap_err, gap_err
+    assert ("mpc_node: invalid parameters: parameter task 'pm2' is a point-mass task with no "
+            'robot') in task_err, task_err
+    assert 'parameter knots must be >= 2, got 1' in range_err, range_err
+    assert 'expecting type' not in range_err, range_err
+    assert 'parameter max_tick_gap_s must be finite and >= 0, got -0.5' in gap_err, gap_err
     # At 10 Hz the default 0.1 s cap would hold back every tick.
     assert ('max_tick_gap_s 0.1 s must be 0 or at least two tick periods '
             '(2 / rate_hz = 0.2 s)') in slow_err, slow_err
@@ -349,6 +351,11 @@ def test_weights_are_applied_in_place_and_bad_weights_rejected(loop, expert):
     probe.weights_pub.publish(weights_msg(names, negative, iteration=9, duration_s=60.0))
     loop.wait(lambda: loop.mpc_log_has('CostWeights rejected'),
               'the weights with a negative value to be rejected', timeout=DISCOVERY_TIMEOUT_S)
+    # An infinite duration (it used to end the node in set_dt) is rejected too.
+    probe.weights_pub.publish(weights_msg(names, w, iteration=10, duration_s=math.inf))
+    loop.wait(lambda: loop.mpc_log_has('duration_s must be finite and >= 0'),
+              'the weights with an infinite duration to be rejected',
+              timeout=DISCOVERY_TIMEOUT_S)
     text = loop.mpc_log.read_text(errors='replace')
     assert "unknown ['running/no_such_feature']" in text, text
     assert f"missing ['{names[-1]}']" in text, text

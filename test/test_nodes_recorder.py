@@ -326,3 +326,8 @@ def test_help_and_bad_parameters(tmp_path):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     assert "mode must be one of ('auto', 'service'), got 'sometimes'" in done.stderr
+    params = write_params(tmp_path / 'bad_max.yaml', max_demonstrations=-1)
+    done = subprocess.run(argv + ['--ros-args', '--params-file', str(params)],
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2, done.stderr
+    assert 'parameter max_demonstrations must be >= 0 (0 = no limit), got -1' in done.stderr

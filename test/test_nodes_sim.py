@@ -234,3 +234,11 @@ def test_sim_node_refuses_bad_parameters_naming_them(tmp_path):
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 2
     assert 'publish_rate must be a positive number' in result.stderr
+    # A start beyond a joint limit (MuJoCo threw the arm about), a step too small to run.
+    for change, words in (({'start_configuration': [100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
+                           'iiwa_joint_1 100 rad not in [-2.967, 2.967]'),
+                          ({'timestep': 1e-9}, 'parameter timestep must be >= 1e-05 s')):
+        params, _ = write_params(tmp_path, **change)
+        result = subprocess.run([SIM_NODE, '--ros-args', '--params-file', params],
+                                capture_output=True, text=True, timeout=30)
+        assert result.returncode == 2 and words in result.stderr, result.stderr

@@ -100,6 +100,9 @@ def test_control_period_must_be_a_multiple_of_the_timestep(sim_factory):
 def test_bad_start_configuration_is_rejected():
     with pytest.raises(InvalidSceneError, match='start configuration has 3 values'):
         MujocoSim('iiwa14', q0=[0.0, 0.0, 0.0])
+    with pytest.raises(InvalidSceneError, match=r'start configuration is outside the joint '
+                       r'limits: iiwa_joint_1 100 rad not in \[-2\.967, 2\.967\]'):
+        MujocoSim('iiwa14', q0=[100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def test_render_writes_a_png_of_the_scene_with_paths(sim_factory, tmp_path):

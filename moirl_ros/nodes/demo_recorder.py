@@ -31,7 +31,7 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError)
-from moirl_ros.nodes.parameters import declare_parameters
+from moirl_ros.nodes.parameters import check_parameter, declare_parameters
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
@@ -146,6 +146,8 @@ class DemoRecorder(Node):
         if p['min_samples'] < recording.MIN_SAMPLES:
             raise InvalidOptionsError(
                 f'min_samples must be >= {recording.MIN_SAMPLES}, got {p["min_samples"]}')
+        check_parameter('max_demonstrations', p['max_demonstrations'],
+                        p['max_demonstrations'] >= 0, '>= 0 (0 = no limit)')
         if not p['joint_states_topic']:
             raise InvalidOptionsError('joint_states_topic must not be empty')
         if not re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']):

@@ -40,7 +40,8 @@ from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
-from moirl_ros.nodes.parameters import declare_parameters
+from moirl_ros.nodes.parameters import (check_parameter, declare_parameters,
+                                         is_finite_number)
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
@@ -103,12 +104,21 @@ class MpcNode(Node):
         self._rate = p['rate_hz']
         self._sqp_iterations = p['sqp_iterations']
         self._max_tick_gap = p['max_tick_gap_s']
-        if (self._knots < 2 or self._duration < 0 or not self._min_horizon > 0
-                or not self._hold_horizon > 0 or not self._rate > 0
-                or self._sqp_iterations < 1 or not self._max_tick_gap >= 0):
-            raise InvalidOptionsError('mpc_node: need knots >= 2, duration_s >= 0, '
-                                      'min_horizon_s > 0, hold_horizon_s > 0, rate_hz > 0, '
-                                      'sqp_iterations >= 1, max_tick_gap_s >= 0')
+        for name, ok, requirement in (
+                ('knots', self._knots >= 2, '>= 2'),
+                ('duration_s', is_finite_number(self._duration) and self._duration >= 0,
+                 'finite and >= 0'),
+                ('min_horizon_s', is_finite_number(self._min_horizon) and self._min_horizon > 0,
+                 'finite and > 0'),
+                ('hold_horizon_s',
+                 is_finite_number(self._hold_horizon) and self._hold_horizon > 0,
+                 'finite and > 0'),
+                ('rate_hz', is_finite_number(self._rate) and self._rate > 0, 'finite and > 0'),
+                ('sqp_iterations', self._sqp_iterations >= 1, '>= 1'),
+                ('max_tick_gap_s',
+                 is_finite_number(self._max_tick_gap) and self._max_tick_gap >= 0,
+                 'finite and >= 0')):
+            check_parameter(name, p[name], ok, requirement)
         if 0 < self._max_tick_gap < 2.0 / self._rate:
             # Else every on-time tick would count as a stall and the task would run slow.
             raise InvalidOptionsError(

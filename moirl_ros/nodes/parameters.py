@@ -9,6 +9,7 @@ as the default's type, and any other mismatch is an InvalidOptionsError naming t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -52,3 +53,15 @@ def typed_value(name: str, default, value):
     if not ok:
         raise InvalidOptionsError(f'parameter {name} must be {kind}, got {value!r}')
     return value
+
+
+def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
+    """Raise InvalidOptionsError 'parameter NAME must be REQUIREMENT, got VALUE' unless ok."""
+    if not ok:
+        raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}')
+
+
+def is_finite_number(value) -> bool:
+    """A real number, neither NaN nor infinite (parameters may hold .nan and .inf)."""
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value))

@@ -9,7 +9,9 @@ import threading
 from collections.abc import Callable
 
 import rclpy
-from rclpy.exceptions import ParameterException
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
+from rclpy.exceptions import (InvalidServiceNameException, InvalidTopicNameException,
+                              ParameterException)
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -33,9 +35,13 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
         0, or 2 when the node rejected its parameters (the message names them).
     """
     argv = sys.argv if argv is None else argv
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    # Our own SIGINT/SIGTERM handling (spin_until_signalled), not rclpy's.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+        # Our own SIGINT/SIGTERM handling (spin_until_signalled), not rclpy's.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLInvalidROSArgsError as exc:     # e.g. --params-file of a missing file
+        print(f'{parser.prog}: invalid ROS arguments: {_first_line(exc)}', file=sys.stderr)
+        return 2
     node = None
     status = 0
     try:
@@ -44,14 +50,21 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
             node, executor=None if make_spin_executor is None else make_spin_executor())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (MoirlError, ParameterException) as exc:
-        print(f'{parser.prog}: invalid parameters: {exc}', file=sys.stderr)
+    except (MoirlError, ParameterException, InvalidTopicNameException,
+            InvalidServiceNameException) as exc:
+        message = str(exc).removeprefix(f'{parser.prog}: ')
+        print(f'{parser.prog}: invalid parameters: {message}', file=sys.stderr)
         status = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def _first_line(exc: BaseException) -> str:
+    # rcl's messages run on with ', at /path/file.c:LINE' and a backtrace of such lines.
+    return str(exc).splitlines()[0].split(', at ')[0]
 
 
 def spin_until_signalled(node: Node, *, executor: Executor | None = None) -> None:
