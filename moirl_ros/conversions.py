@@ -289,7 +289,8 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
         msg: sensor_msgs/JointState (or a rosbags object with name, position, velocity,
             effort).
         joint_names: (n,) the joints wanted, in the order wanted; the message must carry
-            exactly these (any order). None keeps the message's order.
+            these (any order), and any others it carries are ignored. None keeps the
+            message's order.
         require_velocity: raise when the message has no velocities (a controller needs
             them; a recorder can differentiate).
         require_effort: raise when the message has no efforts.
@@ -298,8 +299,9 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
         JointStateArrays (position, velocity, effort); unpacks as a 3-tuple.
 
     Raises:
-        InvalidJointStateError: mismatched lengths, NaN or infinite values, duplicate,
-            unknown or missing joint names, missing velocities or efforts when required.
+        InvalidJointStateError: mismatched lengths, NaN or infinite values of a wanted
+            joint, duplicate or missing joint names, missing velocities or efforts when
+            required.
     """
     names = [str(n) for n in msg.name]
     n = len(names)
@@ -318,24 +320,28 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
         if arr.size != n:
             raise InvalidJointStateError(
                 f'JointState has {n} names but {arr.size} {field_name} values')
-        if not np.isfinite(arr).all():
-            bad = [names[i] for i in np.flatnonzero(~np.isfinite(arr))]
-            raise InvalidJointStateError(f'JointState {field_name} is NaN or infinite for {bad}')
         arrays[field_name] = arr
     if require_velocity and arrays['velocity'] is None:
         raise InvalidJointStateError('JointState carries no velocities')
     if require_effort and arrays['effort'] is None:
         raise InvalidJointStateError('JointState carries no efforts')
     if joint_names is not None:
+        # A robot's /joint_states often names more joints (a gripper, a second arm): those
+        # are not ours and are ignored; every joint of ours must be there.
         wanted = [str(j) for j in joint_names]
-        unknown = [x for x in names if x not in wanted]
         missing = [x for x in wanted if x not in names]
-        if unknown or missing:
+        if missing:
+            others = [x for x in names if x not in wanted]
             raise InvalidJointStateError(
-                f'JointState joint names do not match the robot: unknown {unknown}, '
-                f'missing {missing}')
+                f'JointState lacks joints of the robot: missing {missing}'
+                + (f' (it names {others} instead)' if others else ''))
         order = [names.index(j) for j in wanted]
+        names = wanted
         arrays = {k: None if a is None else a[order] for k, a in arrays.items()}
+    for field_name, arr in arrays.items():
+        if arr is not None and not np.isfinite(arr).all():
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(arr))]
+            raise InvalidJointStateError(f'JointState {field_name} is NaN or infinite for {bad}')
     return JointStateArrays(arrays['position'], arrays['velocity'], arrays['effort'])
 
 

@@ -205,6 +205,16 @@ def test_weights_with_a_bad_duration_raise(duration):
                                    duration_s=duration)
 
 
+def test_joint_state_arrays_ignores_joints_that_are_not_the_robots():
+    # A gripper beside the arm, its finger not even measured (NaN): the arm's state is read.
+    msg = JointState(name=NAMES[:3] + ['finger'] + NAMES[3:], position=[*range(3), math.nan,
+                                                                       *range(3, 7)],
+                     velocity=[0.5] * 8)
+    q, v, _ = conversions.joint_state_arrays(msg, joint_names=NAMES)
+    np.testing.assert_array_equal(q, np.arange(7.0))
+    np.testing.assert_array_equal(v, np.full(7, 0.5))
+
+
 def test_joint_state_arrays_reorders_by_name():
     msg = JointState(name=NAMES[::-1], position=list(range(7)), velocity=[0.5] * 7)
     q, v, tau = conversions.joint_state_arrays(msg, joint_names=NAMES)
@@ -220,7 +230,8 @@ def test_joint_state_arrays_reorders_by_name():
     ({'effort': [0.0] * 3}, '7 names but 3 effort values'),
     ({'position': [0.0] * 6 + [math.nan]}, r"position is NaN or infinite for \['iiwa_joint_7'\]"),
     ({'velocity': [math.inf] + [0.0] * 6}, 'velocity is NaN or infinite'),
-    ({'name': NAMES[:6] + ['gripper']}, r"unknown \['gripper'\], missing \['iiwa_joint_7'\]"),
+    ({'name': NAMES[:6] + ['gripper']},
+     r"missing \['iiwa_joint_7'\] \(it names \['gripper'\] instead\)"),
     ({'name': NAMES[:6] + NAMES[:1]}, 'repeats joint names'),
     ({'name': [], 'position': []}, 'no joint names'),
     ({'velocity': []}, 'carries no velocities'),

@@ -385,7 +385,8 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
     for msg, reason in ((short, f'JointState has {len(names)} names but {len(names) - 1} '
                                 'position values'),
                         (nan, f"JointState position is NaN or infinite for ['{names[2]}']"),
-                        (unknown, "unknown ['gripper_joint']")):
+                        (unknown, f"missing ['{names[-1]}'] (it names ['gripper_joint'] "
+                                  'instead)')):
         sent = [0.0]
 
         def logged(msg=msg, reason=reason, sent=sent) -> bool:

@@ -241,7 +241,8 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
     rejected = [line for line in text.splitlines() if 'rejected JointState' in line]
     assert any('NaN' in line for line in rejected), text
     assert any('7 names but 6 position values' in line for line in rejected), text
-    assert any("unknown ['gripper_joint']" in line for line in rejected), text
+    assert any("missing ['iiwa_joint_7'] (it names ['gripper_joint'] instead)" in line
+               for line in rejected), text
     assert any('(4 rejected so far): stamp 1000.000000 s goes back in time' in line
                for line in rejected), text
     assert len(rejected) == 5, text  # the repeated sample is not one
