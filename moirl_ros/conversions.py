@@ -181,9 +181,13 @@ def scene_from_msg(msg) -> SceneSpec:
             raise InvalidSceneError(f'{what}: only BOX primitives with 3 dimensions are '
                                     f'supported, got type {prim.type} with {dims.size} '
                                     'dimensions')
+        if not (np.isfinite(dims).all() and (dims > 0).all()):
+            # Named in the message's own terms (Box would report the halved extents).
+            raise InvalidSceneError(f'{what} ({names[i]!r}): dimensions must be 3 positive '
+                                    f'numbers, got {dims.tolist()}')
         p, o = pose.position, pose.orientation
         rot = _rotation(o.w, o.x, o.y, o.z, what=what)
-        # Box validates finiteness and positivity and names the box in its message.
+        # Box validates the pose's finiteness and names the box in its message.
         boxes.append(Box(str(names[i]), np.array([p.x, p.y, p.z]), 0.5 * dims, rot))
     g = np.array([msg.goal.x, msg.goal.y, msg.goal.z], dtype=float)
     if np.isnan(g).all():

@@ -15,7 +15,9 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from scipy.interpolate import CubicSpline
+from geometry_msgs.msg import Pose
 from sensor_msgs.msg import JointState
+from shape_msgs.msg import SolidPrimitive
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import Demonstration, Scene
@@ -200,6 +202,22 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         shuffled = Scene(robot_name='iiwa14', name='kuka_shuffled',
                          joint_names=teacher.names[::-1], start_positions=q[::-1].tolist())
         teacher.scene_pub.publish(shuffled)
+        # So is a malformed one (a negative box size, a goal at infinity): a demonstration
+        # carries its scene, and the learner would reject it there.
+        broken = Scene(robot_name='iiwa14', name='kuka_broken', joint_names=teacher.names,
+                       start_positions=q.tolist(),
+                       obstacles=[SolidPrimitive(type=SolidPrimitive.BOX,
+                                                 dimensions=[0.1, -0.2, 0.1])],
+                       obstacle_poses=[Pose()], obstacle_names=['pillar'])
+        broken.goal.x, broken.goal.y, broken.goal.z = float('inf'), 0.1, 0.5
+        # One at a time: the latched writer keeps only the newest scene.
+        wait_for(lambda: "Scene 'kuka_shuffled' ignored" in log.read_text(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the shuffled scene to be ignored',
+                 spin=teacher.spin)
+        teacher.scene_pub.publish(broken)
+        wait_for(lambda: "Scene 'kuka_broken' ignored" in log.read_text(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the broken scene to be ignored',
+                 spin=teacher.spin)
         # 2: malformed samples while still: each rejected and logged, the node keeps going.
         nan = teacher.joint_state(np.r_[q[:-1], np.nan])
         short = teacher.joint_state(q)
@@ -248,6 +266,8 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
     assert len(rejected) == 5, text  # the repeated sample is not one
     assert re.search(r'demonstration rejected, 5 samples .*at least 10 are needed', text), text
     assert len(re.findall(r'published test-000\d', text)) == 2, text
+    assert ("Scene 'kuka_broken' ignored: scene 'kuka_broken' obstacle 0 ('pillar'): "
+            'dimensions must be 3 positive numbers, got [0.1, -0.2, 0.1]') in text, text
     assert ("Scene 'kuka_shuffled' ignored: its joint names ['iiwa_joint_7', " in text
             and "are not those of robot 'iiwa14' in its order" in text), text
 

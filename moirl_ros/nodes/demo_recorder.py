@@ -163,6 +163,9 @@ class DemoRecorder(Node):
     def _on_scene(self, msg: Scene) -> None:
         name = msg.robot_name or self._default_robot
         try:
+            # Checked here, not only by the learner: a demonstration carries its scene, and
+            # one in a malformed scene would be published and then rejected downstream.
+            conversions.scene_from_msg(msg)
             robot = self._load_robot(name)
         except MoirlError as exc:
             self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
