@@ -7,6 +7,8 @@ problems, and the same seed gives the same weights.
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from moirl_ros import conversions
@@ -65,7 +67,8 @@ class DemonstrationLearner:
         self._weights0 = weights0
         self._callback = callback
         self.learner: MoIrl | None = None
-        self.seen_ids: set[str] = set()
+        # id -> fingerprint of the trajectory learned from under that id.
+        self._seen: dict[str, str] = {}
         self.duration_s = 0.0  # of the latest demonstration: the problem the weights are for
         self._ocps: dict = {}
 
@@ -80,8 +83,17 @@ class DemonstrationLearner:
                 is malformed, has fewer than min_knots or more than max_knots knots, or does
                 not fit the task (nothing is changed then).
         """
-        if msg.id in self.seen_ids:
-            return None
+        if msg.id in self._seen:
+            # A transient_local replay of one we have (a restarted publisher, a late match):
+            # nothing new. Other content under a used id is an error, not silently dropped
+            # (e.g. demo_recorder restarted with the same id_prefix).
+            trajectory, _, _ = conversions.demonstration_from_msg(msg)
+            if _fingerprint(trajectory) == self._seen[msg.id]:
+                return None
+            raise InvalidDemonstrationError(
+                f'its id {msg.id!r} is that of a demonstration already learned from, with '
+                "other content; give each demonstration its own id (demo_recorder's "
+                'id_prefix)')
         knots = len(msg.trajectory.points)
         if knots < self.min_knots:
             raise InvalidDemonstrationError(f'it has {knots} knots; at least {self.min_knots} '
@@ -100,7 +112,7 @@ class DemonstrationLearner:
         self.learner.add_demonstration(
             trajectory, features=ocp,
             oc=ocp.oc(x0=trajectory.xs[0], max_iter=self.oc_max_iter, tol=self.oc_tol))
-        self.seen_ids.add(msg.id)
+        self._seen[msg.id] = _fingerprint(trajectory)
         self.duration_s = trajectory.horizon * trajectory.dt
         return trajectory
 
@@ -119,6 +131,11 @@ class DemonstrationLearner:
         return ocp
 
     @property
+    def seen_ids(self) -> set[str]:
+        """Ids of the demonstrations learned from."""
+        return set(self._seen)
+
+    @property
     def busy(self) -> bool:
         """There are demonstrations and learning has not finished."""
         return self.learner is not None and not self.learner.done
@@ -134,6 +151,14 @@ class DemonstrationLearner:
         while self.busy:
             self.step()
         return self.learner.result()
+
+
+def _fingerprint(trajectory: Trajectory) -> str:
+    """A digest of a trajectory's numbers (states, controls, dt)."""
+    digest = hashlib.sha256(np.ascontiguousarray(trajectory.xs).tobytes())
+    digest.update(np.ascontiguousarray(trajectory.us).tobytes())
+    digest.update(np.float64(trajectory.dt).tobytes())
+    return digest.hexdigest()
 
 
 def _scene_key(scene) -> tuple:

@@ -24,6 +24,10 @@ class StateError(MoirlError, OSError):
     """The IRL state directory cannot be read or written."""
 
 
+#: Characters of a demonstration's id in its file name.
+MAX_ID_IN_NAME = 100
+
+
 def atomic_write(path: pathlib.Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -83,7 +87,9 @@ class LearningState:
 
     def save_demonstration(self, index: int, demo_id: str, serialized: bytes) -> None:
         """Persist one received demonstration (its CDR bytes)."""
-        safe = re.sub(r'[^A-Za-z0-9_.-]', '_', demo_id) or 'demo'
+        # The id only labels the file (the bytes hold it whole): cut to keep names well
+        # under the 255 bytes a file system allows.
+        safe = re.sub(r'[^A-Za-z0-9_.-]', '_', demo_id)[:MAX_ID_IN_NAME] or 'demo'
         atomic_write(self.demo_dir / f'{index:04d}-{safe}.cdr', serialized)
 
     def load_demonstrations(self) -> list[bytes]:

@@ -275,7 +275,7 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
 def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teacher, robot):
     bag = tmp_path / 'demos_bag'
     params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='svc',
-                          bag_path=str(bag))
+                          bag_path=str(bag), max_demonstrations=1)
     log = tmp_path / 'recorder.log'
     with process(recorder_argv(params), log_path=log) as proc:
         start = teacher.node.create_client(Trigger, '/demo_recorder/start')
@@ -321,6 +321,11 @@ def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teach
         assert demo.id == 'svc-0001'
         check_demonstration(demo, robot, t0=stamps[0], t1=stamps[-1],
                             q_of_t=CubicSpline(stamps, rows, axis=0))
+        # max_demonstrations 1: the take is complete, and ~/start says so.
+        response = call(start)
+        assert not response.success and response.message == (
+            'the take is complete: 1 demonstration(s) published (parameter max_demonstrations)')
+        assert 'take complete: 1 demonstration(s) published' in log.read_text()
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=10) == 0, log.read_text()
 

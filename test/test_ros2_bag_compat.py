@@ -580,3 +580,30 @@ def test_the_fixture_has_rosbag2s_storage_layout(session):
     assert crc == zlib.crc32(data[summary_start:footer['offset'] + 9 + 16])
     assert data[summary_start - 13] == 0x0F  # DataEnd ends the data section
     assert offsets_start > summary_start
+
+
+def test_demonstration_learner_takes_a_replay_once_and_refuses_other_content_under_its_id(
+        kuka_demonstration):
+    demo, scene, _ = kuka_demonstration
+    learner = DemonstrationLearner(task='kuka')
+    assert learner.add(demo) is not None
+    assert learner.add(demo) is None                       # a transient_local replay
+    other = conversions.demonstration_from_msg(demo)[0]
+    changed = conversions.demonstration_to_msg(
+        Trajectory(xs=other.xs[:60], us=other.us[:59], dt=other.dt), scene_msg=scene,
+        joint_names=list(demo.trajectory.joint_names), demo_id=demo.id)
+    with pytest.raises(InvalidDemonstrationError,
+                       match=r"its id 'recorded-0001' is that of a demonstration already "
+                             r'learned from, with other content'):
+        learner.add(changed)
+    assert learner.learner.n_demonstrations == 1 and learner.seen_ids == {demo.id}
+
+
+def test_learning_state_saves_a_demonstration_with_a_long_id(tmp_path):
+    from moirl_ros.learning_state import LearningState
+    state = LearningState(tmp_path / 'state')
+    state.save_demonstration(0, 'x' * 300 + '/../y', b'first')
+    state.save_demonstration(1, '', b'second')
+    assert state.load_demonstrations() == [b'first', b'second']
+    names = sorted(p.name for p in (tmp_path / 'state' / 'demonstrations').iterdir())
+    assert names == [f'0000-{"x" * 100}.cdr', '0001-demo.cdr']

@@ -206,8 +206,8 @@ class DemoRecorder(Node):
                 f'rejected JointState ({self._n_rejected_samples} rejected so far): {reason}')
 
     def _on_joint_state(self, msg: JointState) -> None:
-        if 0 < self._max_demonstrations <= self._n_published:
-            return  # the take is complete: later motion (e.g. the learner's) is not recorded
+        if self._take_complete:
+            return  # later motion (e.g. the learner's) is not recorded
         if self._use_receive_time:
             stamp = self.get_clock().now().nanoseconds * 1e-9
         else:
@@ -269,6 +269,10 @@ class DemoRecorder(Node):
         elif self._recording:
             response.success = False
             response.message = f'already recording ({len(self._buffer)} samples)'
+        elif self._take_complete:
+            response.success = False
+            response.message = (f'the take is complete: {self._n_published} demonstration(s) '
+                                'published (parameter max_demonstrations)')
         else:
             self._buffer.clear()
             self._recording = True
@@ -327,7 +331,15 @@ class DemoRecorder(Node):
                 f'({traj.horizon * self._dt:.2f} s) from {what}; velocities {velocities}, '
                 f'efforts {efforts}')
         self.get_logger().info(text)
+        if self._take_complete:
+            self.get_logger().info(f'take complete: {self._n_published} demonstration(s) '
+                                   'published (parameter max_demonstrations); no more are '
+                                   'recorded')
         return True, text
+
+    @property
+    def _take_complete(self) -> bool:
+        return 0 < self._max_demonstrations <= self._n_published
 
     def _record_to_bag(self, samples: recording.Samples, msg: Demonstration) -> None:
         """Append the raw JointState stream, the Scene and the Demonstration to the bag."""
