@@ -149,7 +149,8 @@ def _set(msg, case):
     ('trajectory_names', 'trajectory joint names'),
     ('scene_order', r"joints \['iiwa_joint_7', .* are not in the order of its scene 'kuka'"),
     ('scene_count', r"has 7 joints .*; its scene 'kuka' has 6: \['iiwa_joint_1'"),
-    ('all_at_zero', 'time step is not constant'),
+    ('all_at_zero',
+     r'time_from_start does not advance \(the last knot, 57, is at 0 s like knot 0\)'),
 ])
 def test_bad_demonstration_messages_raise_naming_the_problem(case, match):
     with pytest.raises(InvalidDemonstrationError, match=match):

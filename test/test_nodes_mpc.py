@@ -269,7 +269,7 @@ def test_expert_weights_reach_the_goal_without_collision(loop, expert):
     assert loop.task.collisions(motion(qs)) == 0, \
         f'a capsule penetrates a box by {-clearance.min() * 1e3:.1f} mm'
     assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
-    assert loop.mpc_log_has('weights from file applied')
+    assert loop.mpc_log_has('weights from file ') and loop.mpc_log_has('.yaml applied')
 
 
 def test_the_arm_stays_at_the_goal(loop):

@@ -126,7 +126,8 @@ class MpcNode(Node):
                 f'tick periods (2 / rate_hz = {2.0 / self._rate:g} s)')
         weights_file = p['weights_file']
         self._weights = load_weights_file(weights_file) if weights_file else None
-        self._weights_from_file = self._weights is not None
+        # How the log names the weights held (applied again to each new scene's problem).
+        self._weights_source = f'file {weights_file}'
 
         self._controller: ModelPredictiveController | None = None
         self._weights_duration = 0.0  # duration_s of weights that came before the scene
@@ -182,8 +183,7 @@ class MpcNode(Node):
         self.get_logger().info(
             f'scene {msg.name!r}: {ocp.horizon} knots over {duration:g} s, {ocp.n_features} '
             f'features, {self._rate:g} Hz')
-        source = 'file' if self._weights_from_file else 'before the scene'
-        if self._weights is not None and not self._apply(self._weights, source):
+        if self._weights is not None and not self._apply(self._weights, self._weights_source):
             self._weights = None  # never plan with the problem's neutral weights instead
 
     def _on_restart(self, request, response):
@@ -203,7 +203,7 @@ class MpcNode(Node):
         except MoirlError as exc:
             self.get_logger().error(f'weights from {source} rejected: {exc}')
             return False
-        self._weights = weights
+        self._weights, self._weights_source = weights, source
         self.get_logger().info(f'weights from {source} applied')
         return True
 
@@ -214,12 +214,13 @@ class MpcNode(Node):
             self.get_logger().error(f'CostWeights rejected: {exc}')
             return
         self._learned_weights |= msg.source == CostWeights.SOURCE_IRL
+        source = f'{msg.source or "an unnamed source"} iteration {msg.iteration}'
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
-            self._weights_from_file = False
+            self._weights_source = source
             self._weights_duration = msg.duration_s
             return
-        if not self._apply(weights, f'{msg.source} iteration {msg.iteration}'):
+        if not self._apply(weights, source):
             return  # rejected weights change nothing, not even the planned duration
         if not self._duration and msg.duration_s > 0:
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
