@@ -5,48 +5,44 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Callable
 
 
-def nonnegative_int(text: str) -> int:
-    """An integer >= 0."""
+def _parse(text: str, convert: Callable[[str], float], kind: str):
     try:
-        value = int(text)
+        value = convert(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'must be >= 0, got {value}')
-    return value
-
-
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
-    value = nonnegative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
-    return value
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        raise argparse.ArgumentTypeError(f'{text!r} is not {kind}') from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f'must be a finite number, got {text}')
     return value
 
 
+def _bounded(value, ok: bool, requirement: str):
+    if not ok:
+        raise argparse.ArgumentTypeError(f'must be {requirement}, got {value:g}')
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer >= 0."""
+    value = _parse(text, int, 'an integer')
+    return _bounded(value, value >= 0, '>= 0')
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    value = _parse(text, int, 'an integer')
+    return _bounded(value, value >= 1, '>= 1')
+
+
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    value = _finite(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f'must be > 0, got {value:g}')
-    return value
+    value = _parse(text, float, 'a number')
+    return _bounded(value, value > 0, '> 0')
 
 
 def nonnegative_float(text: str) -> float:
     """A finite number >= 0."""
-    value = _finite(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'must be >= 0, got {value:g}')
-    return value
+    value = _parse(text, float, 'a number')
+    return _bounded(value, value >= 0, '>= 0')
