@@ -3,7 +3,7 @@
 # Every parameter is read once at start (read-only). Numbers may be written as ints.
 irl_node:
   ros__parameters:
-    task: kuka                 # features and MO-IRL preset (kuka, kuka_changed, pm1, ...)
+    task: kuka                 # features and MO-IRL preset (an arm task: kuka, kuka_changed)
     # Directory for the weights and demonstrations, reloaded at start ('' keeps nothing).
     state_dir: ''
     seed: 0

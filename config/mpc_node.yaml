@@ -13,7 +13,7 @@ mpc_node:
     hold_horizon_s: 0.5
     # After the task time also pay the terminal terms as a rate (w_T / hold_horizon_s).
     hold_terminal_cost: true
-    rate_hz: 100.0             # one plan and one torque command per tick
+    rate_hz: 100.0             # one plan per tick; a torque command per tick and per joint state
     max_tick_gap_s: 0.1        # the task clock's largest step per tick: a stall waits (0 = off)
     sqp_iterations: 1          # per plan (1 = real-time iteration, warm-started)
     # YAML {feature name: weight}; '' waits for /moirl/weights.

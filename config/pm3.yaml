@@ -1,5 +1,5 @@
 # Point-mass scene pm3 (paper Section IV-A), the built-in scene of `moirl learn pm3`.
-# Format of `moirl learn pm1 --scene FILE`: positions in m, times in s.
+# Format of `moirl learn pm3 --scene FILE`: positions in m, times in s.
 # obstacles: discs with centre, radius and activation margin (the obstacle feature is
 # zero beyond radius + margin). expert_weights are hidden from the learner; an
 # 'obstacle' entry sets every obstacle_i of its phase. rollout_box (xmin, xmax,

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from moirl_ros.argtypes import positive_float
 from moirl_ros.output import write_json
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -415,10 +416,13 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='moirl demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml')
-    parser.add_argument('--runs', type=pathlib.Path, default=pathlib.Path('runs'))
-    parser.add_argument('--execute-s', type=float, default=2.5,
-                        help='how long the learner executes (s)')
+    parser.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml',
+                        help="sim_node's scene file, with the expert's hidden weights "
+                        '(default config/kuka.yaml)')
+    parser.add_argument('--runs', type=pathlib.Path, default=pathlib.Path('runs'),
+                        help='where runs/<time>/ and the runs/latest link go (default runs)')
+    parser.add_argument('--execute-s', type=positive_float, default=2.5,
+                        help='how long the learner executes (s, default 2.5)')
     parser.add_argument('--no-bag', action='store_true', help='do not record the experiment')
     parser.add_argument('--mpc-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='a parameter of both mpc_nodes, e.g. knots:=40 (repeatable)')
@@ -442,7 +446,9 @@ def main(argv: list[str] | None = None) -> int:
     for key, value in summary.items():
         shown = f'{value:.4g}' if isinstance(value, float) else value
         print(f'  {key:<{width}}  {shown}')
-    print(f'\nfiles in {summary["run_dir"]} (runs/latest points there)')
+    run_dir = pathlib.Path(summary['run_dir'])
+    files = sorted(p.name + ('/' if p.is_dir() else '') for p in run_dir.iterdir())
+    print(f'\nfiles in {run_dir} (runs/latest points there): {", ".join(files)}')
     return 0
 
 

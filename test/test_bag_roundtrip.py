@@ -156,7 +156,7 @@ def test_replayed_demonstration_arrives_exactly_and_online_learning_matches_offl
     received = deserialize_message(saved[0].read_bytes(), Demonstration)
     assert message_to_dict(received) == message_to_dict(recorded)
     text = logs['irl'].read_text()
-    assert f"demonstration '{DEMO_ID}': {len(recorded.trajectory.points) - 1} knots" in text
+    assert f"demonstration '{DEMO_ID}': {len(recorded.trajectory.points)} knots" in text
 
     # Online (irl_node, seed 0) and offline (moirl learn --bag, seed 0): the same weights.
     online = json.loads((state / 'weights.json').read_text())

@@ -181,7 +181,7 @@ def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, tas
         text = log2.read_text()
         assert f'resuming from {state}: 1 demonstration(s), weights of iteration {n}' in text, \
             text
-        assert "demonstration 'kill-demo': 100 knots, learning from 1 demonstration(s)" in text
+        assert "demonstration 'kill-demo': 101 knots, learning from 1 demonstration(s)" in text
         numbers = [int(k) for k in re.findall(r'\]: iteration (\d+): ', text)]
         assert numbers and min(numbers) == n + 1, text
         assert all(s.iteration > n and s.demonstrations == 1 for s in teacher.status), \
@@ -317,7 +317,7 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     assert any("demonstration 'bad-order' rejected" in line
                and "are not in the order of its scene 'kuka'" in line for line in errors), errors
     assert len(errors) == 5, errors
-    assert any("demonstration 'second': 60 knots, learning from 2 demonstration(s)" in line
+    assert any("demonstration 'second': 61 knots, learning from 2 demonstration(s)" in line
                for line in lines), lines
     # Only the two accepted demonstrations are in the state directory.
     saved = sorted(p.name for p in (irl.state / 'demonstrations').glob('*.cdr'))

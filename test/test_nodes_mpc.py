@@ -270,6 +270,7 @@ def test_expert_weights_reach_the_goal_without_collision(loop, expert):
         f'a capsule penetrates a box by {-clearance.min() * 1e3:.1f} mm'
     assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
     assert loop.mpc_log_has('weights from file ') and loop.mpc_log_has('.yaml applied')
+    assert loop.mpc_log_has('task left: holding the goal, over a receding 0.5 s')
 
 
 def test_the_arm_stays_at_the_goal(loop):

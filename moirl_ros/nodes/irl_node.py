@@ -192,7 +192,7 @@ class IrlNode(Node):
             self._state.save_demonstration(self._n_saved, msg.id, serialize_message(msg))
             self._n_saved += 1
         self.get_logger().info(
-            f'demonstration {msg.id!r}: {trajectory.horizon} knots, learning from '
+            f'demonstration {msg.id!r}: {trajectory.horizon + 1} knots, learning from '
             f'{self._learning.learner.n_demonstrations} demonstration(s)')
         if arrived is None:
             # Resumed: the saved weights, under their saved iteration, for late joiners.

@@ -66,7 +66,8 @@ PARAMETERS = {
     'hold_terminal_cost': (True, 'after the task time, also pay the terminal terms as a rate '
                                  '(w_T / hold_horizon_s on their running twins): the arm holds '
                                  'the goal instead of settling where the running terms balance'),
-    'rate_hz': (100.0, 'control rate: one plan and one command per tick'),
+    'rate_hz': (100.0, 'control rate: one plan per tick (a torque command goes out per tick '
+                       'and per joint state: feedback along the latest plan)'),
     'max_tick_gap_s': (0.1, 'the most the task clock (the arrival time of the states the '
                             'plans start from) advances from one tick to the next: when the '
                             'node or the state stream stalls the task waits instead of '
@@ -235,7 +236,7 @@ class MpcNode(Node):
             self.get_logger().error(f'Demonstration rejected as a guide: {exc}')
             return
         self._guide = (msg.id, trajectory, scene)
-        self.get_logger().info(f'demonstration {msg.id!r} ({trajectory.horizon} knots) will '
+        self.get_logger().info(f'demonstration {msg.id!r} ({trajectory.horizon + 1} knots) will '
                                'guide the next task plan of its scene')
 
     def _waiting_for_guide(self) -> bool:
@@ -311,8 +312,16 @@ class MpcNode(Node):
             # state stops coming (a simulation that falls behind, a sensor gap) it waits too.
             now = self._x_time()
             waited_before = self._controller.clock_wait_s
+            was_holding = self._controller.holding
             step = self._controller.step(self._x, now_s=now)
             self._plan_time = now
+            if self._controller.holding and not was_holding:
+                # The teacher's cue: the motion is over (e.g. Ctrl-C the expert in the README's
+                # loop once demo_recorder has published).
+                self.get_logger().info(
+                    f'less than min_horizon_s {self._controller.min_horizon_s:g} s of the '
+                    f'{self._controller.duration_s:g} s task left: holding the goal, over a '
+                    f'receding {self._hold_horizon:g} s')
             waited = self._controller.clock_wait_s - waited_before
             if waited > 0:
                 self.get_logger().warning(
