@@ -28,7 +28,8 @@ from collections.abc import Mapping
 from moirl_ros.conversions import SceneSpec
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.robots import load_robot
-from moirl_ros.robots.geometry import box_from_dict, finite_vector, load_scene_file, one_of
+from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file, one_of,
+                                       scene_name)
 
 _TOP_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',
              'start_configuration', 'boxes', 'obstacles'}
@@ -65,7 +66,8 @@ def scene_from_dict(data, *, name: str = 'scene') -> tuple[SceneSpec, list[str]]
     names = [b.name for b in boxes]
     if len(set(names)) != len(names):
         raise InvalidSceneError(f'duplicate box names in {names}')
-    scene = SceneSpec(name=str(data.get('name', name)), robot_name=robot.name, boxes=boxes,
+    scene = SceneSpec(name=scene_name(data.get('name', name)), robot_name=robot.name,
+                      boxes=boxes,
                       goal=None if goal is None else finite_vector(goal, 3, 'goal'),
                       joint_names=robot.joint_names, start=q0,
                       frame_id=str(data.get('frame_id', 'world')))

@@ -72,6 +72,9 @@ def test_learn_with_a_scene_file(tmp_path, capsys):
      r'duration 1e\+06 s at dt 0.05 s gives 20000000 knots; at most 10000 are allowed'),
     (lambda d: d.__setitem__('rollout_box', [2.0, -1.0, 1.0, 9.0]),
      r'rollout_box must be \[xmin, xmax, ymin, ymax\] with xmin < xmax'),
+    (lambda d: d.__setitem__('mass', True), 'mass is not a number: True'),
+    (lambda d: d.__setitem__('goal', [True, 5.0]), r'goal is not numeric: \[True, 5.0\]'),
+    (lambda d: d.__setitem__('name', [1, 2]), r'name must be a string, got \[1, 2\]'),
 ])
 def test_bad_scenes_raise_and_exit_2(tmp_path, capsys, change, words):
     data = yaml.safe_load(open(os.path.join(CONFIG, 'pm1.yaml')))

@@ -162,6 +162,9 @@ class Scene:
 # ---------------------------------------------------------------------------- scene files
 def finite_vector(value, n: int, what: str) -> np.ndarray:
     """(n,) floats from a scene-file value, or InvalidSceneError naming ``what``."""
+    if isinstance(value, bool) or (isinstance(value, (list, tuple))
+                                   and any(isinstance(v, bool) for v in value)):
+        raise InvalidSceneError(f'{what} is not numeric: {value!r}')
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -171,8 +174,18 @@ def finite_vector(value, n: int, what: str) -> np.ndarray:
     return arr
 
 
+def scene_name(value, what: str = 'name') -> str:
+    """A scene or box name from a scene-file value (a string or a number), or
+    InvalidSceneError naming ``what``."""
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise InvalidSceneError(f'{what} must be a string, got {value!r}')
+    return str(value)
+
+
 def positive_number(value, what: str) -> float:
     """A positive finite float from a scene-file value, or InvalidSceneError naming ``what``."""
+    if isinstance(value, bool):     # YAML's true would read as 1.0
+        raise InvalidSceneError(f'{what} is not a number: {value!r}')
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
@@ -201,7 +214,7 @@ def box_from_dict(i: int, data) -> Box:
     what = f'box {i}'
     if not isinstance(data, Mapping):
         raise InvalidSceneError(f'{what} must be a mapping, got {data!r}')
-    name = str(data.get('name', f'box_{i}'))
+    name = scene_name(data.get('name', f'box_{i}'), f'box {i} name')
     what = f'box {i} ({name!r})'
     pose = data.get('pose', {}) or {}
     if not isinstance(pose, Mapping):

@@ -35,7 +35,7 @@ from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots import Box, RobotModel, load_robot
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
-                                       positive_number)
+                                       positive_number, scene_name)
 
 #: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
 #: relative to the cost; with weights <= 1 costs are small).
@@ -150,7 +150,7 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
     if not isinstance(horizon, int) or not 2 <= horizon <= MAX_KNOTS:
         raise InvalidSceneError(f'horizon must be an integer in [2, {MAX_KNOTS}], got '
                                 f'{horizon!r} (a problem takes about 0.34 MB a knot)')
-    scene = KukaScene(name=str(data.get('name', name)), robot=robot.name, start=q0,
+    scene = KukaScene(name=scene_name(data.get('name', name)), robot=robot.name, start=q0,
                       goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,
                       margin=positive_number(data.get('margin', 0.05), 'margin'), horizon=horizon,
                       dt=positive_number(data.get('dt', 0.01), 'dt'))

@@ -23,7 +23,8 @@ from moirl_ros.core.demo import MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
-from moirl_ros.robots.geometry import finite_vector, positive_number, read_scene_yaml
+from moirl_ros.robots.geometry import (finite_vector, positive_number, read_scene_yaml,
+                                      scene_name)
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
@@ -121,7 +122,7 @@ class PointMassScene:
             raise InvalidSceneError(f'duration {duration:g} s at dt {dt:g} s gives '
                                     f'{duration / dt:.0f} knots; at most {MAX_KNOTS} are '
                                     'allowed')
-        scene = cls(name=str(data.get('name', name or 'scene')),
+        scene = cls(name=scene_name(data.get('name', name or 'scene')),
                     start=vec('start', data['start'], 2), goal=vec('goal', data['goal'], 2),
                     obstacles=tuple(obstacles), duration=duration, dt=dt,
                     mass=positive_number(data.get('mass', 1.0), 'mass'),
