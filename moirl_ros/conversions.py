@@ -457,7 +457,7 @@ def demonstration_from_msg(msg) -> tuple[Trajectory, list[str], object]:
             f'{what}: time_from_start does not advance (the last knot, {horizon}, is at '
             f'{t_ns[-1] * 1e-9:g} s like knot 0)')
     off = np.abs(t_ns - np.arange(len(points)) * dt_ns)
-    if dt_ns <= 0.0 or off.max() > _KNOT_TIME_ATOL_NS + DT_RTOL * dt_ns:
+    if off.max() > _KNOT_TIME_ATOL_NS + DT_RTOL * dt_ns:
         k = int(np.argmax(off))
         raise InvalidDemonstrationError(
             f'{what}: time step is not constant (knot {k} at {t_ns[k] * 1e-9:.9f} s, '

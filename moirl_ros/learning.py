@@ -20,15 +20,6 @@ from moirl_ros.core.ocp import FeatureOCP
 from moirl_ros.core.tasks import check_arm_task, get_task
 
 
-def check_knot_limits(min_knots: int, max_knots: int) -> None:
-    """Raise InvalidOptionsError unless MIN_KNOTS <= min_knots <= max_knots."""
-    if min_knots < MIN_KNOTS:
-        raise InvalidOptionsError(f'min_knots must be >= {MIN_KNOTS}, got {min_knots}')
-    if max_knots < min_knots:
-        raise InvalidOptionsError(f'max_knots ({max_knots}) must be >= min_knots '
-                                  f'({min_knots})')
-
-
 class DemonstrationLearner:
     """MO-IRL over every Demonstration received so far.
 
@@ -54,7 +45,11 @@ class DemonstrationLearner:
                  weights0=None, callback=None, min_knots: int = DEFAULT_MIN_KNOTS,
                  max_knots: int = MAX_KNOTS):
         check_arm_task(task)
-        check_knot_limits(min_knots, max_knots)
+        if min_knots < MIN_KNOTS:
+            raise InvalidOptionsError(f'min_knots must be >= {MIN_KNOTS}, got {min_knots}')
+        if max_knots < min_knots:
+            raise InvalidOptionsError(f'max_knots ({max_knots}) must be >= min_knots '
+                                      f'({min_knots})')
         if seed < 0:
             raise InvalidOptionsError(f'seed must be >= 0, got {seed}')
         self.min_knots = int(min_knots)

@@ -193,13 +193,8 @@ class MujocoSim:
         q = self._vector(q0, 'start configuration', InvalidSceneError)
         # Beyond a limit the joint constraint throws the arm about (MuJoCo: 'Nan, Inf or huge
         # value in QACC') while the scene still reports the impossible start.
-        lo, hi = self.robot.model.lowerPositionLimit, self.robot.model.upperPositionLimit
-        outside = np.flatnonzero((q < lo) | (q > hi))
-        if outside.size:
-            raise InvalidSceneError(
-                'start configuration is outside the joint limits: ' + ', '.join(
-                    f'{self.joint_names[i]} {q[i]:g} rad not in [{lo[i]:.4g}, {hi[i]:.4g}]'
-                    for i in outside))
+        if problem := self.robot.joint_limit_problem(q):
+            raise InvalidSceneError(f'start configuration is outside the joint limits: {problem}')
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q
         self.data.qvel[:] = 0.0

@@ -28,7 +28,7 @@ from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import check_arm_task, get_task
-from moirl_ros.learning import DemonstrationLearner, check_knot_limits
+from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
 from moirl_ros.nodes.parameters import declare_parameters
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
@@ -104,7 +104,7 @@ class IrlNode(Node):
         super().__init__('irl_node')
         # The task comes first: its MO-IRL preset gives the moirl.* defaults.
         self._task_name = declare_parameters(self, TASK_PARAMETER)['task']
-        check_arm_task(self._task_name, what='irl_node: parameter task')
+        check_arm_task(self._task_name, what='parameter task')
         self._defaults = get_task(self._task_name).irl_options()
         p = declare_parameters(self, PARAMETERS)
         moirl = declare_parameters(self, {
@@ -119,12 +119,9 @@ class IrlNode(Node):
         self._oc_tol = p['oc_tol']
         if self._oc_max_iter < 1 or not self._oc_tol > 0:
             raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
+        # Checked by the learner, built below (min_knots, max_knots, seed).
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']
-        try:
-            check_knot_limits(self._min_knots, self._max_knots)
-        except InvalidOptionsError as exc:
-            raise InvalidOptionsError(f'irl_node: {exc}') from exc
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 

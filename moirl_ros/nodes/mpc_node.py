@@ -20,6 +20,7 @@ Publishes torques on
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import time
@@ -40,8 +41,7 @@ from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
-from moirl_ros.nodes.parameters import (check_parameter, declare_parameters,
-                                         is_finite_number)
+from moirl_ros.nodes.parameters import check_parameter, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
@@ -96,7 +96,7 @@ class MpcNode(Node):
         super().__init__('mpc_node')
         p = declare_parameters(self, PARAMETERS)
         self._task_name = p['task']
-        check_arm_task(self._task_name, what='mpc_node: parameter task')
+        check_arm_task(self._task_name, what='parameter task')
         self._knots = p['knots']
         self._duration = p['duration_s']
         self._min_horizon = p['min_horizon_s']
@@ -107,17 +107,17 @@ class MpcNode(Node):
         self._max_tick_gap = p['max_tick_gap_s']
         for name, ok, requirement in (
                 ('knots', self._knots >= 2, '>= 2'),
-                ('duration_s', is_finite_number(self._duration) and self._duration >= 0,
+                ('duration_s', math.isfinite(self._duration) and self._duration >= 0,
                  'finite and >= 0'),
-                ('min_horizon_s', is_finite_number(self._min_horizon) and self._min_horizon > 0,
+                ('min_horizon_s', math.isfinite(self._min_horizon) and self._min_horizon > 0,
                  'finite and > 0'),
                 ('hold_horizon_s',
-                 is_finite_number(self._hold_horizon) and self._hold_horizon > 0,
+                 math.isfinite(self._hold_horizon) and self._hold_horizon > 0,
                  'finite and > 0'),
-                ('rate_hz', is_finite_number(self._rate) and self._rate > 0, 'finite and > 0'),
+                ('rate_hz', math.isfinite(self._rate) and self._rate > 0, 'finite and > 0'),
                 ('sqp_iterations', self._sqp_iterations >= 1, '>= 1'),
                 ('max_tick_gap_s',
-                 is_finite_number(self._max_tick_gap) and self._max_tick_gap >= 0,
+                 math.isfinite(self._max_tick_gap) and self._max_tick_gap >= 0,
                  'finite and >= 0')):
             check_parameter(name, p[name], ok, requirement)
         if 0 < self._max_tick_gap < 2.0 / self._rate:

@@ -9,7 +9,6 @@ as the default's type, and any other mismatch is an InvalidOptionsError naming t
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -59,9 +58,3 @@ def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
     """Raise InvalidOptionsError 'parameter NAME must be REQUIREMENT, got VALUE' unless ok."""
     if not ok:
         raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}')
-
-
-def is_finite_number(value) -> bool:
-    """A real number, neither NaN nor infinite (parameters may hold .nan and .inf)."""
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value))

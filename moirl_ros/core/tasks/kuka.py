@@ -240,10 +240,8 @@ def check_scene(scene: KukaScene, robot: RobotModel | None = None) -> None:
             f'the arm reaches {reach:.3f} m')
     if scene.goal[2] < 0.0:
         raise InvalidSceneError(f'goal {scene.goal.tolist()} is below the floor (z < 0)')
-    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    bad = [robot.joint_names[i] for i in np.flatnonzero((scene.start < lo) | (scene.start > hi))]
-    if bad:
-        raise InvalidSceneError(f'start configuration is outside the joint limits of {bad}')
+    if problem := robot.joint_limit_problem(scene.start):
+        raise InvalidSceneError(f'start configuration is outside the joint limits: {problem}')
     d_all = _capsule_box_distances(robot, data, scene.boxes, robot.capsules)
     if (d_all < 0).any():
         i, j = np.argwhere(d_all < 0)[0]
