@@ -12,8 +12,8 @@ of 8 rollouts from other starts that reach the goal (2 cm) without collision.
 Then the changed environment with the weights learned on 'kuka' (obstacle pairs of the new
 boxes get the largest learned obstacle weight, or the weight of the pair at the same index),
 a robustness table over perturbed expert weightings (success: no collision, goal < 2 cm,
-cost ratio < 1.1), the expert's local optima (below), and the unidentified-feature prior on
-the point-mass tasks.
+cost ratio < 1.1, within the joint limits), the expert's local optima (below), and the
+unidentified-feature prior on the point-mass tasks.
 
 Local optima: the demonstration is the expert's SQP solution from standing still, one local
 optimum of w*. Per expert weighting: its cost under w* against w* solved again from the
@@ -25,8 +25,13 @@ demonstration.
 Targets (issues #4, #5): learned in <= 5 s, cost ratio <= 1.10 on 'kuka', goal reached with
 no collision; one iteration <= 250 ms; demonstration to first accepted step <= 1 s.
 
+With --joint-limit-scales, the robustness table again for each scale of the joint-limit
+penalty ('none': the paper's problem without limits), e.g. the sweep behind
+kuka.JOINT_LIMIT_SCALE: --experts 15 --joint-limit-scales none 10 30 100 1000
+--local-optima 0 --no-pointmass --repeats 1.
+
 Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--local-optima 3]
-       [--no-pointmass]
+       [--no-pointmass] [--joint-limit-scales SCALE ...]
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from moirl_ros.core.irl.identifiability import transfer_weights
 from moirl_ros.core.irl.metrics import evaluate
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
-from moirl_ros.core.tasks.kuka import KukaTask, builtin_scene
+from moirl_ros.core.tasks.kuka import JOINT_LIMIT_SCALE, KukaTask, builtin_scene
 
 VARIANTS = ('default', 'paper')
 
@@ -66,16 +71,20 @@ def learn_timed(task, demo, options) -> tuple:
     return learner.result(), time.perf_counter() - t0, first, time.process_time() - c0
 
 
-def perturbed_task(name: str, rng: np.random.Generator) -> KukaTask:
+def perturbed_task(name: str, rng: np.random.Generator, *,
+                   joint_limits: float | None = JOINT_LIMIT_SCALE) -> KukaTask:
     """The scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
     scene = builtin_scene(name)
     ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
           for k, v in scene.expert_weights.items()}
-    return KukaTask(dataclasses.replace(scene, expert_weights=ew), name=name)
+    return KukaTask(dataclasses.replace(scene, expert_weights=ew), name=name,
+                    joint_limits=joint_limits)
 
 
 def ok(ev, tol: float) -> bool:
-    return ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
+    """Success: no collision, goal within tol, cost ratio < 1.1, within the joint limits."""
+    return (ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
+            and ev.limit_violation == 0)
 
 
 def local_optima_row(task, demo) -> tuple[str, object]:
@@ -94,6 +103,34 @@ def local_optima_row(task, demo) -> tuple[str, object]:
     return line, cheaper
 
 
+def joint_limit_table(names, n_experts: int, scales, seed: int) -> None:
+    """Robustness of MO-IRL's preset per joint-limit penalty scale, the same experts."""
+    print(f'\nrobustness per joint-limit penalty scale over {n_experts} expert weightings '
+          '(success also needs the rollout within the limits; "outside": rollouts that leave '
+          'them, by at most "by")')
+    for name in names:
+        for text in scales:
+            scale = None if text == 'none' else float(text)
+            rng = np.random.default_rng(seed + 1)
+            tasks = [get_task(name, joint_limits=scale)] + [
+                perturbed_task(name, rng, joint_limits=scale) for _ in range(n_experts - 1)]
+            n_ok, ratios, walls, violations = 0, [], [], []
+            for t in tasks:
+                d = t.demonstration()
+                res, wall, _, _ = learn_timed(t, d, t.irl_options())
+                ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0,
+                              demo=d)
+                n_ok += ok(ev, t.goal_tolerance)
+                ratios.append(ev.cost_ratio)
+                walls.append(wall)
+                violations.append(ev.limit_violation)
+            outside = sum(v > 0 for v in violations)
+            print(f'  {name:12} scale {text:>6}  success {n_ok:2d}/{len(tasks)}  median ratio '
+                  f'{statistics.median(ratios):7.4f}  median wall {statistics.median(walls):5.2f}'
+                  f' s  outside {outside:2d}/{len(tasks)} by {max(violations):.3f} rad',
+                  flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=3)
@@ -105,6 +142,9 @@ def main(argv=None) -> int:
     ap.add_argument('--no-pointmass', action='store_true',
                     help='skip the unidentified-prior table on PM1-PM3')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--joint-limit-scales', nargs='*', default=[], metavar='SCALE',
+                    help="robustness table per joint-limit penalty scale ('none': no "
+                         'limits in the problem, as in the paper); needs --experts')
     args = ap.parse_args(argv)
     hdr = (f'{"task":12} {"variant":8} {"wall min":>8} {"median":>7} {"it":>3} {"oc":>4} '
            f'{"ratio":>8} {"featdist":>8} {"goal mm":>7} {"coll":>4} {"it ms":>6} '
@@ -170,6 +210,8 @@ def main(argv=None) -> int:
                 print(f'  {name:12} {variant:8} success {n_ok}/{len(tasks)}  median ratio '
                       f'{statistics.median(ratios):8.4f}  median wall '
                       f'{statistics.median(walls):6.2f} s', flush=True)
+    if args.experts and args.joint_limit_scales:
+        joint_limit_table(args.tasks, args.experts, args.joint_limit_scales, args.seed)
     if args.local_optima:
         print(f'\nlocal optima of w* over {args.local_optima} expert weightings (cost x 1e4; '
               'ratios to the demonstration under w*; "other optimum": w* solved from the '

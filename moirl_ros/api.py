@@ -20,7 +20,7 @@ from moirl_ros.core.irl.isirl import IsIrlOptions, isirl
 from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
 from moirl_ros.core.irl.pi2 import Pi2IrlOptions, pi2irl
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
-from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks import ARM_TASKS, get_task
 
 
 def _mo(demo, *, features, rng, callback, options=None):
@@ -87,6 +87,7 @@ class LearnReport:
             'feature_distance': ev.feature_distance,
             'goal_distance': ev.goal_distance,
             'collisions': ev.collisions,
+            'joint_limit_violation': ev.limit_violation,
             'guided_cost_ratio': ev.guided_cost_ratio,
             'guided_collisions': ev.guided.collisions,
             'generalization_success_rate': ev.generalization_success_rate,
@@ -99,7 +100,8 @@ class LearnReport:
 
 def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm: str = 'mo',
           options: MoIrlOptions | None = None, n_rollouts: int = 8,
-          callback: Callable[[IterationRecord], None] | None = None) -> LearnReport:
+          callback: Callable[[IterationRecord], None] | None = None,
+          joint_limits: bool = True) -> LearnReport:
     """Make the task's demonstration, learn from it, score the learned weights.
 
     Args:
@@ -112,10 +114,22 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
             algorithm's, with the paper's weight bound for the baselines on the Kuka.
         n_rollouts: generalisation rollouts from other starts.
         callback: progress, one IterationRecord per iteration.
+        joint_limits: False solves an arm task without its joint-limit penalty, as the paper
+            does (its demonstration too).
+
+    Raises:
+        InvalidOptionsError: unknown algorithm, or joint_limits=False on a task without a
+            robot.
     """
     if algorithm not in ALGORITHMS:
         raise InvalidOptionsError(f'unknown algorithm {algorithm!r}; known {list(ALGORITHMS)}')
-    task = get_task(task_name, **({'scene': scene} if scene else {}))
+    task_options = {'scene': scene} if scene else {}
+    if not joint_limits:
+        if task_name not in ARM_TASKS:
+            raise InvalidOptionsError(f'task {task_name!r} has no joint limits to leave out: '
+                                      f'it has no robot ({", ".join(ARM_TASKS)} have)')
+        task_options['joint_limits'] = None
+    task = get_task(task_name, **task_options)
     demo = task.demonstration()
     rng = np.random.default_rng(seed)
     # The learner's OCP is a fresh one with neutral weights: the expert's never reach it.

@@ -38,6 +38,10 @@ def _cmd_learn(args) -> int:
     if args.png:
         check_output_file(args.png, what='--png', suffixes=IMAGE_SUFFIXES)
     if args.bag:
+        if args.no_joint_limits:
+            raise MoirlError('--no-joint-limits: --bag learns with the problem irl_node '
+                             'solves, joint limits included; leave it out (moirl learn TASK '
+                             '--no-joint-limits)')
         if args.algorithm not in (None, 'mo'):
             raise MoirlError(f'--algorithm {args.algorithm}: --bag learns with MO-IRL, as '
                              'irl_node does; the baselines learn a task (moirl learn TASK)')
@@ -50,7 +54,7 @@ def _cmd_learn(args) -> int:
     else:
         report = api.learn(args.task, scene=args.scene, seed=args.seed,
                            algorithm=args.algorithm or 'mo', n_rollouts=args.rollouts,
-                           callback=progress)
+                           callback=progress, joint_limits=not args.no_joint_limits)
     data = report.to_json()
     ev = report.evaluation
     print(f'\n{report.result.message}')
@@ -61,6 +65,7 @@ def _cmd_learn(args) -> int:
             ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
             ('collisions [knots]', data['collisions']),
+            ('outside the joint limits by [rad]', f'{data["joint_limit_violation"]:.3f}'),
             ('cost ratio, warm-started from the demo',
              f'{data["guided_cost_ratio"]:.4f} ({data["guided_collisions"]} colliding knots)')]
     width = max(len(k) for k, _ in rows)
@@ -129,6 +134,9 @@ def add_learn(subparsers) -> None:
                    help='learner: mo (MO-IRL, default), is (IS-IRL) or pi2 (PI2-IRL)')
     p.add_argument('--rollouts', type=nonnegative_int, default=8,
                    help='generalisation rollouts from other starts (default 8)')
+    p.add_argument('--no-joint-limits', action='store_true',
+                   help='Kuka tasks: solve without the joint-limit penalty, as the paper '
+                   'does (the demonstration too)')
     p.set_defaults(func=_cmd_learn)
 
 

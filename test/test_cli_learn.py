@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 
 import pytest
 import yaml
@@ -13,7 +14,7 @@ from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',
         'goal_distance', 'collisions', 'generalization_success_rate', 'weights',
-        'guided_cost_ratio', 'guided_collisions'}
+        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation'}
 
 
 def test_learn_pm1_json_png_and_table(tmp_path, capsys):
@@ -137,3 +138,22 @@ def test_json_has_null_where_a_figure_is_not_a_number(tmp_path):
     assert json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(c)) == {
         'cost_ratio': None, 'rows': [1.5, None], 'n': 2}
     assert 'NaN' not in dumps_json({'a': [float('-inf')]})
+
+
+def test_kuka_with_and_without_joint_limits(tmp_path, capsys):
+    """The default problem keeps the learned rollout within the joint limits; the paper's,
+    without them (--no-joint-limits), leaves one."""
+    limited, free = tmp_path / 'limited.json', tmp_path / 'free.json'
+    assert cli.main(['learn', 'kuka', '--rollouts', '0', '--json', str(limited)]) == 0
+    assert re.search(r'outside the joint limits by \[rad\] +0\.000\n', capsys.readouterr().out)
+    assert cli.main(['learn', 'kuka', '--rollouts', '0', '--no-joint-limits',
+                     '--json', str(free)]) == 0
+    assert json.loads(limited.read_text())['joint_limit_violation'] == 0
+    assert json.loads(free.read_text())['joint_limit_violation'] > 0.2
+
+
+def test_no_joint_limits_is_refused_where_it_means_nothing(tmp_path, capsys):
+    assert cli.main(['learn', 'pm1', '--no-joint-limits']) == 2
+    assert "task 'pm1' has no joint limits to leave out" in capsys.readouterr().err
+    assert cli.main(['learn', '--bag', str(tmp_path / 'no_bag'), '--no-joint-limits']) == 2
+    assert '--bag learns with the problem irl_node solves' in capsys.readouterr().err

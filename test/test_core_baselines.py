@@ -110,10 +110,16 @@ def test_baselines_are_registered_and_options_validated():
         RolloutNoise(n=0)
 
 
-def test_isirl_with_the_kuka_defaults_learns_a_cost_that_reaches_the_goal():
-    """The paper's IS-IRL reaches the target on the Kuka (its Table III); ours does with the
-    defaults of api.baseline_options (with the control weight fixed it did not)."""
-    rep = api.learn('kuka', algorithm='is', n_rollouts=0)
-    ev = rep.evaluation
-    assert ev.collisions == 0 and ev.goal_distance < rep.task.goal_tolerance
-    assert ev.cost_ratio < 1.1
+def test_isirl_on_the_kuka_reaches_the_goal_only_outside_the_joint_limits():
+    """The paper's IS-IRL reaches the target on the Kuka (its Table III), in a problem
+    without joint limits. Ours, with the defaults of api.baseline_options, does too there,
+    by leaving a joint limit; with the limits in the problem it reaches the goal through a
+    box, and MO-IRL's ratio is the better one."""
+    free = api.learn('kuka', algorithm='is', n_rollouts=0, joint_limits=False).evaluation
+    assert free.collisions == 0 and free.goal_distance < 0.02 and free.cost_ratio < 1.1
+    assert free.limit_violation > 0.2
+    limited = api.learn('kuka', algorithm='is', n_rollouts=0)
+    ev = limited.evaluation
+    assert ev.limit_violation == 0 and ev.goal_distance < limited.task.goal_tolerance
+    assert ev.collisions > 0
+    assert api.learn('kuka', n_rollouts=0).evaluation.cost_ratio < ev.cost_ratio

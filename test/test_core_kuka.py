@@ -49,14 +49,65 @@ def test_demonstration_reaches_without_collision(task, demo):
     np.testing.assert_allclose(demo.xs[0], task.x0)
     assert task.goal_distance(demo) < task.goal_tolerance == 0.02
     assert task.collisions(demo) == 0
+    assert task.limit_violation(demo) == 0
     assert task.success(demo)
     # Some obstacle feature is active: the obstacles shape the demonstration.
     ocp = task.make_ocp()
     phi = ocp.features(demo)
     obstacle = [i for i, n in enumerate(ocp.feature_names) if 'obstacle_' in n]
     assert phi[obstacle].max() > 0
-    assert ocp.cost(demo, task.expert_weights) == pytest.approx(task.expert_weights @ phi,
-                                                                rel=1e-9)
+    # The problem's cost is w* . Phi plus the joint-limit penalty, which the demonstration
+    # touches at most (kuka_changed presses on the bound JOINT_LIMIT_MARGIN inside a limit).
+    w_phi = task.expert_weights @ phi
+    assert (1 - 1e-12) * w_phi <= ocp.cost(demo, task.expert_weights) <= (1 + 1e-3) * w_phi
+    bare = get_task(task.name, joint_limits=None).make_ocp()
+    assert bare.cost(demo, task.expert_weights) == pytest.approx(w_phi, rel=1e-9)
+
+
+def _perturbed_expert(name: str, joint_limits):
+    """The first of bench_kuka_learn's perturbed experts (rng seed 1): a weighting whose
+    optimum without limits leaves one by 0.25 rad."""
+    scene = kuka.builtin_scene(name)
+    rng = np.random.default_rng(1)
+    ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
+          for k, v in scene.expert_weights.items()}
+    return kuka.KukaTask(dataclasses.replace(scene, expert_weights=ew), name=name,
+                         joint_limits=joint_limits)
+
+
+def test_joint_limits_hold_where_the_unlimited_optimum_leaves_them():
+    free = _perturbed_expert('kuka', None).demonstration()
+    task = _perturbed_expert('kuka', kuka.JOINT_LIMIT_SCALE)
+    assert task.limit_violation(free) > 0.2
+    assert not task.success(free)
+    demo = task.demonstration()
+    # The limited problem takes another path, clear of the bound JOINT_LIMIT_MARGIN inside
+    # each limit (a soft penalty would let a little through where it binds).
+    assert task.limit_violation(demo) == 0
+    q = demo.xs[:, :task.nq]
+    m = task.model
+    inner = np.maximum(q - (m.upperPositionLimit - kuka.JOINT_LIMIT_MARGIN),
+                       (m.lowerPositionLimit + kuka.JOINT_LIMIT_MARGIN) - q)
+    assert inner.max() < 0
+    assert task.success(demo)
+
+
+def test_joint_limit_penalty_keeps_the_scale_invariance(task, demo):
+    """The penalty's weight is scale * max(w): c w has the solution of w."""
+    ocp = task.make_ocp()
+    w = task.expert_weights
+    ocp.reset_warm_start()
+    a = ocp.solve(w, tol=1e-10, max_iter=300)
+    ocp.reset_warm_start()
+    b = ocp.solve(7.0 * w, tol=7e-10, max_iter=300)
+    np.testing.assert_allclose(a.trajectory.xs, b.trajectory.xs, atol=1e-6)
+    assert b.cost == pytest.approx(7.0 * a.cost, rel=1e-6)
+
+
+def test_bad_joint_limit_scale_is_rejected():
+    for bad in (0.0, -1.0, float('nan'), float('inf')):
+        with pytest.raises(ValueError, match='joint_limits must be > 0 or None'):
+            get_task('kuka', joint_limits=bad)
 
 
 def test_demonstration_has_no_mujoco_contact(task, demo):

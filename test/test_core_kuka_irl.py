@@ -51,25 +51,34 @@ def test_kuka_learned_to_the_targets(task, demo, learned):
     assert np.isclose(w[run_obs].max(), np.median(w[run_obs]))
 
 
-def test_guided_ratio_scores_the_demonstrations_own_optimum(task, demo, learned):
-    """The demonstration is one local optimum of w*. Made the demonstration instead, the
-    cheaper one that w* reaches from the learned rollout is reproduced warm-started from it
-    (guided ratio 1), while the cold rollout of w* finds the original one (README: the Kuka's
-    ratio below 1)."""
+def test_learned_rollout_keeps_to_the_demonstrations_optimum_within_the_limits(
+        task, demo, learned):
+    """w* solved again from the learned cold rollout finds no cheaper optimum than the
+    demonstration: within the joint limits they are one. Without the limits the learned
+    weights' rollout leaves a limit, and w* from there is over 10 % cheaper than the
+    demonstration (the cost ratios below 1 of earlier stops)."""
     ev = evaluate(task, learned.weights, rng=np.random.default_rng(0), n_rollouts=0,
                   demo=demo)
+    assert ev.limit_violation == 0 and ev.guided.limit_violation == 0
     assert ev.guided.collisions == 0 and ev.guided_cost_ratio <= 1.10
     ocp = task.make_ocp()
     w_star = task.expert_weights
-    cheaper = ocp.solve(w_star, init=ev.rollout.trajectory, tol=task.demo_tol,
-                        max_iter=task.demo_max_iter).trajectory
-    assert ocp.cost(cheaper, w_star) < 0.9 * ocp.cost(demo, w_star)
-    on_cheaper = evaluate(task, w_star, rng=np.random.default_rng(0), n_rollouts=0,
-                          demo=cheaper)
-    assert on_cheaper.guided_cost_ratio == pytest.approx(1.0, abs=1e-3)
-    assert on_cheaper.cost_ratio == pytest.approx(ocp.cost(demo, w_star)
-                                                  / ocp.cost(cheaper, w_star), rel=1e-3)
-    assert on_cheaper.cost_ratio > 1.1
+    again = ocp.solve(w_star, init=ev.rollout.trajectory, tol=task.demo_tol,
+                      max_iter=task.demo_max_iter).trajectory
+    assert ocp.cost(again, w_star) == pytest.approx(ocp.cost(demo, w_star), rel=1e-6)
+
+    free = get_task('kuka', joint_limits=None)
+    free_demo = free.demonstration()
+    free_learned = moirl(free_demo, features=free.make_ocp(), options=free.irl_options(),
+                         rng=np.random.default_rng(0))
+    free_ev = evaluate(free, free_learned.weights, rng=np.random.default_rng(0),
+                       n_rollouts=0, demo=free_demo)
+    assert free.limit_violation(free_demo) == 0 and free_ev.limit_violation > 0.2
+    free_ocp = free.make_ocp()
+    cheaper = free_ocp.solve(w_star, init=free_ev.rollout.trajectory, tol=free.demo_tol,
+                             max_iter=free.demo_max_iter).trajectory
+    assert free_ocp.cost(cheaper, w_star) < 0.9 * free_ocp.cost(free_demo, w_star)
+    assert task.limit_violation(cheaper) > 0.2
 
 
 def test_paper_setting_is_one_option_away(task):

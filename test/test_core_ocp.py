@@ -1,11 +1,13 @@
 """FeatureOCP on real Crocoddyl (PM1): features, the cost invariant, weights in place."""
 
+import crocoddyl
 import numpy as np
 import pytest
 
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
                                    SolverDivergedError)
+from moirl_ros.core.ocp import FeatureOCP, Penalty
 from moirl_ros.core.tasks import get_task
 
 
@@ -35,6 +37,50 @@ def test_invariant_w_dot_phi_equals_problem_cost(task, ocp):
         assert w @ phi == pytest.approx(ocp.cost(traj, w), rel=1e-10, abs=1e-12)
     sol = ocp.solve(w)
     assert sol.cost == pytest.approx(w @ ocp.features(sol.trajectory), rel=1e-10)
+
+
+def _with_speed_penalty(ocp, *, name='speed', scale=3.0, limit=0.1):
+    """PM1's features plus a Penalty on each velocity beyond +-limit."""
+    state = ocp.state
+    big = 1e10
+    act = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(
+        np.array([-big, -big, -limit, -limit]), np.array([big, big, limit, limit])))
+    cost = crocoddyl.CostModelResidual(
+        state, act, crocoddyl.ResidualModelState(state, np.zeros(state.nx), ocp.nu))
+    actuation = crocoddyl.ActuationModelFull(state)
+    return FeatureOCP(
+        state=state, nu=ocp.nu, x0=ocp.x0, horizon=ocp.horizon, dt=ocp.dt,
+        running=ocp.running, terminal=ocp.terminal,
+        make_differential=lambda costs: crocoddyl.DifferentialActionModelFreeFwdDynamics(
+            state, actuation, costs),
+        penalties=[Penalty(name, cost, scale)])
+
+
+def test_penalty_adds_its_scaled_cost_and_no_feature(task, ocp):
+    """A Penalty enters every knot with weight scale * max(w): the cost grows by
+    3 max(w) (dt sum_t 0.5 |excess_t|^2 + 0.5 |excess_T|^2), the features stay."""
+    penalised = _with_speed_penalty(ocp)
+    assert penalised.feature_names == ocp.feature_names
+    traj = task.demonstration()
+    np.testing.assert_array_equal(penalised.features(traj), ocp.features(traj))
+    excess = np.maximum(np.abs(traj.xs[:, 2:]) - 0.1, 0.0)
+    per_knot = 0.5 * np.sum(excess ** 2, axis=1)
+    assert per_knot.max() > 0                                      # the penalty binds
+    w = np.random.default_rng(3).uniform(0.1, 2.0, ocp.n_features)
+    expect = w @ ocp.features(traj) + 3.0 * w.max() * (ocp.dt * per_knot[:-1].sum()
+                                                       + per_knot[-1])
+    assert penalised.cost(traj, w) == pytest.approx(expect, rel=1e-10)
+    sol = penalised.solve(w)
+    assert sol.cost == pytest.approx(penalised.cost(sol.trajectory, w), rel=1e-10)
+    assert np.abs(sol.trajectory.xs[:, 2:]).max() < np.abs(ocp.solve(w).trajectory.xs[:, 2:]).max()
+
+
+def test_bad_penalties_are_rejected(ocp):
+    with pytest.raises(ValueError, match=r"penalty names \['goal'\] are also running"):
+        _with_speed_penalty(ocp, name='goal')
+    for bad in (0.0, -1.0, float('nan')):
+        with pytest.raises(ValueError, match="penalty 'speed': scale must be > 0"):
+            _with_speed_penalty(ocp, scale=bad)
 
 
 def test_running_features_are_dt_scaled_sums(task, ocp):

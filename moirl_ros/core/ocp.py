@@ -4,7 +4,9 @@ One Crocoddyl cost term per named feature, running and terminal apart. The weigh
 cost items' weights, set in place between solves (one running model object serves every
 knot, so one assignment changes all of them). The feature vector of a trajectory is
 eq. 'feat': Phi = sum_t dt * phi_s(x_t, u_t) + phi_T(x_T), so that w . Phi equals the
-problem's cost (Crocoddyl's IntegratedActionModelEuler scales running costs by dt).
+problem's cost (Crocoddyl's IntegratedActionModelEuler scales running costs by dt), plus
+the penalties: terms that are not features (the Kuka's joint limits), zero where the
+trajectory keeps within them.
 """
 
 from __future__ import annotations
@@ -43,6 +45,27 @@ class Feature:
 
 
 @dataclasses.dataclass(frozen=True)
+class Penalty:
+    """A cost term that is not a feature and is not learned, e.g. joint limits.
+
+    Its weight is ``scale * max(w)``: it follows the scale of the weights, so the solution of
+    c w is that of w for every c > 0, as without a penalty (the likelihood favours larger
+    weights and the learner leaves their scale free; a fixed weight would make a penalty
+    matter less the larger w grows). It enters every knot, running (scaled by dt) and
+    terminal.
+
+    Attributes:
+        name: unique among the features' and the penalties' names.
+        cost: the unweighted Crocoddyl cost, zero where the penalty does not bind.
+        scale: weight per unit of max(w), > 0.
+    """
+
+    name: str
+    cost: crocoddyl.CostModelAbstract
+    scale: float
+
+
+@dataclasses.dataclass(frozen=True)
 class OCPSolution:
     """Result of one solve.
 
@@ -50,7 +73,7 @@ class OCPSolution:
         trajectory: the solution.
         iterations: SQP iterations used.
         converged: whether the solver met its tolerance.
-        cost: w . Phi(trajectory), recomputed (the solver's own figure is stale).
+        cost: the problem's cost of the trajectory, w . Phi(trajectory) plus the penalties.
         feedback_gains: (T, nu, ndx) Riccati gains, for tracking/MPC.
     """
 
@@ -78,13 +101,14 @@ class FeatureOCP:
         terminal: terminal features.
         make_differential: builds the differential action model around a CostModelSum.
         initial_weights: (n_features,) weights set before any solve; default all 1.
+        penalties: cost terms on every knot that are not features (see :class:`Penalty`).
     """
 
     def __init__(self, *, state, nu: int, x0, horizon: int, dt: float,
                  running: Sequence[Feature], terminal: Sequence[Feature],
                  make_differential: Callable[[crocoddyl.CostModelSum],
                                              crocoddyl.DifferentialActionModelAbstract],
-                 initial_weights=None):
+                 initial_weights=None, penalties: Sequence[Penalty] = ()):
         if horizon < 2:
             raise ValueError(f'horizon must be >= 2, got {horizon}')
         if not dt > 0:
@@ -93,6 +117,12 @@ class FeatureOCP:
             names = [f.name for f in feats]
             if len(set(names)) != len(names):
                 raise ValueError(f'duplicate {phase} feature names: {names}')
+            clash = sorted({p.name for p in penalties} & set(names))
+            if clash:
+                raise ValueError(f'penalty names {clash} are also {phase} feature names')
+        for p in penalties:
+            if not (np.isfinite(p.scale) and p.scale > 0):
+                raise ValueError(f'penalty {p.name!r}: scale must be > 0, got {p.scale}')
         self.state = state
         self.nx = state.nx
         self.ndx = state.ndx
@@ -105,6 +135,7 @@ class FeatureOCP:
             f'{TERMINAL}/{f.name}' for f in self.terminal)
         self.n_running = len(self.running)
         self.n_features = len(self.feature_names)
+        self.penalties = tuple(penalties)
 
         self._costs_run = crocoddyl.CostModelSum(state, self.nu)
         for f in self.running:
@@ -112,6 +143,9 @@ class FeatureOCP:
         self._costs_term = crocoddyl.CostModelSum(state, self.nu)
         for f in self.terminal:
             self._costs_term.addCost(f.name, f.cost, 1.0)
+        for p in self.penalties:
+            self._costs_run.addCost(p.name, p.cost, 1.0)
+            self._costs_term.addCost(p.name, p.cost, 1.0)
         self._run_model = crocoddyl.IntegratedActionModelEuler(
             make_differential(self._costs_run), self.dt)
         self._term_model = crocoddyl.IntegratedActionModelEuler(
@@ -123,6 +157,8 @@ class FeatureOCP:
         # Items whose .weight we set (one running model object serves every knot).
         self._items = [self._costs_run.costs[f.name] for f in self.running] + [
             self._costs_term.costs[f.name] for f in self.terminal]
+        self._penalty_items = [(costs.costs[p.name], p.scale) for p in self.penalties
+                               for costs in (self._costs_run, self._costs_term)]
         # Per-knot data of each feature; .cost is the UNWEIGHTED term value.
         self._run_data = [[d.differential.costs.costs[f.name] for f in self.running]
                           for d in self.problem.runningDatas]
@@ -178,6 +214,9 @@ class FeatureOCP:
         w = self.check_weights(w)
         for item, wi in zip(self._items, w):
             item.weight = float(wi)
+        top = float(w.max()) if w.size else 0.0
+        for item, scale in self._penalty_items:
+            item.weight = scale * top
         self._weights = w
 
     def _check_x0(self, x0) -> np.ndarray:
@@ -306,7 +345,8 @@ class FeatureOCP:
         return out
 
     def cost(self, traj: Trajectory, w) -> float:
-        """w . Phi(traj), evaluated by the Crocoddyl problem itself."""
+        """The problem's cost of traj under w, evaluated by the Crocoddyl problem itself:
+        w . Phi(traj) plus the penalties (w . Phi alone where traj keeps within them)."""
         w = self.check_weights(w)
         saved = self._weights
         self.set_weights(w)

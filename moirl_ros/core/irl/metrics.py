@@ -43,6 +43,7 @@ class Rollout:
     trajectory: Trajectory
     goal_distance: float
     collisions: int
+    limit_violation: float
     success: bool
     converged: bool
 
@@ -57,7 +58,8 @@ def rollout(task, ocp, weights, x0, *, init: Trajectory | None = None) -> Rollou
     traj = sol.trajectory
     return Rollout(start=np.asarray(x0, dtype=float).copy(), trajectory=traj,
                    goal_distance=task.goal_distance(traj), collisions=task.collisions(traj),
-                   success=task.success(traj), converged=sol.converged)
+                   limit_violation=task.limit_violation(traj), success=task.success(traj),
+                   converged=sol.converged)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,20 +71,23 @@ class Evaluation:
         feature_distance: ||Phi* - Phi_learned|| / ||Phi*||.
         goal_distance: m, final distance to the goal from the demonstration's start.
         collisions: knots in collision from the demonstration's start.
+        limit_violation: rad, how far that rollout leaves the joint limits (0: within).
         rollout: that rollout.
         guided_cost_ratio: the same ratio for the solve warm-started from the demonstration
             (as mpc_node plans by default). The cold rollout may find another local optimum
-            than the demonstration's (README: the Kuka's ratio below 1); this one tells
+            than the demonstration's (README: local optima and joint limits); this one tells
             whether the weights explain the demonstration where it went.
         guided: that rollout.
         generalization: rollouts from other starts.
-        generalization_success_rate: share of them reaching the goal without collision.
+        generalization_success_rate: share of them reaching the goal without collision,
+            within the joint limits.
     """
 
     cost_ratio: float
     feature_distance: float
     goal_distance: float
     collisions: int
+    limit_violation: float
     rollout: Rollout
     guided_cost_ratio: float
     guided: Rollout
@@ -112,7 +117,8 @@ def evaluate(task, weights, *, rng: np.random.Generator, n_rollouts: int = 8,
     return Evaluation(
         cost_ratio=cost_ratio(ocp, task.expert_weights, main.trajectory, demo),
         feature_distance=feature_distance(ocp.features(demo), ocp.features(main.trajectory)),
-        goal_distance=main.goal_distance, collisions=main.collisions, rollout=main,
+        goal_distance=main.goal_distance, collisions=main.collisions,
+        limit_violation=main.limit_violation, rollout=main,
         guided_cost_ratio=cost_ratio(ocp, task.expert_weights, guided.trajectory, demo),
         guided=guided,
         generalization=others, generalization_success_rate=rate)

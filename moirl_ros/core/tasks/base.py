@@ -64,6 +64,11 @@ class Task(abc.ABC):
     def collisions(self, traj: Trajectory) -> int:
         """Number of knots in collision."""
 
+    def limit_violation(self, traj: Trajectory) -> float:
+        """How far (rad) the trajectory leaves the robot's joint position limits at its worst
+        knot; 0 within them, and for tasks without limits."""
+        return 0.0
+
     @abc.abstractmethod
     def rollout_starts(self, rng: np.random.Generator, n: int) -> list[np.ndarray]:
         """n initial states other than the demonstration's, for generalisation rollouts."""
@@ -72,8 +77,10 @@ class Task(abc.ABC):
     goal_tolerance: float = 0.5
 
     def success(self, traj: Trajectory) -> bool:
-        """Reached the goal (goal_tolerance) without any knot in collision."""
-        return self.goal_distance(traj) < self.goal_tolerance and self.collisions(traj) == 0
+        """Reached the goal (goal_tolerance) without any knot in collision or outside the
+        joint limits."""
+        return (self.goal_distance(traj) < self.goal_tolerance and self.collisions(traj) == 0
+                and self.limit_violation(traj) == 0)
 
     #: Names accepted by :meth:`irl_options`.
     IRL_VARIANTS = ('default', 'paper')

@@ -18,6 +18,7 @@ behind it, so that the arm must thread its wrist through the opening.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Mapping
 
@@ -31,7 +32,7 @@ from moirl_ros.core.demo import MAX_KNOTS, Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
                                    UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
-from moirl_ros.core.ocp import Feature, FeatureOCP
+from moirl_ros.core.ocp import Feature, FeatureOCP, Penalty
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots import Box, RobotModel, load_robot
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
@@ -45,6 +46,16 @@ DEMO_MAX_ITER = 300
 N_FEATURE_CAPSULES = 4
 #: Joint perturbation (rad, uniform) of the generalisation starts.
 ROLLOUT_NOISE = 0.15
+#: Weight of the joint-limit penalty per unit of max(w) (ocp.Penalty). Measured with
+#: bench/bench_kuka_learn.py --joint-limit-scales over 15 expert weightings per scene:
+#: success on kuka 10/15 at 10 and 30, 6/15 at 100, 9/15 at 1000 (kuka_changed 15/15 at
+#: each); 10 is the fastest of them (learning as fast as without limits) and every rollout
+#: kept within the limits. Without the penalty 12/15 "succeed" but 11 of the 15 learned
+#: rollouts leave a limit by 0.25-0.31 rad.
+JOINT_LIMIT_SCALE = 10.0
+#: The penalty's position bounds lie this far (rad) inside the robot's limits, so that
+#: what a soft penalty lets through stays within them.
+JOINT_LIMIT_MARGIN = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -282,6 +293,8 @@ class KukaTask(Task):
         scene: the scene; its expert_weights may be None for a learner-only task.
         name: registry name (default the scene's).
         residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
+        joint_limits: weight of the joint-limit penalty per unit of max(w); None leaves the
+            limits out of the problem, as the paper does.
     """
 
     demo_tol = DEMO_TOL
@@ -289,13 +302,17 @@ class KukaTask(Task):
 
     goal_tolerance = 0.02
 
-    def __init__(self, scene: KukaScene, *, name: str | None = None, residual: str = 'auto'):
+    def __init__(self, scene: KukaScene, *, name: str | None = None, residual: str = 'auto',
+                 joint_limits: float | None = JOINT_LIMIT_SCALE):
         if residual not in residuals.BACKENDS:
             raise ValueError(f'unknown residual backend {residual!r}; use one of '
                              f'{residuals.BACKENDS}')
+        if joint_limits is not None and not (math.isfinite(joint_limits) and joint_limits > 0):
+            raise ValueError(f'joint_limits must be > 0 or None, got {joint_limits}')
         self.scene = scene
         self.name = name or scene.name
         self.residual = residual
+        self.joint_limits = joint_limits
         self.robot = load_robot(scene.robot)
         check_scene(scene, self.robot)
         self.model = self.robot.model
@@ -364,12 +381,28 @@ class KukaTask(Task):
         def make_differential(costs):
             return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
 
+        penalties = () if self.joint_limits is None else (self._joint_limit_penalty(state, nu),)
         ocp = FeatureOCP(state=state, nu=nu, x0=self.x0 if x0 is None else x0,
                          horizon=sc.horizon if horizon is None else int(horizon),
                          dt=sc.dt if dt is None else float(dt),
                          running=features(False), terminal=features(True),
-                         make_differential=make_differential)
+                         make_differential=make_differential, penalties=penalties)
         return ocp
+
+    def _joint_limit_penalty(self, state, nu: int) -> Penalty:
+        """Position limits (JOINT_LIMIT_MARGIN inside) and velocity limits as a quadratic
+        barrier on the state: zero inside, 0.5 (excess)^2 outside."""
+        m = self.model
+        big = 1e10      # for unlimited joints; inf - inf would enter crocoddyl's bounds
+        lo = np.concatenate([np.maximum(m.lowerPositionLimit + JOINT_LIMIT_MARGIN, -big),
+                             np.maximum(-m.velocityLimit, -big)])
+        hi = np.concatenate([np.minimum(m.upperPositionLimit - JOINT_LIMIT_MARGIN, big),
+                             np.minimum(m.velocityLimit, big)])
+        act = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(lo, hi))
+        # r = x - 0 on a fixed-base arm (StateMultibody's difference of revolute joints).
+        res = crocoddyl.ResidualModelState(state, np.zeros(state.nx), nu)
+        return Penalty('joint_limits', crocoddyl.CostModelResidual(state, act, res),
+                       scale=float(self.joint_limits))
 
     def check_demonstration(self, traj: Trajectory, *, any_horizon: bool = False) -> Trajectory:
         """Validate a demonstration against the robot and the problem.
@@ -425,6 +458,12 @@ class KukaTask(Task):
             out[k] = _capsule_box_distances(self.robot, self._data, self.scene.boxes,
                                             self.robot.capsules)
         return out
+
+    def limit_violation(self, traj: Trajectory) -> float:
+        q = traj.xs[:, :self.nq]
+        excess = np.maximum(q - self.model.upperPositionLimit,
+                            self.model.lowerPositionLimit - q)
+        return float(max(excess.max(), 0.0))
 
     def collisions(self, traj: Trajectory) -> int:
         """Knots where any link capsule penetrates any box."""
@@ -516,13 +555,15 @@ def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
     return scene
 
 
-def make_task(name: str, *, scene=None, residual: str = 'auto') -> KukaTask:
+def make_task(name: str, *, scene=None, residual: str = 'auto',
+              joint_limits: float | None = JOINT_LIMIT_SCALE) -> KukaTask:
     """Registry hook: 'kuka' | 'kuka_changed'.
 
     Args:
         name: registry name; picks the built-in scene when ``scene`` is None.
         scene: a KukaScene, a YAML path, a mapping in the YAML layout, or a SceneSpec.
         residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
+        joint_limits: see :class:`KukaTask`.
     """
     if scene is None:
         scene = builtin_scene(name)
@@ -532,4 +573,4 @@ def make_task(name: str, *, scene=None, residual: str = 'auto') -> KukaTask:
         scene = scene_from_yaml(scene)
     elif not isinstance(scene, KukaScene):
         scene = scene_from_spec(scene, name=name)
-    return KukaTask(scene, name=name, residual=residual)
+    return KukaTask(scene, name=name, residual=residual, joint_limits=joint_limits)
