@@ -192,7 +192,8 @@ def main(argv=None) -> int:
                       flush=True)
     if args.experts:
         print(f'\nrobustness over {args.experts} expert weightings per task (built-in + '
-              'perturbed x[1/3, 3]; success: no collision, goal < 2 cm, ratio < 1.1)')
+              'perturbed x[1/3, 3]; success: no collision, goal < 2 cm, ratio < 1.1, within the '
+              'joint limits)')
         for name in args.tasks:
             rng = np.random.default_rng(args.seed + 1)
             tasks = [get_task(name)] + [perturbed_task(name, rng)

@@ -9,7 +9,11 @@ first T knots under the expert weights against the open-loop optimum's (the demo
 Each horizon runs twice: holding the goal after the task time with the terminal terms paid
 as a rate (hold 'terminal', the default) and with the running terms only ('running').
 
+With --joint-limits both, each row also runs without the Kuka's joint-limit penalty (the
+paper's problem), side by side.
+
     python bench/bench_mpc.py [--task kuka] [--horizons 100 50] [--seconds 2.0]
+                              [--joint-limits on|off|both]
 """
 
 from __future__ import annotations
@@ -103,17 +107,24 @@ def main() -> None:
                         help='shortest plan span (mpc_node default 0.2)')
     parser.add_argument('--hold-horizon', type=float, default=0.5,
                         help='span once less than that is left (mpc_node default 0.5)')
+    parser.add_argument('--joint-limits', choices=('on', 'off', 'both'), default='on',
+                        help="the Kuka's joint-limit penalty in the MPC problem; 'both' runs "
+                        'each row with and without it, side by side')
     args = parser.parse_args()
-    task = get_task(args.task)
     print(f'{args.task}: closed-loop MPC at {args.rate:g} Hz for {args.seconds:g} s, '
           f'{args.sqp_iterations} SQP iteration(s) per tick')
-    demo = task.demonstration()
-    ocp = task.make_ocp(x0=task.x0)
-    demo_cost = float(task.expert_weights @ ocp.features(demo))
-    print(f'{"knots":>6} {"hold":>9} {"dt s":>6} {"median ms":>10} {"p90 ms":>8} '
-          f'{"max ms":>8} {"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} '
+    limits = {'on': (True,), 'off': (False,), 'both': (True, False)}[args.joint_limits]
+    tasks = {on: get_task(args.task, **({} if on else {'joint_limits': None}))
+             for on in limits}
+    print(f'{"knots":>6} {"hold":>9} {"limits":>6} {"dt s":>6} {"median ms":>10} '
+          f'{"p90 ms":>8} {"max ms":>8} {"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} '
           f'{"capsule coll.":>13} {"cost ratio":>10}')
-    for horizon, hold_terminal in ((h, on) for h in args.horizons for on in (True, False)):
+    rows = ((h, on, lim) for h in args.horizons for on in (True, False) for lim in limits)
+    for horizon, hold_terminal, limited in rows:
+        task = tasks[limited]
+        demo = task.demonstration()
+        ocp = task.make_ocp(x0=task.x0)
+        demo_cost = float(task.expert_weights @ ocp.features(demo))
         times, goal_distance, contacts, samples = closed_loop(
             task, horizon=horizon, rate=args.rate, seconds=args.seconds,
             sqp_iterations=args.sqp_iterations, min_horizon=args.min_horizon,
@@ -126,9 +137,10 @@ def main() -> None:
         p90 = float(np.percentile(times, 90))
         dt = task.scene.horizon * task.scene.dt / horizon  # at the start; it shrinks
         hold = 'terminal' if hold_terminal else 'running'
-        print(f'{horizon:>6} {hold:>9} {dt:>6.3f} {median:>10.2f} {p90:>8.2f} {max(times):>8.2f} '
-              f'{1e3 / median:>7.0f} {goal_distance:>11.4f} {contacts:>11} '
-              f'{task.collisions(executed):>13} {ratio:>10.3f}')
+        print(f'{horizon:>6} {hold:>9} {"on" if limited else "off":>6} {dt:>6.3f} '
+              f'{median:>10.2f} {p90:>8.2f} {max(times):>8.2f} {1e3 / median:>7.0f} '
+              f'{goal_distance:>11.4f} {contacts:>11} {task.collisions(executed):>13} '
+              f'{ratio:>10.3f}', flush=True)
 
 
 if __name__ == '__main__':

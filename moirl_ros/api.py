@@ -51,9 +51,12 @@ def baseline_options(algorithm: str, task_name: str):
     weight at 1 / w0 = 100 times the control weight, while the Kuka's trade-offs span 1e4
     (goal against control): IS-IRL then learned costs that stop short of the goal through
     the pillar (ratio 1.4-4.2 over 6 expert weightings, bench/bench_baselines.py
-    --experts). The bound already pins the scale (the MaxEnt likelihood grows with it), so
-    IS-IRL fixes nothing there: ratio 0.90-1.21, as the paper's IS-IRL. PI2-IRL keeps the
-    fixed control weight: free, its single fit was worse still (ratio 15-151 against 1.7-44).
+    --experts, in the problem without joint limits). The bound already pins the scale (the
+    MaxEnt likelihood grows with it), so IS-IRL fixes nothing there: ratio 0.90-1.21 without
+    the limits, as the paper's IS-IRL, but by leaving them. With the limits neither setting
+    succeeds on any of the 6 (median ratio 2.04 free, 1.95 fixed on kuka; 1.65 and 2.22 on
+    kuka_changed). PI2-IRL keeps the fixed control weight: free, its single fit was worse
+    still (ratio 15-151 against 1.7-44 without the limits, 16 against 2.1 with them).
     """
     bound = BASELINE_UPPER_BOUNDS.get(task_name)
     if algorithm == 'pi2':

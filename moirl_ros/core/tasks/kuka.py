@@ -49,9 +49,9 @@ ROLLOUT_NOISE = 0.15
 #: Weight of the joint-limit penalty per unit of max(w) (ocp.Penalty). Measured with
 #: bench/bench_kuka_learn.py --joint-limit-scales over 15 expert weightings per scene:
 #: success on kuka 10/15 at 10 and 30, 6/15 at 100, 9/15 at 1000 (kuka_changed 15/15 at
-#: each); 10 is the fastest of them (learning as fast as without limits) and every rollout
-#: kept within the limits. Without the penalty 12/15 "succeed" but 11 of the 15 learned
-#: rollouts leave a limit by 0.25-0.31 rad.
+#: each); 10 is the fastest of them (median 0.17 s against 0.14 s without limits), and
+#: every rollout kept within the limits. Without the penalty 12 of the 15 learned rollouts
+#: on kuka leave a limit, by up to 0.31 rad (README: local optima and joint limits).
 JOINT_LIMIT_SCALE = 10.0
 #: The penalty's position bounds lie this far (rad) inside the robot's limits, so that
 #: what a soft penalty lets through stays within them.
@@ -270,7 +270,8 @@ def check_scene(scene: KukaScene, robot: RobotModel | None = None) -> None:
 PAPER_IRL_OPTIONS = MoIrlOptions.paper(n_subsets=1, l1=0.0, l2=0.0, upper_bound=1.0)
 
 #: The measured best on the Kuka (bench/bench_kuka_learn.py; 5 expert weightings per scene:
-#: 4/5 and 5/5 successes against 0/5 and 0/5 for PAPER_IRL_OPTIONS). The paper's L = 1,
+#: 3/5 and 5/5 successes against 0/5 and 0/5 for PAPER_IRL_OPTIONS, 10/15 and 15/15 against
+#: 0/15 and 0/15 over 15; success includes keeping within the joint limits). The paper's L = 1,
 #: N = 1, no regularisation, plus: a weight grows at most 4x and shrinks at most 25 % per
 #: step, no upper bound (the OC ignores the scale of w, the bound pins goal weights at 1);
 #: merits on per-feature normalised values; stop on a cost gap in [0, 1 %) (a negative gap
