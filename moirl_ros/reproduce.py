@@ -318,7 +318,8 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
               'limits).', '',
               '| task | algorithm | iterations | OC solves | samples (paper) | wall [s] | '
               'cost ratio | from demo | feature dist. | goal dist. [m] | reached target | '
-              'collisions | generalisation | stopped |', '|---' * 14 + '|']
+              'collisions | outside the joint limits [rad] | generalisation | stopped |',
+              '|---' * 15 + '|']
     for name, entry in tasks.items():
         for a in algs:
             e = entry[a]
@@ -331,7 +332,8 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                 f'{e["cost_ratio"]:.4f} | {e["guided_cost_ratio"]:.4f} | '
                 f'{e["feature_distance"]:.4f} | '
                 f'{e["goal_distance"]:.3f} | {"yes" if e["reached_target"] else "no"} | '
-                f'{e["collisions"]} | {_f(e["generalization_success_rate"], ".0%")} | '
+                f'{e["collisions"]} | {e["joint_limit_violation"]:.3f} | '
+                f'{_f(e["generalization_success_rate"], ".0%")} | '
                 f'{e["message"]} |')
     lines += ['', '## Figures', '']
     for key, value in data['figures'].items():

@@ -58,7 +58,7 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError
-from moirl_ros.nodes.parameters import declare_parameters
+from moirl_ros.nodes.parameters import check_parameter, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import make_executor, run_node
 from sim_bridge.mujoco_sim import MujocoSim
@@ -135,11 +135,9 @@ class SimNode(Node):
                               frame_id=scene.frame_id)
         self._scene = scene
         timestep = self._positive('timestep')
-        if timestep < MIN_TIMESTEP:
-            # A smaller step cannot keep up with the wall clock: the node would spin at 100 %
-            # CPU, unable to serve even SIGINT between its steps.
-            raise InvalidOptionsError(f'parameter timestep must be >= {MIN_TIMESTEP:g} s, got '
-                                      f'{timestep:g}')
+        # A smaller step cannot keep up with the wall clock: the node would spin at 100 % CPU,
+        # unable to serve even SIGINT between its steps.
+        check_parameter('timestep', timestep, timestep >= MIN_TIMESTEP, f'>= {MIN_TIMESTEP:g} s')
         self._rate = self._positive('publish_rate')
         self._rtf = self._positive('real_time_factor')
         self._timeout = self._positive('command_timeout')
@@ -199,9 +197,7 @@ class SimNode(Node):
 
     def _positive(self, name: str) -> float:
         value = self._params[name]        # a float: declare_parameters checked the type
-        if not (math.isfinite(value) and value > 0):
-            raise InvalidOptionsError(f'parameter {name} must be a positive number, got '
-                                      f'{value!r}')
+        check_parameter(name, value, math.isfinite(value) and value > 0, 'a positive number')
         return value
 
     def _floats(self, name: str, value) -> np.ndarray:

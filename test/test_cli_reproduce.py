@@ -48,6 +48,9 @@ def test_reproduce_kuka_renders_the_rollouts_with_a_legend(tmp_path):
     assert cli.main(['reproduce', '--tasks', 'kuka', '--algorithms', 'mo', '--out', str(out),
                      '--rollouts', '0']) == 0
     data = json.loads((out / 'report.json').read_text())
+    assert data['tasks']['kuka']['mo']['joint_limit_violation'] == 0
+    assert '| kuka | MO-IRL |' in (out / 'report.md').read_text()
+    assert '| outside the joint limits [rad] |' in (out / 'report.md').read_text()
     assert data['figures']['render_kuka'] == 'render_kuka.png'
     assert data['render_legend']['kuka'] == 'MO-IRL red, demonstration blue'
     from PIL import Image

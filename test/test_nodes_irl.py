@@ -115,8 +115,9 @@ def log_lines(log) -> list[str]:
 def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     runs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             for argv in ([IRL_NODE, '--help'], irl_argv('-p', 'moirl.c1:=2.0'),
-                         irl_argv('-p', 'max_knots:=5'), irl_argv('-p', 'task:=pm1'))]
-    (help_out, help_err), (bad_out, bad_err), (_, knots_err), (_, task_err) = [
+                         irl_argv('-p', 'max_knots:=5'), irl_argv('-p', 'task:=pm1'),
+                         irl_argv('-p', 'oc_tol:=0.0'))]
+    (help_out, help_err), (bad_out, bad_err), (_, knots_err), (_, task_err), (_, tol_err) = [
         p.communicate(timeout=60) for p in runs]
     assert runs[0].returncode == 0, help_err
     assert 'state_dir' in help_out and 'moirl.' in help_out
@@ -128,6 +129,8 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     assert runs[3].returncode == 2, task_err
     assert ("irl_node: invalid parameters: parameter task 'pm1' is a point-mass task with no "
             'robot' in task_err and 'Traceback' not in task_err), task_err
+    assert runs[4].returncode == 2, tol_err
+    assert 'parameter oc_tol must be a positive number, got 0.0' in tol_err, tol_err
 
 
 # ------------------------------------------------------------------------------ kill -9

@@ -357,3 +357,16 @@ def test_help_and_bad_parameters(tmp_path):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     assert 'parameter max_demonstrations must be >= 0 (0 = no limit), got -1' in done.stderr
+    # Every range check names the parameter, the requirement and the value, one way.
+    for i, (values, words) in enumerate((
+            ({'mode': 'sometimes'},
+             "parameter mode must be one of ('auto', 'service'), got 'sometimes'"),
+            ({'still_time': -1.0}, 'parameter still_time must be a positive number, got -1.0'),
+            ({'dt': 0.01, 'max_gap': 1e-6}, 'parameter max_gap must be at least dt / 100 '
+                                            '(0.0001 s), got 1e-06'),
+            ({'id_prefix': 'a b'}, "parameter id_prefix must be letters, digits, '_', '.' and "
+                                   "'-' only, got 'a b'"))):
+        params = write_params(tmp_path / f'bad_{i}.yaml', **values)
+        done = subprocess.run(argv + ['--ros-args', '--params-file', str(params)],
+                              capture_output=True, text=True, timeout=30)
+        assert done.returncode == 2 and words in done.stderr, done.stderr

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import math
 import re
 import sys
 import time
@@ -132,27 +133,24 @@ class DemoRecorder(Node):
 
     @staticmethod
     def _check_parameters(p: dict) -> None:
-        if p['mode'] not in MODES:
-            raise InvalidOptionsError(f"mode must be one of {MODES}, got {p['mode']!r}")
-        if p['effort_source'] not in recording.EFFORT_SOURCES:
-            raise InvalidOptionsError(f'effort_source must be one of '
-                                      f"{recording.EFFORT_SOURCES}, got {p['effort_source']!r}")
+        check_parameter('mode', p['mode'], p['mode'] in MODES, f'one of {MODES}')
+        check_parameter('effort_source', p['effort_source'],
+                        p['effort_source'] in recording.EFFORT_SOURCES,
+                        f'one of {recording.EFFORT_SOURCES}')
         for name in ('dt', 'velocity_threshold', 'still_time', 'max_gap', 'max_duration'):
-            value = p[name]
-            if not (isinstance(value, (int, float)) and 0.0 < value < float('inf')):
-                raise InvalidOptionsError(f'{name} must be a positive number, got {value!r}')
-        if p['max_gap'] < p['dt'] / 100.0:
-            raise InvalidOptionsError(f"max_gap ({p['max_gap']} s) is far below dt")
-        if p['min_samples'] < recording.MIN_SAMPLES:
-            raise InvalidOptionsError(
-                f'min_samples must be >= {recording.MIN_SAMPLES}, got {p["min_samples"]}')
+            check_parameter(name, p[name], math.isfinite(p[name]) and p[name] > 0,
+                            'a positive number')
+        check_parameter('max_gap', p['max_gap'], p['max_gap'] >= p['dt'] / 100.0,
+                        f"at least dt / 100 ({p['dt'] / 100.0:g} s)")
+        check_parameter('min_samples', p['min_samples'],
+                        p['min_samples'] >= recording.MIN_SAMPLES, f'>= {recording.MIN_SAMPLES}')
         check_parameter('max_demonstrations', p['max_demonstrations'],
                         p['max_demonstrations'] >= 0, '>= 0 (0 = no limit)')
-        if not p['joint_states_topic']:
-            raise InvalidOptionsError('joint_states_topic must not be empty')
-        if not re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']):
-            raise InvalidOptionsError(
-                f"id_prefix may hold letters, digits, '_', '.', '-': got {p['id_prefix']!r}")
+        check_parameter('joint_states_topic', p['joint_states_topic'],
+                        bool(p['joint_states_topic']), 'a topic name')
+        check_parameter('id_prefix', p['id_prefix'],
+                        re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']) is not None,
+                        "letters, digits, '_', '.' and '-' only")
 
     def _load_robot(self, name: str):
         if name not in self._robots:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import queue
 import sys
 import threading
@@ -30,7 +31,7 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
-from moirl_ros.nodes.parameters import declare_parameters
+from moirl_ros.nodes.parameters import check_parameter, declare_parameters
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -117,8 +118,9 @@ class IrlNode(Node):
             raise InvalidOptionsError(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
         self._oc_max_iter = p['oc_max_iter']
         self._oc_tol = p['oc_tol']
-        if self._oc_max_iter < 1 or not self._oc_tol > 0:
-            raise InvalidOptionsError('irl_node: oc_max_iter must be >= 1 and oc_tol > 0')
+        check_parameter('oc_max_iter', self._oc_max_iter, self._oc_max_iter >= 1, '>= 1')
+        check_parameter('oc_tol', self._oc_tol,
+                        math.isfinite(self._oc_tol) and self._oc_tol > 0, 'a positive number')
         # Checked by the learner, built below (min_knots, max_knots, seed).
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']
