@@ -146,7 +146,8 @@ def _cmd_reproduce(args) -> int:
     reproduce.reproduce(args.out, tasks=args.tasks or reproduce.TASKS,
                         algorithms=args.algorithms or reproduce.ALGORITHMS, seed=args.seed,
                         n_rollouts=args.rollouts, render=not args.no_render,
-                        progress=lambda line: print(line, flush=True))
+                        progress=lambda line: print(line, flush=True),
+                        joint_limits=not args.no_joint_limits)
     print(f'wrote {args.out}/report.md and {args.out}/report.json')
     return 0
 
@@ -166,6 +167,8 @@ def add_reproduce(subparsers) -> None:
     p.add_argument('--rollouts', type=nonnegative_int, default=8,
                    help='generalisation rollouts per run (default 8)')
     p.add_argument('--no-render', action='store_true', help='skip the MuJoCo renders')
+    p.add_argument('--no-joint-limits', action='store_true',
+                   help="the Kuka tasks without their joint limits, as the paper's")
     p.set_defaults(func=_cmd_reproduce)
 
 

@@ -19,6 +19,7 @@ from moirl_ros import api
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, RenderError
 from moirl_ros.core.irl.metrics import evaluate, feature_distance
+from moirl_ros.core.tasks import ARM_TASKS
 from moirl_ros.output import write_json
 
 TASKS = ('pm1', 'pm2', 'pm3', 'kuka', 'kuka_changed')
@@ -175,7 +176,8 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
 
 def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
               algorithms: Sequence[str] = ALGORITHMS, seed: int = 0, n_rollouts: int = 8,
-              render: bool = True, progress: Callable[[str], None] | None = None) -> dict:
+              render: bool = True, progress: Callable[[str], None] | None = None,
+              joint_limits: bool = True) -> dict:
     """Run every task with every algorithm and write the report.
 
     Args:
@@ -186,6 +188,8 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
         n_rollouts: generalisation rollouts per run.
         render: write the MuJoCo render of the Kuka tasks.
         progress: called with one line per task/algorithm.
+        joint_limits: False solves the Kuka tasks without their joint limits, as the paper
+            (``moirl learn --no-joint-limits``); the point mass has none either way.
 
     Returns:
         The report.json content.
@@ -196,13 +200,15 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
     from moirl_ros import plots
     say = progress or (lambda line: None)
     os.makedirs(out_dir, exist_ok=True)
-    data = {'seed': seed, 'tasks': {}, 'figures': {}, 'transfer': {}}
+    data = {'seed': seed, 'joint_limits': joint_limits, 'tasks': {}, 'figures': {},
+            'transfer': {}}
     all_reports = {}
     for name in tasks:
         reports = {}
         entry = {}
         for algo in algorithms:
-            rep = api.learn(name, seed=seed, algorithm=algo, n_rollouts=n_rollouts)
+            rep = api.learn(name, seed=seed, algorithm=algo, n_rollouts=n_rollouts,
+                            joint_limits=joint_limits or name not in ARM_TASKS)
             reports[algo] = rep
             entry[algo] = _entry(rep, rep.task, algo)
             cv = curves(rep.task, algo, rep.result, rep.demonstration)
@@ -258,7 +264,11 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
     lab = [LABELS.get(a, a) for a in algs]
     tasks = data['tasks']
     lines = ['# MO-IRL vs IS-IRL vs PI2-IRL: ours next to the paper', '',
-             f'seed {data["seed"]}; every run is one `moirl learn TASK --algorithm A`. '
+             f'seed {data["seed"]}; every run is one `moirl learn TASK --algorithm A'
+             + ('`' if data.get('joint_limits', True) else ' --no-joint-limits`') + '. '
+             + ('The Kuka problem keeps the joint limits; the paper\'s has none. '
+                if data.get('joint_limits', True) else
+                'The Kuka problem is the paper\'s, without joint limits. ') +
              "Ours: our scenes and expert weights (not the paper's), so absolute costs "
              'differ; compare the ratios. `+` = did not reach the target '
              '(final goal distance >= the task tolerance).', '',

@@ -51,6 +51,8 @@ def test_reproduce_kuka_renders_the_rollouts_with_a_legend(tmp_path):
     assert data['tasks']['kuka']['mo']['joint_limit_violation'] == 0
     assert '| kuka | MO-IRL |' in (out / 'report.md').read_text()
     assert '| outside the joint limits [rad] |' in (out / 'report.md').read_text()
+    assert "The Kuka problem keeps the joint limits; the paper's has none." in (
+        out / 'report.md').read_text()
     assert data['figures']['render_kuka'] == 'render_kuka.png'
     assert data['render_legend']['kuka'] == 'MO-IRL red, demonstration blue'
     from PIL import Image
@@ -60,3 +62,15 @@ def test_reproduce_kuka_renders_the_rollouts_with_a_legend(tmp_path):
     for colour in PATH_COLOURS[:2]:
         target = 255 * np.array(colour[:3])
         assert (np.abs(img - target).max(axis=2) < 30).sum() > 50, colour
+
+
+def test_reproduce_without_the_joint_limits_is_the_papers_problem(tmp_path):
+    out = tmp_path / 'rep'
+    assert cli.main(['reproduce', '--tasks', 'kuka', '--algorithms', 'mo', '--out', str(out),
+                     '--rollouts', '0', '--no-render', '--no-joint-limits']) == 0
+    data = json.loads((out / 'report.json').read_text())
+    assert data['joint_limits'] is False
+    assert data['tasks']['kuka']['mo']['joint_limit_violation'] > 0.2
+    md = (out / 'report.md').read_text()
+    assert "The Kuka problem is the paper's, without joint limits." in md
+    assert '`moirl learn TASK --algorithm A --no-joint-limits`' in md
