@@ -394,14 +394,19 @@ class KukaTask(Task):
         """Position limits (JOINT_LIMIT_MARGIN inside) and velocity limits as a quadratic
         barrier on the state: zero inside, 0.5 (excess)^2 outside."""
         m = self.model
+        if m.nq != m.nv:
+            raise InvalidSceneError(
+                f'robot {self.robot.name!r} has joints whose configuration is not an angle '
+                f'(nq {m.nq} != nv {m.nv}): its joint limits cannot be bounds on the state; '
+                'use joint_limits=None')
         big = 1e10      # for unlimited joints; inf - inf would enter crocoddyl's bounds
         lo = np.concatenate([np.maximum(m.lowerPositionLimit + JOINT_LIMIT_MARGIN, -big),
                              np.maximum(-m.velocityLimit, -big)])
         hi = np.concatenate([np.minimum(m.upperPositionLimit - JOINT_LIMIT_MARGIN, big),
                              np.minimum(m.velocityLimit, big)])
         act = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(lo, hi))
-        # r = x - 0 on a fixed-base arm (StateMultibody's difference of revolute joints).
-        res = crocoddyl.ResidualModelState(state, np.zeros(state.nx), nu)
+        # r = x - 0: the difference from the neutral state, of revolute and prismatic joints.
+        res = crocoddyl.ResidualModelState(state, state.zero(), nu)
         return Penalty('joint_limits', crocoddyl.CostModelResidual(state, act, res),
                        scale=float(self.joint_limits))
 
