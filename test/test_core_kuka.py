@@ -234,6 +234,20 @@ def test_demonstration_with_wrong_joint_count_is_rejected(task):
         task.make_ocp().features(six)
 
 
+def test_demonstration_beyond_the_joint_limits_is_rejected(task, demo):
+    """Within DEMO_LIMIT_TOLERANCE of a limit is accepted (encoder noise); beyond it the
+    first such knot and its joint are named."""
+    hi = task.model.upperPositionLimit[3]
+    xs = np.array(demo.xs)
+    xs[40:, 3] = hi + 0.5 * kuka.DEMO_LIMIT_TOLERANCE
+    assert task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
+    xs[60:, 3] = 1e6
+    with pytest.raises(InvalidDemonstrationError,
+                       match=r'leaves the joint limits by more than 0.05 rad in 41 knots, first '
+                             r'at knot 60 \(t = 0.600 s\): iiwa_joint_4 1e\+06 rad not in'):
+        task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
+
+
 def test_rollout_starts_are_free_and_at_rest(task):
     starts = task.rollout_starts(np.random.default_rng(0), 4)
     assert len(starts) == 4

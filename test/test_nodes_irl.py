@@ -294,7 +294,11 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     long = demonstration(task, 'bad-long', Trajectory(xs=np.vstack([traj.xs, traj.xs[1:]]),
                                                       us=np.vstack([traj.us, traj.us]),
                                                       dt=traj.dt))
-    for msg in (short, long, nan, wrong, reordered):
+    # An encoder glitch: joint 4 at 1e6 rad from knot 60 on.
+    glitch_xs = np.array(traj.xs)
+    glitch_xs[60:, 3] = 1e6
+    glitch = demonstration(task, 'bad-limits', Trajectory(xs=glitch_xs, us=traj.us, dt=traj.dt))
+    for msg in (short, long, nan, wrong, reordered, glitch):
         irl.demo_pub.publish(msg)
     # A valid demonstration afterwards (a shorter one: the first 0.6 s) is still learned, on
     # top of the first: iterations go on from the last one.
@@ -319,7 +323,10 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
                and "its scene 'kuka' has 7" in line for line in errors), errors
     assert any("demonstration 'bad-order' rejected" in line
                and "are not in the order of its scene 'kuka'" in line for line in errors), errors
-    assert len(errors) == 5, errors
+    assert any("demonstration 'bad-limits' rejected: demonstration leaves the joint limits "
+               'by more than 0.05 rad in 41 knots, first at knot 60' in line
+               and 'iiwa_joint_4 1e+06 rad not in' in line for line in errors), errors
+    assert len(errors) == 6, errors
     assert any("demonstration 'second': 61 knots, learning from 2 demonstration(s)" in line
                for line in lines), lines
     # Only the two accepted demonstrations are in the state directory.

@@ -58,12 +58,12 @@ class RobotModel:
         return (f'joint names {list(names)} are not those of robot {self.name!r} in its '
                 f'order: {list(self.joint_names)}')
 
-    def joint_limit_problem(self, q) -> str | None:
-        """Which joints of configuration ``q`` (nq,) lie outside their position limits, with
-        value and limits, or None if none does."""
+    def joint_limit_problem(self, q, *, tolerance: float = 0.0) -> str | None:
+        """Which joints of configuration ``q`` (nq,) lie outside their position limits by
+        more than ``tolerance`` (rad), with value and limits, or None if none does."""
         q = np.asarray(q, dtype=float)
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
-        outside = np.flatnonzero((q < lo) | (q > hi))
+        outside = np.flatnonzero((q < lo - tolerance) | (q > hi + tolerance))
         if not outside.size:
             return None
         return ', '.join(f'{self.joint_names[i]} {q[i]:g} rad not in [{lo[i]:.4g}, {hi[i]:.4g}]'

@@ -56,6 +56,9 @@ JOINT_LIMIT_SCALE = 10.0
 #: The penalty's position bounds lie this far (rad) inside the robot's limits, so that
 #: what a soft penalty lets through stays within them.
 JOINT_LIMIT_MARGIN = 0.05
+#: A demonstration may leave the joint limits by this much (rad; encoder noise, a real
+#: arm's hardware limits a little beyond its URDF's); beyond it, it is refused.
+DEMO_LIMIT_TOLERANCE = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,8 +421,10 @@ class KukaTask(Task):
             any_horizon: accept any length (a recorded demonstration defines its own T).
 
         Raises:
-            InvalidDemonstrationError: the joint count does not match the robot (named), or
-                any problem :func:`validate_trajectory` finds (dt, T, NaN).
+            InvalidDemonstrationError: the joint count does not match the robot (named), a
+                knot leaves the joint limits by more than DEMO_LIMIT_TOLERANCE (the first
+                such knot, its joints named), or any problem :func:`validate_trajectory`
+                finds (dt, T, NaN).
         """
         if not isinstance(traj, Trajectory):
             raise InvalidDemonstrationError(f'expected a Trajectory, got {type(traj).__name__}')
@@ -430,8 +435,20 @@ class KukaTask(Task):
                 f'controls, i.e. {traj.xs.shape[1] / 2:g} joints; robot {self.robot.name!r} has '
                 f'{self.nq} joints ({", ".join(self.robot.joint_names)}): expected '
                 f'{nx} state values (q, v) and {self.model.nv} torques')
-        return validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
+        traj = validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
                                    horizon=None if any_horizon else self.scene.horizon)
+        q = traj.xs[:, :self.nq]
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        outside = np.flatnonzero(((q < lo - DEMO_LIMIT_TOLERANCE)
+                                  | (q > hi + DEMO_LIMIT_TOLERANCE)).any(axis=1))
+        if outside.size:
+            k = int(outside[0])
+            problem = self.robot.joint_limit_problem(q[k], tolerance=DEMO_LIMIT_TOLERANCE)
+            raise InvalidDemonstrationError(
+                f'demonstration leaves the joint limits by more than {DEMO_LIMIT_TOLERANCE:g} '
+                f'rad in {outside.size} knots, first at knot {k} (t = {k * traj.dt:.3f} s): '
+                f'{problem}')
+        return traj
 
     def irl_options(self, variant: str = 'default') -> MoIrlOptions:
         """MO-IRL options: 'default' (DEFAULT_IRL_OPTIONS, the measured best) or 'paper'
