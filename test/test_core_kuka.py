@@ -92,6 +92,23 @@ def test_joint_limits_hold_where_the_unlimited_optimum_leaves_them():
     assert task.success(demo)
 
 
+def test_joint_limit_penalty_bounds_positions_inside_and_velocities_at_the_limits(task, demo):
+    """The penalty adds scale max(w) dt 0.5 excess^2 per running knot: from the bound
+    JOINT_LIMIT_MARGIN inside a position limit, from the limit itself for a velocity."""
+    ocp = task.make_ocp()
+    w = task.expert_weights
+    m = task.model
+    scale = kuka.JOINT_LIMIT_SCALE * w.max()
+    base = ocp.cost(demo, w)
+    xs = np.array(demo.xs)
+    xs[30, 3] = m.upperPositionLimit[3] - kuka.JOINT_LIMIT_MARGIN + 0.01     # 0.01 past
+    xs[50, task.nq + 0] = 1.5 * m.velocityLimit[0]                          # 0.5 vlim past
+    bent = Trajectory(xs=xs, us=demo.us, dt=demo.dt)
+    added = ocp.cost(bent, w) - w @ ocp.features(bent)
+    expect = scale * demo.dt * 0.5 * (0.01 ** 2 + (0.5 * m.velocityLimit[0]) ** 2)
+    assert added - (base - w @ ocp.features(demo)) == pytest.approx(expect, rel=1e-6)
+
+
 def test_joint_limit_penalty_keeps_the_scale_invariance(task, demo):
     """The penalty's weight is scale * max(w): c w has the solution of w."""
     ocp = task.make_ocp()
