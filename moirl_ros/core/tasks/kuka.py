@@ -282,7 +282,11 @@ PAPER_IRL_OPTIONS = MoIrlOptions.paper(n_subsets=1, l1=0.0, l2=0.0, upper_bound=
 #: step range halves when its step changes sign; obstacle pairs the demonstration and the
 #: samples never activated get the largest learned obstacle weight (without it 3/5 and
 #: cold rollouts through the pillar); 4 step-size trials (alpha = 1/64 after them; the 5th
-#: to 10th never produced an accepted step, only 6 more OC solves).
+#: to 10th never produced an accepted step, only 6 more OC solves). Checked again with the
+#: joint limits over 15 weightings per scene: each change alone does no better (kuka /
+#: kuka_changed: no prior 9/15 and 15/15, growth x2 9/15 and 15/15, no sign-flip damping
+#: 9/15 and 13/15, shrink at most 50 % 7/15 and 15/15; a two-sided gap stop and 10 trials
+#: tie at 10/15 and 15/15).
 DEFAULT_IRL_OPTIONS = MoIrlOptions(
     window=1, n_subsets=1, l1=0.0, l2=0.0, max_growth=4.0, shrink_floor=0.75,
     upper_bound=None, sign_flip_damping=True, normalize_merits=True, cost_gap_tol=1e-2,
