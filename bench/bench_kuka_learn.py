@@ -30,8 +30,11 @@ penalty ('none': the paper's problem without limits), e.g. the sweep behind
 kuka.JOINT_LIMIT_SCALE: --experts 15 --joint-limit-scales none 10 30 100 1000
 --local-optima 0 --no-pointmass --repeats 1.
 
+With --preset-ablation, the robustness table of the task preset with one of its choices
+changed at a time (the check behind kuka.DEFAULT_IRL_OPTIONS).
+
 Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--local-optima 3]
-       [--no-pointmass] [--joint-limit-scales SCALE ...]
+       [--no-pointmass] [--joint-limit-scales SCALE ...] [--preset-ablation]
 """
 
 from __future__ import annotations
@@ -103,6 +106,40 @@ def local_optima_row(task, demo) -> tuple[str, object]:
     return line, cheaper
 
 
+def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float]]:
+    """MO-IRL with options on each (task, demonstration): successes, median cost ratio,
+    median wall time (s) and each cold rollout's distance outside the joint limits (rad)."""
+    n_ok, ratios, walls, violations = 0, [], [], []
+    for t, d in zip(tasks, demos):
+        res, wall, _, _ = learn_timed(t, d, options)
+        ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=d)
+        n_ok += ok(ev, t.goal_tolerance)
+        ratios.append(ev.cost_ratio)
+        walls.append(wall)
+        violations.append(ev.limit_violation)
+    return n_ok, statistics.median(ratios), statistics.median(walls), violations
+
+
+def preset_ablation_table(names, n_experts: int, seed: int) -> None:
+    """The task preset against itself with one choice changed (kuka.DEFAULT_IRL_OPTIONS)."""
+    print(f'\npreset with one choice changed, over {n_experts} expert weightings')
+    for name in names:
+        rng = np.random.default_rng(seed + 1)
+        tasks = [get_task(name)] + [perturbed_task(name, rng) for _ in range(n_experts - 1)]
+        demos = [t.demonstration() for t in tasks]
+        preset = tasks[0].irl_options()
+        variants = {'preset': preset, 'no prior': preset.replace(unidentified_prior=None),
+                    'growth x2': preset.replace(max_growth=2.0),
+                    'shrink <= 50 %': preset.replace(shrink_floor=0.5),
+                    'no sign-flip damping': preset.replace(sign_flip_damping=False),
+                    'two-sided gap stop': preset.replace(cost_gap_one_sided=False),
+                    '10 trials': preset.replace(max_trials=10)}
+        for label, options in variants.items():
+            n_ok, ratio, wall, _ = robustness_row(tasks, demos, options)
+            print(f'  {name:12} {label:22} success {n_ok:2d}/{len(tasks)}  median ratio '
+                  f'{ratio:7.4f}  median wall {wall:5.2f} s', flush=True)
+
+
 def joint_limit_table(names, n_experts: int, scales, seed: int) -> None:
     """Robustness of MO-IRL's preset per joint-limit penalty scale, the same experts."""
     print(f'\nrobustness per joint-limit penalty scale over {n_experts} expert weightings '
@@ -114,21 +151,12 @@ def joint_limit_table(names, n_experts: int, scales, seed: int) -> None:
             rng = np.random.default_rng(seed + 1)
             tasks = [get_task(name, joint_limits=scale)] + [
                 perturbed_task(name, rng, joint_limits=scale) for _ in range(n_experts - 1)]
-            n_ok, ratios, walls, violations = 0, [], [], []
-            for t in tasks:
-                d = t.demonstration()
-                res, wall, _, _ = learn_timed(t, d, t.irl_options())
-                ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0,
-                              demo=d)
-                n_ok += ok(ev, t.goal_tolerance)
-                ratios.append(ev.cost_ratio)
-                walls.append(wall)
-                violations.append(ev.limit_violation)
+            demos = [t.demonstration() for t in tasks]
+            n_ok, ratio, wall, violations = robustness_row(tasks, demos, tasks[0].irl_options())
             outside = sum(v > 0 for v in violations)
             print(f'  {name:12} scale {text:>6}  success {n_ok:2d}/{len(tasks)}  median ratio '
-                  f'{statistics.median(ratios):7.4f}  median wall {statistics.median(walls):5.2f}'
-                  f' s  outside {outside:2d}/{len(tasks)} by {max(violations):.3f} rad',
-                  flush=True)
+                  f'{ratio:7.4f}  median wall {wall:5.2f} s  outside {outside:2d}/{len(tasks)} '
+                  f'by {max(violations):.3f} rad', flush=True)
 
 
 def main(argv=None) -> int:
@@ -142,6 +170,9 @@ def main(argv=None) -> int:
     ap.add_argument('--no-pointmass', action='store_true',
                     help='skip the unidentified-prior table on PM1-PM3')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--preset-ablation', action='store_true',
+                    help='robustness table of the preset with one of its choices changed at a '
+                         'time; needs --experts')
     ap.add_argument('--joint-limit-scales', nargs='*', default=[], metavar='SCALE',
                     help="robustness table per joint-limit penalty scale ('none': no "
                          'limits in the problem, as in the paper); needs --experts')
@@ -200,17 +231,12 @@ def main(argv=None) -> int:
                                         for _ in range(args.experts - 1)]
             demos = [t.demonstration() for t in tasks]
             for variant in VARIANTS:
-                n_ok, ratios, walls = 0, [], []
-                for t, d in zip(tasks, demos):
-                    res, wall, _, _ = learn_timed(t, d, t.irl_options(variant))
-                    ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0,
-                                  demo=d)
-                    n_ok += ok(ev, t.goal_tolerance)
-                    ratios.append(ev.cost_ratio)
-                    walls.append(wall)
+                n_ok, ratio, wall, _ = robustness_row(tasks, demos,
+                                                      tasks[0].irl_options(variant))
                 print(f'  {name:12} {variant:8} success {n_ok}/{len(tasks)}  median ratio '
-                      f'{statistics.median(ratios):8.4f}  median wall '
-                      f'{statistics.median(walls):6.2f} s', flush=True)
+                      f'{ratio:8.4f}  median wall {wall:6.2f} s', flush=True)
+    if args.experts and args.preset_ablation:
+        preset_ablation_table(args.tasks, args.experts, args.seed)
     if args.experts and args.joint_limit_scales:
         joint_limit_table(args.tasks, args.experts, args.joint_limit_scales, args.seed)
     if args.local_optima:

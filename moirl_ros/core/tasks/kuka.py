@@ -283,7 +283,8 @@ PAPER_IRL_OPTIONS = MoIrlOptions.paper(n_subsets=1, l1=0.0, l2=0.0, upper_bound=
 #: samples never activated get the largest learned obstacle weight (without it 3/5 and
 #: cold rollouts through the pillar); 4 step-size trials (alpha = 1/64 after them; the 5th
 #: to 10th never produced an accepted step, only 6 more OC solves). Checked again with the
-#: joint limits over 15 weightings per scene: each change alone does no better (kuka /
+#: joint limits over 15 weightings per scene (bench/bench_kuka_learn.py --experts 15
+#: --preset-ablation): each change alone does no better (kuka /
 #: kuka_changed: no prior 9/15 and 15/15, growth x2 9/15 and 15/15, no sign-flip damping
 #: 9/15 and 13/15, shrink at most 50 % 7/15 and 15/15; a two-sided gap stop and 10 trials
 #: tie at 10/15 and 15/15).
