@@ -5,8 +5,10 @@ Per task and algorithm (each repeat one ``api.learn`` call, learning loop timed 
 time min / median over repeats, iterations, OC solves, samples, cost ratio
 w*.Phi / w*.Phi* (cold rollout from the demonstration's start), goal distance, collisions.
 Then, per task, whether MO-IRL is faster than both baselines (by the minimum and by the
-median), whether its cost ratio is no worse than either (issue 4's speed section), and which
-algorithms learned a cost whose rollout reaches the goal without collision.
+median), whether its cost ratio is no worse than either (issue 4's speed section), which
+algorithms learned a cost whose rollout reaches the goal without collision, and each one's
+time to a usable cost: the learning time until the first iteration whose weights succeed
+(bench_kuka_learn.ok: no collision, goal reached, ratio < 1.1, within the joint limits).
 
 With --experts N (Kuka tasks): success and cost-ratio range of each algorithm over N expert
 weightings (the built-in one and perturbed ones, as bench_kuka_learn.py), and for the
@@ -36,6 +38,22 @@ from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's dire
 ALGORITHMS = ('mo', 'is', 'pi2')
 
 
+def time_to_usable(rep) -> tuple[float | None, int | None]:
+    """Learning time (s) of ``rep`` until the first iteration whose weights pass
+    bench_kuka_learn's ok() from a cold rollout (no collision, goal within the tolerance,
+    cost ratio < 1.1, within the joint limits), and that iteration; (None, None) if none does.
+    The time before the first iteration (initial solve or samples) counts."""
+    history = rep.result.history
+    elapsed = rep.wall_time_s - sum(r.wall_time_s for r in history)
+    for r in history:
+        elapsed += r.wall_time_s
+        ev = evaluate(rep.task, r.weights, rng=np.random.default_rng(0), n_rollouts=0,
+                      demo=rep.demonstration)
+        if ok(ev, rep.task.goal_tolerance):
+            return elapsed, r.iteration
+    return None, None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=3)
@@ -53,11 +71,13 @@ def main(argv=None) -> int:
                 rep = api.learn(task, seed=args.seed, algorithm=algo, n_rollouts=0)
                 walls.append(rep.wall_time_s)
             ev = rep.evaluation       # deterministic under the seed: the last repeat's
+            usable_s, usable_it = time_to_usable(rep)
             rows[algo] = dict(min=min(walls), median=statistics.median(walls),
                               it=rep.result.iterations, oc=rep.result.oc_solves,
                               samples=samples_used(rep.result), ratio=ev.cost_ratio,
                               goal=ev.goal_distance, coll=ev.collisions,
-                              success=ev.rollout.success)
+                              success=ev.rollout.success, usable_s=usable_s,
+                              usable_it=usable_it)
             r = rows[algo]
             print(f'{task:6s} {LABELS[algo]:8s} wall min {r["min"]:7.3f} s  median '
                   f'{r["median"]:7.3f} s  it {r["it"]:3d}  oc {r["oc"]:3d}  samples '
@@ -68,13 +88,19 @@ def main(argv=None) -> int:
         faster_med = all(mo['median'] < rows[a]['median'] for a in ('is', 'pi2'))
         no_worse = all(mo['ratio'] <= rows[a]['ratio'] for a in ('is', 'pi2'))
         reached = [LABELS[a] for a in ALGORITHMS if rows[a]['success']]
-        verdicts.append((task, faster_min, faster_med, no_worse, reached))
+        usable = '; '.join(
+            f'{LABELS[a]} ' + ('never' if rows[a]['usable_s'] is None else
+                               f'{rows[a]["usable_s"]:.3f} s (iteration {rows[a]["usable_it"]} '
+                               f'of {rows[a]["it"]})') for a in ALGORITHMS)
+        verdicts.append((task, faster_min, faster_med, no_worse, reached, usable))
     print()
-    for task, fmin, fmed, no_worse, reached in verdicts:
+    for task, fmin, fmed, no_worse, reached, usable in verdicts:
         print(f'{task:6s} MO-IRL faster than IS-IRL and PI2-IRL: by min {"YES" if fmin else "NO"}'
               f', by median {"YES" if fmed else "NO"};  cost ratio no worse than either: '
               f'{"YES" if no_worse else "NO"};  learned a cost that reaches the goal without '
               f'collision: {", ".join(reached) or "none"}')
+        print(f'{"":6s} time to a usable cost (the first iteration whose weights succeed, ratio '
+              f'< 1.1; last repeat): {usable}')
     kuka_tasks = [t for t in args.tasks if t.startswith('kuka')]
     if args.experts and kuka_tasks:
         robustness(kuka_tasks, args.experts, args.seed)
