@@ -140,6 +140,19 @@ def preset_ablation_table(names, n_experts: int, seed: int) -> None:
                   f'{ratio:7.4f}  median wall {wall:5.2f} s', flush=True)
 
 
+def joint_limit_scale(text: str) -> str:
+    """argparse type of --joint-limit-scales: 'none' or a positive finite number."""
+    if text == 'none':
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'none'") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'{text!r} must be > 0 and finite')
+    return text
+
+
 def joint_limit_table(names, n_experts: int, scales, seed: int) -> None:
     """Robustness of MO-IRL's preset per joint-limit penalty scale, the same experts."""
     print(f'\nrobustness per joint-limit penalty scale over {n_experts} expert weightings '
@@ -173,10 +186,13 @@ def main(argv=None) -> int:
     ap.add_argument('--preset-ablation', action='store_true',
                     help='robustness table of the preset with one of its choices changed at a '
                          'time; needs --experts')
-    ap.add_argument('--joint-limit-scales', nargs='*', default=[], metavar='SCALE',
+    ap.add_argument('--joint-limit-scales', nargs='+', default=[], metavar='SCALE',
+                    type=joint_limit_scale,
                     help="robustness table per joint-limit penalty scale ('none': no "
                          'limits in the problem, as in the paper); needs --experts')
     args = ap.parse_args(argv)
+    if (args.preset_ablation or args.joint_limit_scales) and args.experts < 1:
+        ap.error('--preset-ablation and --joint-limit-scales need --experts >= 1')
     hdr = (f'{"task":12} {"variant":8} {"wall min":>8} {"median":>7} {"it":>3} {"oc":>4} '
            f'{"ratio":>8} {"featdist":>8} {"goal mm":>7} {"coll":>4} {"it ms":>6} '
            f'{"1st ms":>7} {"cpu s":>6} {"gen":>5}  stop')

@@ -25,7 +25,7 @@ import numpy as np
 
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.mpc import ModelPredictiveController
-from moirl_ros.core.tasks import get_task
+from moirl_ros.core.tasks import ARM_TASKS, get_task
 from moirl_ros.robots import Scene
 from sim_bridge.mujoco_sim import MujocoSim
 
@@ -97,7 +97,7 @@ def executed_trajectory(samples, dt: float) -> Trajectory:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--task', default='kuka')
+    parser.add_argument('--task', default='kuka', choices=ARM_TASKS)
     parser.add_argument('--horizons', type=int, nargs='+', default=[100, 50, 25],
                         help='knots over the time left of the task (dt = T dt / knots at start)')
     parser.add_argument('--rate', type=float, default=100.0)

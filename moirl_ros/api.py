@@ -14,7 +14,8 @@ from typing import Callable
 import numpy as np
 
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   InvalidSceneError, MoirlError)
 from moirl_ros.core.irl.metrics import Evaluation, evaluate
 from moirl_ros.core.irl.isirl import IsIrlOptions, isirl
 from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
@@ -78,8 +79,10 @@ class LearnReport:
     wall_time_s: float
 
     def to_json(self) -> dict:
-        """The figures of the table, with the keys documented for ``--json``."""
+        """The figures of the table, with the keys documented for ``--json``
+        (``joint_limit_violation`` and ``joint_limit_scale`` are None without a robot)."""
         ev = self.evaluation
+        robot = getattr(self.task, 'robot', None) is not None
         return {
             'task': self.task.name,
             'algorithm': self.algorithm,
@@ -90,7 +93,8 @@ class LearnReport:
             'feature_distance': ev.feature_distance,
             'goal_distance': ev.goal_distance,
             'collisions': ev.collisions,
-            'joint_limit_violation': ev.limit_violation,
+            'joint_limit_violation': ev.limit_violation if robot else None,
+            'joint_limit_scale': getattr(self.task, 'joint_limits', None),
             'guided_cost_ratio': ev.guided_cost_ratio,
             'guided_collisions': ev.guided.collisions,
             'generalization_success_rate': ev.generalization_success_rate,
@@ -154,6 +158,27 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
                        evaluation=ev, wall_time_s=wall)
 
 
+def _check_scene_of_demonstrations(task, messages, scene_file) -> None:
+    """Raise InvalidSceneError unless every demonstration was recorded in the scene of
+    ``task`` (its goal and boxes; the start may differ): scored in another scene, the cost
+    ratio would compare the learned weights against the wrong expert, feature by feature."""
+    from moirl_ros import conversions
+    expected = conversions.scene_from_msg(conversions.scene_to_msg(task.scene))
+    for message in messages:
+        try:
+            recorded = conversions.scene_from_msg(message.scene)
+        except MoirlError:
+            continue        # a malformed scene: the learner rejects the demonstration itself
+        same = conversions.scenes_equal(
+            dataclasses.replace(recorded, start=expected.start,
+                                joint_names=expected.joint_names), expected, atol=1e-6)
+        if not same:
+            raise InvalidSceneError(
+                f'--scene {scene_file}: scene {task.scene.name!r} has other boxes or another '
+                f'goal than scene {recorded.name!r} of demonstration {message.id!r}; the cost '
+                'ratio would score the learned weights in a scene they were not learned in')
+
+
 def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuka',
               scene: str | None = None, seed: int = 0, n_rollouts: int = 8,
               min_knots: int = DEFAULT_MIN_KNOTS, max_knots: int = MAX_KNOTS,
@@ -190,7 +215,10 @@ def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuk
     # The learner first: it refuses a task or knot limits before the bag is read.
     learning = DemonstrationLearner(task=task_name, seed=seed, callback=callback,
                                     min_knots=min_knots, max_knots=max_knots)
+    scored = get_task(task_name, scene=scene) if scene else None
     messages = bags.read_demonstrations(bag, topic=topic)
+    if scored is not None:
+        _check_scene_of_demonstrations(scored, messages, scene)
     t0 = time.perf_counter()
     learned, rejected = [], []
     for message in messages:
@@ -213,7 +241,7 @@ def learn_bag(bag, *, topic: str = '/moirl/demonstration', task_name: str = 'kuk
     result = learning.run()
     wall = time.perf_counter() - t0
     last_message, demo = learned[-1]
-    task = (get_task(task_name, scene=scene) if scene
+    task = (scored if scored is not None
             else conversions.task_from_scene_msg(last_message.scene, task=task_name))
     rng = np.random.default_rng(seed)
     if task.expert_weights is None:

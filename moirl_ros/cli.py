@@ -65,7 +65,8 @@ def _cmd_learn(args) -> int:
             ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
             ('collisions [knots]', data['collisions']),
-            ('outside the joint limits by [rad]', f'{data["joint_limit_violation"]:.3f}'),
+            *([] if data['joint_limit_violation'] is None else [
+                ('outside the joint limits by [rad]', f'{data["joint_limit_violation"]:.3f}')]),
             ('cost ratio, warm-started from the demo',
              f'{data["guided_cost_ratio"]:.4f} ({data["guided_collisions"]} colliding knots)')]
     width = max(len(k) for k, _ in rows)
@@ -87,15 +88,18 @@ def _cmd_learn(args) -> int:
         for (name, value), w_star in zip(learned.items(), expert / expert.max()):
             print(f'  {name:<{width}}  {value:10.4g}  {w_star:10.4g}')
     n_ok = sum(r.success for r in ev.generalization)
+    limits = data['joint_limit_violation'] is not None
     if ev.generalization:
         print(f'generalisation: {n_ok}/{len(ev.generalization)} rollouts from other starts reach '
-              f'the goal without collision ({100 * ev.generalization_success_rate:.0f} %)')
+              'the goal without collision' + (', within the joint limits' if limits else '')
+              + f' ({100 * ev.generalization_success_rate:.0f} %)')
     # A start's configuration: the point mass's (x, y), the arm's joint angles.
     n_start = getattr(report.task, 'nq', 2)
     for r in ev.generalization:
         start = ', '.join(f'{v:5.2f}' for v in r.start[:n_start])
+        outside = f'  outside the limits {r.limit_violation:5.3f} rad' if limits else ''
         print(f'  start ({start})  goal distance '
-              f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}  '
+              f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}{outside}  '
               f'{"ok" if r.success else "FAIL"}')
     if args.json:
         write_json(args.json, data)

@@ -197,6 +197,9 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
     for a in algorithms:
         if a not in api.ALGORITHMS:
             raise InvalidOptionsError(f'unknown algorithm {a!r}; known {list(api.ALGORITHMS)}')
+    if not joint_limits and not set(tasks) & set(ARM_TASKS):
+        raise InvalidOptionsError(f'no joint limits to leave out: none of {list(tasks)} has a '
+                                  f'robot ({", ".join(ARM_TASKS)} have)')
     from moirl_ros import plots
     say = progress or (lambda line: None)
     os.makedirs(out_dir, exist_ok=True)
@@ -258,17 +261,24 @@ def _f(value, fmt='.4f', missed=False) -> str:
     return f'{value:{fmt}}' + ('+' if missed else '')
 
 
+def _joint_limits_sentence(data: dict) -> str:
+    """What report.md says about the Kuka's joint limits: nothing without a Kuka task."""
+    if not set(data['tasks']) & set(ARM_TASKS):
+        return '. '
+    if data.get('joint_limits', True):
+        return ". The Kuka problem keeps the joint limits; the paper's has none. "
+    return (" (the Kuka tasks with `--no-joint-limits`). The Kuka problem is the paper's, "
+            'without joint limits. ')
+
+
 def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
     """report.md from the report.json content."""
     algs = list(algorithms)
     lab = [LABELS.get(a, a) for a in algs]
     tasks = data['tasks']
     lines = ['# MO-IRL vs IS-IRL vs PI2-IRL: ours next to the paper', '',
-             f'seed {data["seed"]}; every run is one `moirl learn TASK --algorithm A'
-             + ('`' if data.get('joint_limits', True) else ' --no-joint-limits`') + '. '
-             + ('The Kuka problem keeps the joint limits; the paper\'s has none. '
-                if data.get('joint_limits', True) else
-                'The Kuka problem is the paper\'s, without joint limits. ') +
+             f'seed {data["seed"]}; every run is one `moirl learn TASK --algorithm A`'
+             + _joint_limits_sentence(data) +
              "Ours: our scenes and expert weights (not the paper's), so absolute costs "
              'differ; compare the ratios. `+` = did not reach the target '
              '(final goal distance >= the task tolerance).', '',
@@ -342,7 +352,7 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                 f'{e["cost_ratio"]:.4f} | {e["guided_cost_ratio"]:.4f} | '
                 f'{e["feature_distance"]:.4f} | '
                 f'{e["goal_distance"]:.3f} | {"yes" if e["reached_target"] else "no"} | '
-                f'{e["collisions"]} | {e["joint_limit_violation"]:.3f} | '
+                f'{e["collisions"]} | {_f(e["joint_limit_violation"], ".3f")} | '
                 f'{_f(e["generalization_success_rate"], ".0%")} | '
                 f'{e["message"]} |')
     lines += ['', '## Figures', '']

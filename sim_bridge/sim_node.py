@@ -151,8 +151,9 @@ class SimNode(Node):
         if tuple(self._sim.joint_names) != tuple(scene.joint_names):
             raise InvalidOptionsError(f'scene joint names {scene.joint_names} differ from the '
                                       f'robot\'s {self._sim.joint_names}')
+        lockstep_period = self._positive('lockstep_period')
         try:
-            self._lockstep_steps = self._sim.steps_per_period(self._positive('lockstep_period'))
+            self._lockstep_steps = self._sim.steps_per_period(lockstep_period)
         except InvalidOptionsError as exc:
             raise InvalidOptionsError(f'parameter lockstep_period: {exc}') from exc
         if self._rate * timestep > self._rtf:

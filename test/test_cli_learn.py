@@ -29,6 +29,9 @@ def test_learn_pm1_json_png_and_table(tmp_path, capsys):
     data = json.loads(out_json.read_text())
     assert KEYS <= set(data)
     assert data['task'] == 'pm1' and data['collisions'] == 0
+    # The point mass has no joints: no limits to report.
+    assert data['joint_limit_violation'] is None and data['joint_limit_scale'] is None
+    assert 'joint limits' not in text
     assert data['cost_ratio'] <= 1.02
     assert set(data['weights']) == set(builtin_scene('pm1').feature_names())
     assert 0.0 <= data['generalization_success_rate'] <= 1.0
@@ -146,10 +149,16 @@ def test_kuka_with_and_without_joint_limits(tmp_path, capsys):
     limited, free = tmp_path / 'limited.json', tmp_path / 'free.json'
     assert cli.main(['learn', 'kuka', '--rollouts', '0', '--json', str(limited)]) == 0
     assert re.search(r'outside the joint limits by \[rad\] +0\.000\n', capsys.readouterr().out)
-    assert cli.main(['learn', 'kuka', '--rollouts', '0', '--no-joint-limits',
+    assert cli.main(['learn', 'kuka', '--rollouts', '2', '--no-joint-limits',
                      '--json', str(free)]) == 0
-    assert json.loads(limited.read_text())['joint_limit_violation'] == 0
-    assert json.loads(free.read_text())['joint_limit_violation'] > 0.2
+    text = capsys.readouterr().out
+    limited, free = json.loads(limited.read_text()), json.loads(free.read_text())
+    assert limited['joint_limit_violation'] == 0 and limited['joint_limit_scale'] == 10.0
+    assert free['joint_limit_violation'] > 0.2 and free['joint_limit_scale'] is None
+    # The other starts' rollouts: success needs the limits too, and each row says by how much.
+    assert 'reach the goal without collision, within the joint limits' in text
+    rows = [line for line in text.splitlines() if line.startswith('  start (')]
+    assert len(rows) == 2 and all('outside the limits' in row for row in rows), rows
 
 
 def test_no_joint_limits_is_refused_where_it_means_nothing(tmp_path, capsys):

@@ -31,6 +31,7 @@ def test_reproduce_pm1_writes_the_report(tmp_path, capsys):
     assert runs['pi2']['samples'] == 20
     md = (out / 'report.md').read_text()
     assert '| pm1 |' in md and '0.5085' in md and 'paper PI2-IRL' in md
+    assert 'joint limits' not in md.split('## Cost under')[0]     # no Kuka task ran
     png = out / 'iterations_pm1.png'
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     assert data['figures']['iterations_pm1'] == 'iterations_pm1.png'
@@ -73,4 +74,11 @@ def test_reproduce_without_the_joint_limits_is_the_papers_problem(tmp_path):
     assert data['tasks']['kuka']['mo']['joint_limit_violation'] > 0.2
     md = (out / 'report.md').read_text()
     assert "The Kuka problem is the paper's, without joint limits." in md
-    assert '`moirl learn TASK --algorithm A --no-joint-limits`' in md
+    assert ('`moirl learn TASK --algorithm A` (the Kuka tasks with `--no-joint-limits`)'
+            in md)
+
+
+def test_reproduce_refuses_no_joint_limits_without_a_kuka_task(tmp_path, capsys):
+    assert cli.main(['reproduce', '--tasks', 'pm1', '--no-joint-limits',
+                     '--out', str(tmp_path)]) == 2
+    assert "no joint limits to leave out: none of ['pm1'] has a robot" in capsys.readouterr().err

@@ -263,6 +263,22 @@ def test_demonstration_beyond_the_joint_limits_is_rejected(task, demo):
                        match=r'leaves the joint limits by more than 0.05 rad in 41 knots, first '
                              r'at knot 60 \(t = 0.600 s\): iiwa_joint_4 1e\+06 rad not in'):
         task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
+    xs = np.array(demo.xs)
+    xs[100, 3] = 1e6
+    with pytest.raises(InvalidDemonstrationError, match=r'in 1 knot, first at knot 100 '):
+        task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
+
+
+def test_demonstration_faster_than_the_velocity_limits_is_rejected(task, demo):
+    vlim = task.model.velocityLimit[0]
+    xs = np.array(demo.xs)
+    xs[20, task.nq] = 1.4 * vlim                         # below DEMO_VELOCITY_FACTOR x: kept
+    assert task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
+    xs[30, task.nq] = -50.0
+    with pytest.raises(InvalidDemonstrationError,
+                       match=r'moves faster than 1.5 x the velocity limits in 1 knot, first at '
+                             r'knot 30 \(t = 0.300 s\): iiwa_joint_1 -50 rad/s \(limit 1.4'):
+        task.check_demonstration(Trajectory(xs=xs, us=demo.us, dt=demo.dt))
 
 
 def test_rollout_starts_are_free_and_at_rest(task):

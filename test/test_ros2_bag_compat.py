@@ -409,6 +409,18 @@ def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
     assert ("none of the 1 demonstration(s) on /moirl/demonstration could be learned from; "
             "the first, 'slip': it has 5 knots; at least 10 are needed" in proc.stderr), (
         proc.stderr)
+    # Scored against a scene file: its own scene gives a ratio; another scene is refused
+    # before learning, naming both.
+    config = Path(__file__).resolve().parent.parent / 'config'
+    report = api.learn_bag(path, seed=0, n_rollouts=0, max_knots=150,
+                           scene=str(config / 'kuka.yaml'), on_rejected=lambda *_: None)
+    assert np.isfinite(report.evaluation.cost_ratio)
+    proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--rollouts', '0',
+                           '--scene', str(config / 'kuka_changed.yaml')],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert ("scene 'kuka_changed' has other boxes or another goal than scene 'kuka' of "
+            "demonstration 'slip'" in proc.stderr and 'iter ' not in proc.stdout), proc.stderr
     # Limits out of range: exit 2 before the bag is learned from.
     proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--max-knots', '5'],
                           capture_output=True, text=True, timeout=300, check=False)

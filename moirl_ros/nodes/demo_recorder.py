@@ -32,7 +32,8 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError)
-from moirl_ros.nodes.parameters import check_parameter, declare_parameters
+from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
+                                        declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
@@ -146,8 +147,7 @@ class DemoRecorder(Node):
                         p['min_samples'] >= recording.MIN_SAMPLES, f'>= {recording.MIN_SAMPLES}')
         check_parameter('max_demonstrations', p['max_demonstrations'],
                         p['max_demonstrations'] >= 0, '>= 0 (0 = no limit)')
-        check_parameter('joint_states_topic', p['joint_states_topic'],
-                        bool(p['joint_states_topic']), 'a topic name')
+        check_topic_parameter('joint_states_topic', p['joint_states_topic'])
         check_parameter('id_prefix', p['id_prefix'],
                         re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']) is not None,
                         "letters, digits, '_', '.' and '-' only")

@@ -31,7 +31,8 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
-from moirl_ros.nodes.parameters import check_parameter, declare_parameters
+from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
+                                        declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -124,6 +125,7 @@ class IrlNode(Node):
         # Checked by the learner, built below (min_knots, max_knots, seed).
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']
+        check_topic_parameter('demonstration_topic', p['demonstration_topic'])
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 

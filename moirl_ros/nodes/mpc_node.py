@@ -41,7 +41,8 @@ from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
-from moirl_ros.nodes.parameters import check_parameter, declare_parameters
+from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
+                                        declare_parameters)
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import run_node
 
@@ -120,6 +121,8 @@ class MpcNode(Node):
                  math.isfinite(self._max_tick_gap) and self._max_tick_gap >= 0,
                  'finite and >= 0')):
             check_parameter(name, p[name], ok, requirement)
+        for name in ('command_topic', 'joint_states_topic', 'demonstration_topic'):
+            check_topic_parameter(name, p[name])
         if 0 < self._max_tick_gap < 2.0 / self._rate:
             # Else every on-time tick would count as a stall and the task would run slow.
             raise InvalidOptionsError(

@@ -12,7 +12,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
+from rclpy.validate_topic_name import validate_topic_name
 
 from moirl_ros.core.errors import InvalidOptionsError
 
@@ -58,3 +60,14 @@ def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
     """Raise InvalidOptionsError 'parameter NAME must be REQUIREMENT, got VALUE' unless ok."""
     if not ok:
         raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}')
+
+
+def check_topic_parameter(name: str, value: str) -> None:
+    """Raise InvalidOptionsError naming parameter ``name`` unless ``value`` is a topic name
+    (absolute, relative or private) that rclpy accepts."""
+    try:
+        validate_topic_name(value)
+    except InvalidTopicNameException as exc:
+        reason = str(exc).splitlines()[0].removeprefix('Invalid topic name: ').rstrip(':')
+        raise InvalidOptionsError(
+            f'parameter {name} must be a topic name, got {value!r}: {reason}') from None

@@ -59,6 +59,9 @@ JOINT_LIMIT_MARGIN = 0.05
 #: A demonstration may leave the joint limits by this much (rad; encoder noise, a real
 #: arm's hardware limits a little beyond its URDF's); beyond it, it is refused.
 DEMO_LIMIT_TOLERANCE = 0.05
+#: A demonstration's joint speed may reach this multiple of the velocity limit (recorded
+#: velocities overshoot, e.g. finite differences of noisy positions); beyond it, refused.
+DEMO_VELOCITY_FACTOR = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,6 +297,10 @@ DEFAULT_IRL_OPTIONS = MoIrlOptions(
     cost_gap_one_sided=True, unidentified_prior='family_max', max_trials=4)
 
 
+def _knots(n: int) -> str:
+    return f'{n} knot' + ('' if n == 1 else 's')
+
+
 # ---------------------------------------------------------------------------- the task
 class KukaTask(Task):
     """A reach scene as a Task.
@@ -427,9 +434,10 @@ class KukaTask(Task):
 
         Raises:
             InvalidDemonstrationError: the joint count does not match the robot (named), a
-                knot leaves the joint limits by more than DEMO_LIMIT_TOLERANCE (the first
-                such knot, its joints named), or any problem :func:`validate_trajectory`
-                finds (dt, T, NaN).
+                knot leaves the joint limits by more than DEMO_LIMIT_TOLERANCE or moves
+                faster than DEMO_VELOCITY_FACTOR x the velocity limits (the first such knot,
+                its joints named), or any problem :func:`validate_trajectory` finds (dt, T,
+                NaN).
         """
         if not isinstance(traj, Trajectory):
             raise InvalidDemonstrationError(f'expected a Trajectory, got {type(traj).__name__}')
@@ -442,7 +450,7 @@ class KukaTask(Task):
                 f'{nx} state values (q, v) and {self.model.nv} torques')
         traj = validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
                                    horizon=None if any_horizon else self.scene.horizon)
-        q = traj.xs[:, :self.nq]
+        q, v = traj.xs[:, :self.nq], traj.xs[:, self.nq:]
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         outside = np.flatnonzero(((q < lo - DEMO_LIMIT_TOLERANCE)
                                   | (q > hi + DEMO_LIMIT_TOLERANCE)).any(axis=1))
@@ -451,8 +459,19 @@ class KukaTask(Task):
             problem = self.robot.joint_limit_problem(q[k], tolerance=DEMO_LIMIT_TOLERANCE)
             raise InvalidDemonstrationError(
                 f'demonstration leaves the joint limits by more than {DEMO_LIMIT_TOLERANCE:g} '
-                f'rad in {outside.size} knots, first at knot {k} (t = {k * traj.dt:.3f} s): '
+                f'rad in {_knots(outside.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
                 f'{problem}')
+        top = DEMO_VELOCITY_FACTOR * self.model.velocityLimit
+        fast = np.flatnonzero((np.abs(v) > top).any(axis=1))
+        if fast.size:
+            k = int(fast[0])
+            joints = ', '.join(f'{self.robot.joint_names[j]} {v[k, j]:g} rad/s (limit '
+                               f'{self.model.velocityLimit[j]:.4g})'
+                               for j in np.flatnonzero(np.abs(v[k]) > top))
+            raise InvalidDemonstrationError(
+                f'demonstration moves faster than {DEMO_VELOCITY_FACTOR:g} x the velocity '
+                f'limits in {_knots(fast.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
+                f'{joints}')
         return traj
 
     def irl_options(self, variant: str = 'default') -> MoIrlOptions:
