@@ -4,8 +4,9 @@ MuJoCo simulates the arm at 1 kHz; the shrinking-horizon controller solves at ``
 (simulated time, so the figure is the controller's own cost, not the machine's scheduling)
 and the first knot's feedback gains act between solves. Prints, per horizon: median / p90 /
 max solve time, the rate the solve time allows, final end-effector distance to the goal,
-collisions (MuJoCo contact steps and capsule-box knots) and the cost of the executed motion's
-first T knots under the expert weights against the open-loop optimum's (the demonstration).
+collisions (MuJoCo contact steps and capsule-box knots), the cost of the executed motion's
+first T knots under the expert weights against the open-loop optimum's (the demonstration),
+and how far the executed motion leaves the joint limits (rad).
 Each horizon runs twice: holding the goal after the task time with the terminal terms paid
 as a rate (hold 'terminal', the default) and with the running terms only ('running').
 
@@ -118,7 +119,7 @@ def main() -> None:
              for on in limits}
     print(f'{"knots":>6} {"hold":>9} {"limits":>6} {"dt s":>6} {"median ms":>10} '
           f'{"p90 ms":>8} {"max ms":>8} {"max Hz":>7} {"goal dist m":>11} {"mj contacts":>11} '
-          f'{"capsule coll.":>13} {"cost ratio":>10}')
+          f'{"capsule coll.":>13} {"cost ratio":>10} {"outside rad":>11}')
     rows = ((h, on, lim) for h in args.horizons for on in (True, False) for lim in limits)
     for horizon, hold_terminal, limited in rows:
         task = tasks[limited]
@@ -140,7 +141,7 @@ def main() -> None:
         print(f'{horizon:>6} {hold:>9} {"on" if limited else "off":>6} {dt:>6.3f} '
               f'{median:>10.2f} {p90:>8.2f} {max(times):>8.2f} {1e3 / median:>7.0f} '
               f'{goal_distance:>11.4f} {contacts:>11} {task.collisions(executed):>13} '
-              f'{ratio:>10.3f}', flush=True)
+              f'{ratio:>10.3f} {task.limit_violation(executed):>11.3f}', flush=True)
 
 
 if __name__ == '__main__':
