@@ -116,13 +116,13 @@ class DemonstrationLearner:
         # every demonstration is checked against its task (joint count, dt, NaN), not only
         # the one that built the problem.
         key = (_scene_key(scene), trajectory.horizon)
-        if key not in self._ocps:
-            task = conversions.task_from_scene_msg(scene, task=self.task_name)
-            task.check_demonstration(trajectory, any_horizon=True)
-            self._ocps[key] = (task, task.make_ocp(x0=trajectory.xs[0],
-                                                   horizon=trajectory.horizon))
-        task, ocp = self._ocps[key]
+        task, ocp = self._ocps.get(key) or (
+            conversions.task_from_scene_msg(scene, task=self.task_name), None)
+        # Checked before a new problem is built: a bad demonstration builds and keeps none.
         task.check_demonstration(trajectory, any_horizon=True)
+        if ocp is None:
+            ocp = task.make_ocp(x0=trajectory.xs[0], horizon=trajectory.horizon)
+            self._ocps[key] = (task, ocp)
         return ocp
 
     @property
