@@ -58,12 +58,19 @@ class RobotModel:
         return (f'joint names {list(names)} are not those of robot {self.name!r} in its '
                 f'order: {list(self.joint_names)}')
 
+    def outside_position_limits(self, q, *, tolerance: float = 0.0) -> np.ndarray:
+        """(..., nq) bool: which joints of configurations ``q`` (..., nq) lie outside their
+        position limits by more than ``tolerance`` (rad)."""
+        q = np.asarray(q, dtype=float)
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        return (q < lo - tolerance) | (q > hi + tolerance)
+
     def joint_limit_problem(self, q, *, tolerance: float = 0.0) -> str | None:
         """Which joints of configuration ``q`` (nq,) lie outside their position limits by
         more than ``tolerance`` (rad), with value and limits, or None if none does."""
         q = np.asarray(q, dtype=float)
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
-        outside = np.flatnonzero((q < lo - tolerance) | (q > hi + tolerance))
+        outside = np.flatnonzero(self.outside_position_limits(q, tolerance=tolerance))
         if not outside.size:
             return None
         return ', '.join(f'{self.joint_names[i]} {q[i]:g} rad not in [{lo[i]:.4g}, {hi[i]:.4g}]'

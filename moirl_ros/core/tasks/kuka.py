@@ -451,9 +451,8 @@ class KukaTask(Task):
         traj = validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
                                    horizon=None if any_horizon else self.scene.horizon)
         q, v = traj.xs[:, :self.nq], traj.xs[:, self.nq:]
-        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
-        outside = np.flatnonzero(((q < lo - DEMO_LIMIT_TOLERANCE)
-                                  | (q > hi + DEMO_LIMIT_TOLERANCE)).any(axis=1))
+        outside = np.flatnonzero(self.robot.outside_position_limits(
+            q, tolerance=DEMO_LIMIT_TOLERANCE).any(axis=1))
         if outside.size:
             k = int(outside[0])
             problem = self.robot.joint_limit_problem(q[k], tolerance=DEMO_LIMIT_TOLERANCE)
