@@ -58,7 +58,7 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import SceneSpec, scene_to_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError
-from moirl_ros.nodes.parameters import check_parameter, declare_parameters
+from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import make_executor, run_node
 from sim_bridge.mujoco_sim import MujocoSim
@@ -197,9 +197,7 @@ class SimNode(Node):
                f'timeout {self._timeout:g} s'))
 
     def _positive(self, name: str) -> float:
-        value = self._params[name]        # a float: declare_parameters checked the type
-        check_parameter(name, value, math.isfinite(value) and value > 0, 'a positive number')
-        return value
+        return check_positive(name, self._params[name])  # a float: declare_parameters typed it
 
     def _floats(self, name: str, value) -> np.ndarray:
         if isinstance(value, (str, bytes, bool)) or not hasattr(value, '__len__') or \

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import math
 import re
 import sys
 import time
@@ -32,8 +31,8 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError)
-from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
-                                        declare_parameters)
+from moirl_ros.nodes.parameters import (check_parameter, check_positive,
+                                        check_topic_parameter, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
@@ -139,8 +138,7 @@ class DemoRecorder(Node):
                         p['effort_source'] in recording.EFFORT_SOURCES,
                         f'one of {recording.EFFORT_SOURCES}')
         for name in ('dt', 'velocity_threshold', 'still_time', 'max_gap', 'max_duration'):
-            check_parameter(name, p[name], math.isfinite(p[name]) and p[name] > 0,
-                            'a positive number')
+            check_positive(name, p[name])
         check_parameter('max_gap', p['max_gap'], p['max_gap'] >= p['dt'] / 100.0,
                         f"at least dt / 100 ({p['dt'] / 100.0:g} s)")
         check_parameter('min_samples', p['min_samples'],

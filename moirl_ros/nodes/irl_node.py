@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import queue
 import sys
 import threading
@@ -31,8 +30,8 @@ from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
-from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
-                                        declare_parameters)
+from moirl_ros.nodes.parameters import (check_parameter, check_positive,
+                                        check_topic_parameter, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -120,8 +119,7 @@ class IrlNode(Node):
         self._oc_max_iter = p['oc_max_iter']
         self._oc_tol = p['oc_tol']
         check_parameter('oc_max_iter', self._oc_max_iter, self._oc_max_iter >= 1, '>= 1')
-        check_parameter('oc_tol', self._oc_tol,
-                        math.isfinite(self._oc_tol) and self._oc_tol > 0, 'a positive number')
+        check_positive('oc_tol', self._oc_tol)
         # Checked by the learner, built below (min_knots, max_knots, seed).
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']

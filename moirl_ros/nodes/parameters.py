@@ -9,6 +9,7 @@ as the default's type, and any other mismatch is an InvalidOptionsError naming t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -60,6 +61,13 @@ def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
     """Raise InvalidOptionsError 'parameter NAME must be REQUIREMENT, got VALUE' unless ok."""
     if not ok:
         raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}')
+
+
+def check_positive(name: str, value: float) -> float:
+    """``value`` if it is a finite number > 0, else InvalidOptionsError 'parameter NAME must
+    be a positive number, got VALUE'."""
+    check_parameter(name, value, math.isfinite(value) and value > 0, 'a positive number')
+    return value
 
 
 def check_topic_parameter(name: str, value: str) -> None:
