@@ -11,7 +11,7 @@ import sys
 
 from moirl_ros.argtypes import nonnegative_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
-from moirl_ros.core.errors import MoirlError
+from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.output import IMAGE_SUFFIXES, check_output_file, write_json
 
 
@@ -45,10 +45,19 @@ def _cmd_learn(args) -> int:
         if args.algorithm not in (None, 'mo'):
             raise MoirlError(f'--algorithm {args.algorithm}: --bag learns with MO-IRL, as '
                              'irl_node does; the baselines learn a task (moirl learn TASK)')
-        report = api.learn_bag(args.bag, topic=args.demo_topic, task_name=args.task or 'kuka',
-                               scene=args.scene, seed=args.seed, n_rollouts=args.rollouts,
-                               min_knots=args.min_knots, max_knots=args.max_knots,
-                               callback=progress, on_rejected=rejected)
+        try:
+            report = api.learn_bag(args.bag, topic=args.demo_topic,
+                                   task_name=args.task or 'kuka', scene=args.scene,
+                                   seed=args.seed, n_rollouts=args.rollouts,
+                                   min_knots=args.min_knots, max_knots=args.max_knots,
+                                   callback=progress, on_rejected=rejected)
+        except InvalidOptionsError as exc:
+            if exc.option not in ('min_knots', 'max_knots'):
+                raise
+            raise InvalidOptionsError(
+                f'--{exc.option.replace("_", "-")} must be '
+                f'{exc.requirement.replace("min_knots", "--min-knots")}, got {exc.value!r}'
+            ) from exc
     elif args.task is None:
         raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
     else:

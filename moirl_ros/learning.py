@@ -45,13 +45,15 @@ class DemonstrationLearner:
                  weights0=None, callback=None, min_knots: int = DEFAULT_MIN_KNOTS,
                  max_knots: int = MAX_KNOTS):
         check_arm_task(task)
+        owner = type(self).__name__
         if min_knots < MIN_KNOTS:
-            raise InvalidOptionsError(f'min_knots must be >= {MIN_KNOTS}, got {min_knots}')
+            raise InvalidOptionsError.out_of_range(owner, 'min_knots', min_knots,
+                                                   f'>= {MIN_KNOTS}')
         if max_knots < min_knots:
-            raise InvalidOptionsError(f'max_knots ({max_knots}) must be >= min_knots '
-                                      f'({min_knots})')
+            raise InvalidOptionsError.out_of_range(owner, 'max_knots', max_knots,
+                                                   f'>= min_knots ({min_knots})')
         if seed < 0:
-            raise InvalidOptionsError(f'seed must be >= 0, got {seed}')
+            raise InvalidOptionsError.out_of_range(owner, 'seed', seed, '>= 0')
         self.min_knots = int(min_knots)
         self.max_knots = int(max_knots)
         self.task_name = task

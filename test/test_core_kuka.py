@@ -11,7 +11,8 @@ import pytest
 
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, InvalidSceneError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   InvalidSceneError)
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks import kuka
 from moirl_ros.robots import Scene
@@ -125,6 +126,15 @@ def test_bad_joint_limit_scale_is_rejected():
     for bad in (0.0, -1.0, float('nan'), float('inf')):
         with pytest.raises(ValueError, match='joint_limits must be > 0 or None'):
             get_task('kuka', joint_limits=bad)
+
+
+def test_an_option_a_task_does_not_take_is_named():
+    with pytest.raises(InvalidOptionsError,
+                       match="task 'pm1' takes no option joint_limits; it takes scene"):
+        get_task('pm1', joint_limits=None)
+    with pytest.raises(InvalidOptionsError, match="task 'kuka' takes no option radius; it "
+                       'takes scene, residual, joint_limits'):
+        get_task('kuka', radius=1.0)
 
 
 def test_demonstration_has_no_mujoco_contact(task, demo):

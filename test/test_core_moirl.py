@@ -149,6 +149,26 @@ def test_options_variants_and_validation():
         MoIrlOptions().ablation('nothing')
 
 
+@pytest.mark.parametrize('option, value, requirement', [
+    ('w0', 0.0, '> 0'), ('max_iter', 0, '>= 1'), ('n_subsets', 0, '>= 1'), ('l1', -1.0, '>= 0'),
+    ('l2', -1.0, '>= 0'), ('window', 0, '>= 1 or None'), ('shrink_floor', 1.0, 'in [0, 1)'),
+    ('max_growth', 1.0, '> 1 or None'), ('upper_bound', 0.0, '> 0 or None'),
+    ('c1', 1.5, 'in (0, 1)'), ('c2', 1e-5, 'in (c1, 1) = (0.0001, 1)'),
+    ('alpha_factor', 1.0, 'in (0, 1)'), ('max_trials', 0, '>= 1'),
+    ('m2_initial', 'zero', "'inf' or 'current'"), ('feature_tol', -1.0, '>= 0'),
+    ('weight_tol', -1.0, '>= 0'), ('cost_gap_tol', -1.0, '>= 0 or None'),
+    ('lbfgs_max_iter', 0, '>= 1'), ('lbfgs_gtol', 0.0, '> 0'), ('w0_jitter', -1.0, '>= 0'),
+    ('unidentified_prior', 'mean', "None or 'family_max'"),
+])
+def test_each_option_out_of_range_is_named_with_its_requirement_and_value(option, value,
+                                                                          requirement):
+    with pytest.raises(InvalidOptionsError) as info:
+        MoIrlOptions(**{option: value})
+    assert str(info.value) == f'MoIrlOptions: {option} must be {requirement}, got {value!r}'
+    assert (info.value.option, info.value.requirement, info.value.value) == (
+        option, requirement, value)
+
+
 def test_bad_inputs_raise_package_errors(task, demo):
     ocp = task.make_ocp()
     names = ocp.feature_names

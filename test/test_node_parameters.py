@@ -3,7 +3,8 @@
 import pytest
 
 from moirl_ros.core.errors import InvalidOptionsError
-from moirl_ros.nodes.parameters import typed_value
+from moirl_ros.core.irl.moirl import MoIrlOptions
+from moirl_ros.nodes.parameters import parameter_error, typed_value
 
 
 @pytest.mark.parametrize('default, value, expected', [
@@ -23,6 +24,16 @@ def test_values_of_the_default_type_are_taken(default, value, expected):
 def test_other_types_are_refused_naming_the_parameter(default, value, words):
     with pytest.raises(InvalidOptionsError, match=f'parameter p {words}'):
         typed_value('p', default, value)
+
+
+def test_an_option_error_is_reworded_for_its_parameter():
+    with pytest.raises(InvalidOptionsError) as info:
+        MoIrlOptions(max_trials=0)
+    error = parameter_error(info.value, prefix='moirl.')
+    assert str(error) == 'parameter moirl.max_trials must be >= 1, got 0'
+    assert error.option == 'moirl.max_trials'
+    other = InvalidOptionsError('unknown algorithm')
+    assert parameter_error(other) is other
 
 
 def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
@@ -48,7 +59,11 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
          'sim_node: invalid parameters: parameter lockstep_period must be a positive number, '
          'got -1.0\n'),
         (['irl_node', '--ros-args', '-p', 'seed:=-1'],
-         'irl_node: invalid parameters: seed must be >= 0, got -1'),
+         'irl_node: invalid parameters: parameter seed must be >= 0, got -1\n'),
+        (['irl_node', '--ros-args', '-p', 'min_knots:=1'],
+         'irl_node: invalid parameters: parameter min_knots must be >= 3, got 1\n'),
+        (['irl_node', '--ros-args', '-p', 'moirl.max_trials:=0'],
+         'irl_node: invalid parameters: parameter moirl.max_trials must be >= 1, got 0\n'),
     ]
     runs = [subprocess.Popen([os.path.join(bin_dir, argv[0]), *argv[1:]],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -122,10 +122,10 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
     assert runs[0].returncode == 0, help_err
     assert 'state_dir' in help_out and 'moirl.' in help_out
     assert runs[1].returncode == 2, bad_out + bad_err
-    assert 'invalid MO-IRL parameter' in bad_err and 'c1' in bad_err, bad_err
-    assert '2.0' in bad_err, bad_err
+    assert 'parameter moirl.c1 must be in (0, 1), got 2.0' in bad_err, bad_err
     assert runs[2].returncode == 2, knots_err
-    assert 'max_knots (5) must be >= min_knots (10)' in knots_err, knots_err
+    assert ('irl_node: invalid parameters: parameter max_knots must be >= min_knots (10), '
+            'got 5') in knots_err, knots_err
     assert runs[3].returncode == 2, task_err
     assert ("irl_node: invalid parameters: parameter task 'pm1' is a point-mass task with no "
             'robot' in task_err and 'Traceback' not in task_err), task_err

@@ -424,16 +424,17 @@ def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
     # Limits out of range: exit 2 before the bag is learned from.
     proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--max-knots', '5'],
                           capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 2 and 'max_knots (5) must be >= min_knots (10)' in proc.stderr, (
-        proc.stderr)
+    assert (proc.returncode == 2
+            and '--max-knots must be >= --min-knots (10), got 5' in proc.stderr), proc.stderr
 
 
 def test_demonstration_learner_rejects_knot_counts_out_of_its_limits(kuka_demonstration):
     demo, _, _ = kuka_demonstration
-    with pytest.raises(InvalidOptionsError, match=r'min_knots must be >= 3, got 2'):
+    with pytest.raises(InvalidOptionsError,
+                       match=r'DemonstrationLearner: min_knots must be >= 3, got 2'):
         DemonstrationLearner(task='kuka', min_knots=2)
-    with pytest.raises(InvalidOptionsError, match=r'max_knots \(20\) must be >= min_knots '
-                       r'\(30\)'):
+    with pytest.raises(InvalidOptionsError,
+                       match=r'max_knots must be >= min_knots \(30\), got 20'):
         DemonstrationLearner(task='kuka', min_knots=30, max_knots=20)
     learner = DemonstrationLearner(task='kuka', max_knots=100)
     with pytest.raises(InvalidDemonstrationError,

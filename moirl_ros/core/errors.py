@@ -1,5 +1,7 @@
 """Every exception the package raises, in one place."""
 
+from __future__ import annotations
+
 
 class MoirlError(Exception):
     """Base class of all moirl_ros errors."""
@@ -29,7 +31,29 @@ class UnknownRobotError(MoirlError, KeyError):
 
 
 class InvalidOptionsError(MoirlError, ValueError):
-    """Algorithm options are out of range or inconsistent."""
+    """Algorithm options are out of range or inconsistent.
+
+    Attributes:
+        option: the name of the one option at fault, or None (e.g. an unknown algorithm).
+        requirement: what that option must be ('>= 1'), or None.
+        value: the value refused, or None.
+    """
+
+    def __init__(self, message: str, *, option: str | None = None,
+                 requirement: str | None = None, value=None):
+        super().__init__(message)
+        self.option = option
+        self.requirement = requirement
+        self.value = value
+
+    @classmethod
+    def out_of_range(cls, owner: str, option: str, value,
+                     requirement: str) -> 'InvalidOptionsError':
+        """'OWNER: OPTION must be REQUIREMENT, got VALUE', with the three attributes set, so
+        a caller that takes the option under another name (a ROS parameter, a command-line
+        flag) can say it in its own words."""
+        return cls(f'{owner}: {option} must be {requirement}, got {value!r}', option=option,
+                   requirement=requirement, value=value)
 
 
 class LearningFinishedError(MoirlError, RuntimeError):

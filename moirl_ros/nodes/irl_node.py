@@ -31,7 +31,8 @@ from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
-                                        check_topic_parameter, declare_parameters)
+                                        check_topic_parameter, declare_parameters,
+                                        parameter_error)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -114,6 +115,8 @@ class IrlNode(Node):
             for name, value in option_parameters(self._defaults).items()})
         try:
             self._options = options_from_parameters(moirl)
+        except InvalidOptionsError as exc:
+            raise parameter_error(exc, prefix='moirl.') from exc
         except (MoirlError, TypeError) as exc:
             raise InvalidOptionsError(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
         self._oc_max_iter = p['oc_max_iter']
@@ -141,7 +144,10 @@ class IrlNode(Node):
         # from 1): published, saved and logged iteration = base + the learner's.
         self._iteration_base = 0
         resumed = self._resume() if self._state is not None else None
-        self._learning = self._new_learning(resumed)
+        try:  # the learner checks min_knots, max_knots and seed
+            self._learning = self._new_learning(resumed)
+        except InvalidOptionsError as exc:
+            raise parameter_error(exc) from exc
         self._worker = threading.Thread(target=self._work, name='moirl-worker', daemon=True)
         self._worker.start()
 

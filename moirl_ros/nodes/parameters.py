@@ -60,7 +60,20 @@ def typed_value(name: str, default, value):
 def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
     """Raise InvalidOptionsError 'parameter NAME must be REQUIREMENT, got VALUE' unless ok."""
     if not ok:
-        raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}')
+        raise InvalidOptionsError(f'parameter {name} must be {requirement}, got {value!r}',
+                                  option=name, requirement=requirement, value=value)
+
+
+def parameter_error(exc: InvalidOptionsError, *, prefix: str = '') -> InvalidOptionsError:
+    """The core's error about one option, reworded for the parameter ``prefix + option``
+    ('parameter moirl.max_trials must be >= 1, got 0'); an error about no single option is
+    returned as it is."""
+    if exc.option is None:
+        return exc
+    name = prefix + exc.option
+    return InvalidOptionsError(
+        f'parameter {name} must be {exc.requirement}, got {exc.value!r}', option=name,
+        requirement=exc.requirement, value=exc.value)
 
 
 def check_positive(name: str, value: float) -> float:

@@ -63,12 +63,12 @@ class IsIrlOptions(SampleFitOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        self._check(self.n_subsets >= 1, 'n_subsets must be >= 1')
-        self._check(self.max_iter >= 1, 'max_iter must be >= 1')
-        self._check(self.kappa > 0, 'kappa must be > 0')
-        self._check(self.beta_max > 1, 'beta_max must be > 1')
-        self._check(self.beta_growth > 1, 'beta_growth must be > 1')
-        self._check(self.delta_floor > 0, 'delta_floor must be > 0')
+        self._check('n_subsets', self.n_subsets >= 1, '>= 1')
+        self._check('max_iter', self.max_iter >= 1, '>= 1')
+        self._check('kappa', self.kappa > 0, '> 0')
+        self._check('beta_max', self.beta_max > 1, '> 1')
+        self._check('beta_growth', self.beta_growth > 1, '> 1')
+        self._check('delta_floor', self.delta_floor > 0, '> 0')
 
 
 def min_cost_difference(w: np.ndarray, diffs: np.ndarray) -> float:

@@ -122,26 +122,33 @@ class MoIrlOptions:
     unidentified_prior: str | None = None
 
     def __post_init__(self):
-        def check(ok, what):
+        def check(option, ok, requirement):
             if not ok:
-                raise InvalidOptionsError(f'MoIrlOptions: {what}')
-        check(np.isfinite(self.w0) and self.w0 > 0, f'w0 must be > 0, got {self.w0}')
-        check(self.max_iter >= 1, f'max_iter must be >= 1, got {self.max_iter}')
-        check(self.n_subsets >= 1, f'n_subsets must be >= 1, got {self.n_subsets}')
-        check(self.l1 >= 0 and self.l2 >= 0, f'l1, l2 must be >= 0: {self.l1}, {self.l2}')
-        check(self.window is None or self.window >= 1, 'window must be >= 1 or None')
-        check(0 <= self.shrink_floor < 1, 'shrink_floor must be in [0, 1)')
-        check(self.max_growth is None or self.max_growth > 1, 'max_growth must be > 1')
-        check(self.upper_bound is None or self.upper_bound > 0, 'upper_bound must be > 0')
-        check(0 < self.c1 < self.c2 < 1, f'need 0 < c1 < c2 < 1: {self.c1}, {self.c2}')
-        check(0 < self.alpha_factor < 1, 'alpha_factor must be in (0, 1)')
-        check(self.max_trials >= 1, 'max_trials must be >= 1')
-        check(self.m2_initial in ('inf', 'current'), "m2_initial must be 'inf' or 'current'")
-        check(self.feature_tol >= 0 and self.weight_tol >= 0, 'tolerances must be >= 0')
-        check(self.cost_gap_tol is None or self.cost_gap_tol >= 0, 'cost_gap_tol >= 0')
-        check(self.w0_jitter >= 0, 'w0_jitter must be >= 0')
-        check(self.unidentified_prior in (None, 'family_max'),
-              "unidentified_prior must be None or 'family_max'")
+                raise InvalidOptionsError.out_of_range('MoIrlOptions', option,
+                                                       getattr(self, option), requirement)
+        check('w0', np.isfinite(self.w0) and self.w0 > 0, '> 0')
+        check('max_iter', self.max_iter >= 1, '>= 1')
+        check('n_subsets', self.n_subsets >= 1, '>= 1')
+        check('l1', self.l1 >= 0, '>= 0')
+        check('l2', self.l2 >= 0, '>= 0')
+        check('window', self.window is None or self.window >= 1, '>= 1 or None')
+        check('shrink_floor', 0 <= self.shrink_floor < 1, 'in [0, 1)')
+        check('max_growth', self.max_growth is None or self.max_growth > 1, '> 1 or None')
+        check('upper_bound', self.upper_bound is None or self.upper_bound > 0, '> 0 or None')
+        check('c1', 0 < self.c1 < 1, 'in (0, 1)')
+        check('c2', self.c1 < self.c2 < 1, f'in (c1, 1) = ({self.c1}, 1)')
+        check('alpha_factor', 0 < self.alpha_factor < 1, 'in (0, 1)')
+        check('max_trials', self.max_trials >= 1, '>= 1')
+        check('m2_initial', self.m2_initial in ('inf', 'current'), "'inf' or 'current'")
+        check('feature_tol', self.feature_tol >= 0, '>= 0')
+        check('weight_tol', self.weight_tol >= 0, '>= 0')
+        check('cost_gap_tol', self.cost_gap_tol is None or self.cost_gap_tol >= 0,
+              '>= 0 or None')
+        check('lbfgs_max_iter', self.lbfgs_max_iter >= 1, '>= 1')
+        check('lbfgs_gtol', self.lbfgs_gtol > 0, '> 0')
+        check('w0_jitter', self.w0_jitter >= 0, '>= 0')
+        check('unidentified_prior', self.unidentified_prior in (None, 'family_max'),
+              "None or 'family_max'")
 
     def replace(self, **changes) -> 'MoIrlOptions':
         return dataclasses.replace(self, **changes)

@@ -44,7 +44,7 @@ class Pi2IrlOptions(SampleFitOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        self._check(self.n_steps is None or self.n_steps >= 1, 'n_steps must be >= 1 or None')
+        self._check('n_steps', self.n_steps is None or self.n_steps >= 1, '>= 1 or None')
 
 
 def pi2irl(demo: Trajectory, *, features, oc: Callable | None = None,

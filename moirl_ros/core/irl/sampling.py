@@ -143,17 +143,21 @@ class SampleFitOptions:
     oc_max_iter: int = 100
     oc_tol: float = 1e-4
 
-    def _check(self, ok: bool, what: str) -> None:
+    def _check(self, option: str, ok: bool, requirement: str) -> None:
         if not ok:
-            raise InvalidOptionsError(f'{type(self).__name__}: {what}')
+            raise InvalidOptionsError.out_of_range(type(self).__name__, option,
+                                                   getattr(self, option), requirement)
 
     def __post_init__(self):
-        self._check(np.isfinite(self.w0) and self.w0 > 0, f'w0 must be > 0, got {self.w0}')
-        self._check(self.l1 >= 0 and self.l2 >= 0, 'l1, l2 must be >= 0')
-        self._check(self.upper_bound is None or self.upper_bound > 0,
-                    'upper_bound must be > 0')
-        self._check(self.fit_max_iter >= 1 and self.oc_max_iter >= 1 and self.oc_tol > 0,
-                    'iteration caps >= 1, oc_tol > 0')
+        self._check('w0', np.isfinite(self.w0) and self.w0 > 0, '> 0')
+        self._check('l1', self.l1 >= 0, '>= 0')
+        self._check('l2', self.l2 >= 0, '>= 0')
+        self._check('upper_bound', self.upper_bound is None or self.upper_bound > 0,
+                    '> 0 or None')
+        self._check('fit_max_iter', self.fit_max_iter >= 1, '>= 1')
+        self._check('fit_gtol', self.fit_gtol > 0, '> 0')
+        self._check('oc_max_iter', self.oc_max_iter >= 1, '>= 1')
+        self._check('oc_tol', self.oc_tol > 0, '> 0')
 
     def replace(self, **changes):
         return dataclasses.replace(self, **changes)

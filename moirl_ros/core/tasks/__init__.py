@@ -8,6 +8,7 @@ changing, and a task whose dependencies are missing does not break the others.
 from __future__ import annotations
 
 import importlib
+import inspect
 
 from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError
 
@@ -42,6 +43,8 @@ def get_task(name: str, **options):
 
     Raises:
         InvalidSceneError: unknown name, or the task module is not available.
+        InvalidOptionsError: an option that the task does not take (``joint_limits`` of a
+            point-mass task, say).
     """
     if name not in TASKS:
         raise InvalidSceneError(f'unknown task {name!r}; known: {", ".join(TASKS)}')
@@ -49,4 +52,10 @@ def get_task(name: str, **options):
         module = importlib.import_module(TASKS[name])
     except ModuleNotFoundError as exc:
         raise InvalidSceneError(f'task {name!r} is not available: {exc}') from exc
+    taken = [p.name for p in inspect.signature(module.make_task).parameters.values()
+             if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    unknown = sorted(set(options) - set(taken))
+    if unknown:
+        raise InvalidOptionsError(f'task {name!r} takes no option {", ".join(unknown)}; '
+                                  f'it takes {", ".join(taken) or "none"}')
     return module.make_task(name, **options)
