@@ -72,3 +72,23 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 2, (argv, err)
         assert words in err and 'Traceback' not in err, (argv, err)
+
+
+def test_a_parameter_the_node_does_not_have_is_warned_about_and_the_node_runs(tmp_path):
+    """rclpy ignores an undeclared parameter without a word; the node names it, with the
+    closest one it has, and starts as usual."""
+    import os
+    import sys
+    from ros_helpers import process, wait_for
+    log = tmp_path / 'recorder.log'
+    argv = [os.path.join(os.path.dirname(sys.executable), 'demo_recorder'), '--ros-args',
+            '-p', 'min_sample:=5', '-p', 'zzz_unrelated:=1']
+    with process(argv, log_path=log) as proc:
+        wait_for(lambda: 'zzz_unrelated' in log.read_text(), timeout=60,
+                 what='the warning about zzz_unrelated')
+        assert proc.poll() is None, log.read_text()
+    text = log.read_text()
+    assert ('parameter min_sample is not a parameter of demo_recorder: ignored (did you mean '
+            'min_samples?)') in text, text
+    assert 'parameter zzz_unrelated is not a parameter of demo_recorder: ignored\n' in text, text
+    assert proc.returncode == 0 and 'Traceback' not in text, text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import signal
 import sys
 import threading
@@ -46,6 +47,7 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
     status = 0
     try:
         node = make_node()
+        warn_unknown_parameters(node)
         spin_until_signalled(
             node, executor=None if make_spin_executor is None else make_spin_executor())
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -60,6 +62,24 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def unknown_parameters(node: Node) -> list[str]:
+    """Names given to the node (``-p``, ``--params-file``) that it never declared."""
+    # rclpy keeps the overrides only privately; without them there is nothing to compare.
+    given = getattr(node, '_parameter_overrides', {})
+    return sorted(name for name in given if not node.has_parameter(name))
+
+
+def warn_unknown_parameters(node: Node) -> None:
+    """Log each parameter given to the node that it does not have: rclpy ignores such a
+    value without a word, so a typo would otherwise look like a setting that took."""
+    known = node.list_parameters([], 0).names
+    for name in unknown_parameters(node):
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        node.get_logger().warning(
+            f'parameter {name} is not a parameter of {node.get_name()}: ignored{hint}')
 
 
 def _first_line(exc: BaseException) -> str:
