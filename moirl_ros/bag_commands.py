@@ -209,8 +209,13 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
         if start_paused and not _wait_for_resume(node):
             return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
 
+        unmatched = dict.fromkeys(publishers, 0)  # messages sent while no subscriber matched
+
         def publish(msg: bags.BagMessage) -> None:
-            _publish_unless_shut_down(publishers[msg.topic], bytes(msg.raw))
+            publisher = publishers[msg.topic]
+            if not publisher.get_subscription_count():
+                unmatched[msg.topic] += 1
+            _publish_unless_shut_down(publisher, bytes(msg.raw))
 
         def report(p: bags.ReplayProgress) -> None:
             print(f'moirl replay: {p.sent}/{p.total} messages, bag time {p.bag_time_s:.1f}/'
@@ -228,6 +233,7 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
             # A reliable writer must outlive the repairs of its last samples: leaving at once
             # would drop what a subscriber has not acknowledged yet.
             _wait_for_acks(publishers, ACK_TIMEOUT_S)
+        _note_unreceived(publishers, unmatched)
         return stats
     finally:
         node.destroy_node()
@@ -290,6 +296,21 @@ def _wait_for_resume(node: Node) -> bool:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
     return bool(resumed)
+
+
+def _note_unreceived(publishers: dict[str, Any], unmatched: dict[str, int]) -> None:
+    """Name each topic whose messages went out before any subscriber had matched: a replay
+    that starts at once beats DDS discovery (up to about a second), and they reached no one
+    (a latched topic's history reaches a subscriber that matches before the replay ends)."""
+    from rclpy.qos import QoSDurabilityPolicy
+
+    for name, count in unmatched.items():
+        publisher = publishers[name]
+        latched = publisher.qos_profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+        if count and not (latched and publisher.get_subscription_count()):
+            print(f'moirl replay: note: {name}: {count} message(s) went out before any '
+                  'subscriber had matched and reached no one; start the subscribers first '
+                  'and give --wait-for-subscribers TIMEOUT', file=sys.stderr)
 
 
 def _wait_for_acks(publishers: dict[str, Any], timeout_s: float) -> None:

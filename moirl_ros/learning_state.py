@@ -4,7 +4,9 @@ Every write goes to a temporary file in the same directory, is flushed to disk a
 place, so a node killed at any moment leaves either the previous or the new file, never a torn
 one. Layout of ``state_dir``::
 
-    weights.json                       {"iteration": n, "feature_names": [...], "values": [...]}
+    weights.json                       {"iteration": n, "feature_names": [...], "values": [...],
+                                        "last_iteration": n', "duration_s": s,
+                                        "demonstrations": k, "finished": null or why}
     demonstrations/<index>-<id>.cdr    the serialised moirl_msgs/Demonstration, as received
 """
 
@@ -63,10 +65,27 @@ class LearningState:
         return self.root / 'weights.json'
 
     def save_weights(self, *, iteration: int, feature_names: Sequence[str],
-                     values: Sequence[float]) -> None:
-        """Persist the latest accepted weights."""
+                     values: Sequence[float], last_iteration: int | None = None,
+                     duration_s: float = 0.0, demonstrations: int = 0,
+                     finished: str | None = None) -> None:
+        """Persist the latest accepted weights.
+
+        Args:
+            iteration: the iteration that produced them.
+            last_iteration: the latest iteration run (a rejected one may follow
+                ``iteration``); a restart numbers on from it. Default ``iteration``.
+            feature_names: (m,) their names.
+            values: (m,) the weights.
+            duration_s: the duration of the task they are for (CostWeights.duration_s).
+            demonstrations: how many demonstrations they were learned from.
+            finished: why learning over those demonstrations stopped, or None while it runs:
+                a restart continues unfinished learning and leaves finished learning be.
+        """
+        last = iteration if last_iteration is None else last_iteration
         record = {'iteration': int(iteration), 'feature_names': list(feature_names),
-                  'values': [float(v) for v in values]}
+                  'values': [float(v) for v in values], 'last_iteration': int(last),
+                  'duration_s': float(duration_s),
+                  'demonstrations': int(demonstrations), 'finished': finished}
         atomic_write(self.weights_path, json.dumps(record, indent=1).encode())
 
     def load_weights(self) -> dict | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -102,6 +103,7 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
     assert replay.returncode == 0, output
     assert f'sent {N + 1}/{N + 1} messages' in output, output
     assert 'messages, bag time' in output  # progress reports
+    assert 'reached no one' not in output, output
     # Field for field (floats exact), in order, nothing dropped or repeated.
     assert len(arrivals) == N and len(demos) == 1
     assert [message_to_dict(msg) for _, msg in arrivals] == \
@@ -120,6 +122,22 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
     # first and last of 51 messages arrive, which is DDS latency, not replay timing.
     assert statistics.median(spacing) == pytest.approx(want, rel=0.05)
     assert slope == pytest.approx(1.0, rel=0.05)
+
+
+def test_replay_without_subscribers_says_its_messages_reached_no_one(tmp_path):
+    """Started before any subscriber (or without waiting for one), a replay beats DDS
+    discovery; it says so per topic instead of only 'sent N/N'."""
+    path = tmp_path / 'bag'
+    write_replay_bag(path, STEP_NS[10.0])
+    proc = subprocess.run(python_module('moirl_ros.cli', 'replay', str(path), '--rate', '10',
+                                        '--progress', '0'),
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert f'sent {N + 1}/{N + 1} messages' in proc.stdout, proc.stdout
+    for topic, count in ((JS_TOPIC, N), (DEMO_TOPIC, 1)):
+        assert (f'moirl replay: note: {topic}: {count} message(s) went out before any '
+                'subscriber had matched and reached no one; start the subscribers first and '
+                'give --wait-for-subscribers TIMEOUT') in proc.stderr, proc.stderr
 
 
 def test_replay_with_clock_drives_a_use_sim_time_node(tmp_path, node):  # noqa: ARG001

@@ -61,6 +61,9 @@ def test_weights_change_in_place(task):
     np.testing.assert_array_equal(mpc.ocp.weights, w)
     with pytest.raises(InvalidWeightsError, match='negative'):
         mpc.set_weights(-w)
+    with pytest.raises(InvalidWeightsError, match='every weight is 0: there is no cost'):
+        mpc.set_weights(0.0 * w)
+    np.testing.assert_array_equal(mpc.ocp.weights, w)  # the rejected ones changed nothing
 
 
 def test_bad_state_is_rejected(task):

@@ -13,6 +13,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -195,6 +196,65 @@ def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, tas
         teacher.close()
 
 
+def test_a_restart_after_finished_learning_keeps_the_weights_until_a_new_demonstration(
+        tmp_path, task):
+    """Learning that had stopped is not run again over the same demonstrations (it used to
+    accept steps that shrink every weight alike, drifting them towards 0); the saved weights
+    are published at start, and a new demonstration learns on from them."""
+    state = tmp_path / 'state'
+    remaps = ['-r', '__node:=irl_done', '-r', '/moirl/demonstration:=/done/moirl/demonstration',
+              '-r', '/moirl/weights:=/done/moirl/weights',
+              '-r', '/moirl/irl_status:=/done/moirl/irl_status']
+    argv = irl_argv(*remaps, '-p', f'state_dir:={state}')
+    teacher = Teacher('irl_done_teacher', prefix='/done', node_name='irl_done')
+    try:
+        log1 = tmp_path / 'irl_first.log'
+        with process(argv, log_path=log1) as proc:
+            teacher.wait_for_node(proc, log1)
+            teacher.demo_pub.publish(demonstration(task, 'done-demo'))
+            teacher.wait(lambda: teacher.status and teacher.status[-1].finished,
+                         'learning to finish', proc=proc, log=log1)
+        last = teacher.status[-1]
+        saved = json.loads((state / 'weights.json').read_text())
+        assert saved['finished'] == last.message and saved['demonstrations'] == 1
+        assert saved['last_iteration'] == last.iteration
+        assert saved['duration_s'] == pytest.approx(task.duration_s)
+        teacher.node.destroy_publisher(teacher.demo_pub)
+        teacher.node.destroy_subscription(teacher.weights_sub)
+        teacher.node.destroy_subscription(teacher.status_sub)
+        teacher.weights, teacher.status = [], []
+        teacher.weights_sub = teacher.subscribe_weights(teacher.weights)
+        teacher.status_sub = teacher.node.create_subscription(
+            IrlStatus, '/done/moirl/irl_status', teacher.status.append, STATUS_QOS)
+
+        log2 = tmp_path / 'irl_second.log'
+        with process(argv, log_path=log2) as proc:
+            teacher.wait(lambda: teacher.weights, 'the saved weights', proc=proc, log=log2)
+            first = teacher.weights[0]
+            assert first.iteration == saved['iteration']
+            assert first.duration_s == pytest.approx(task.duration_s)
+            np.testing.assert_array_equal(first.values, saved['values'])
+            teacher.wait(lambda: 'learning had finished before the restart' in log2.read_text(),
+                         'the node to leave finished learning be', proc=proc, log=log2)
+            # A new demonstration (the first 0.6 s) learns on, over both, numbered on.
+            teacher.demo_pub = teacher.node.create_publisher(
+                Demonstration, '/done/moirl/demonstration', DEMONSTRATION_QOS)
+            traj = task.demonstration()
+            part = Trajectory(xs=traj.xs[:61], us=traj.us[:60], dt=traj.dt)
+            teacher.demo_pub.publish(demonstration(task, 'done-second', part))
+            teacher.wait(lambda: teacher.status, 'an iteration over the new demonstration',
+                         proc=proc, log=log2)
+        assert teacher.status[0].iteration == last.iteration + 1
+        assert teacher.status[0].demonstrations == 2
+        text = log2.read_text()
+        assert (f'resuming from {state}: 1 demonstration(s), weights of iteration '
+                f"{saved['iteration']}, learning had finished ({last.message})") in text, text
+        before_new = text.split("demonstration 'done-second'")[0]
+        assert not re.search(r'\]: iteration \d+: ', before_new), text
+    finally:
+        teacher.close()
+
+
 # ------------------------------------------------------------------------------ one node
 @pytest.fixture(scope='module')
 def irl(tmp_path_factory):
@@ -341,6 +401,18 @@ def test_reset_forgets_weights_and_demonstrations(irl, learned, task):
     assert list((irl.state / 'demonstrations').glob('*.cdr')) == []
     assert any('learner reset: weights and demonstrations forgotten' in line
                for line in log_lines(irl.log))
+    # The forgotten weights and curve are not handed to a late joiner either.
+    late_weights, late_status = [], []
+    subs = [irl.subscribe_weights(late_weights), irl.node.create_subscription(
+        IrlStatus, '/moirl/irl_status', late_status.append, STATUS_QOS)]
+    irl.wait(lambda: all(sub.get_publisher_count() for sub in subs),
+             'the late subscribers to match the new publishers', timeout=DISCOVERY_TIMEOUT_S)
+    deadline = time.monotonic() + 1.0  # latched samples arrive right after the match
+    while time.monotonic() < deadline:
+        irl.spin()
+    assert late_weights == [] and late_status == []
+    for sub in subs:
+        irl.node.destroy_subscription(sub)
     # The same demonstration again is new to the node: learning starts over from iteration 1
     # with one demonstration, from the initial weights.
     before = len(irl.status)

@@ -218,6 +218,11 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         wait_for(lambda: "Scene 'kuka_broken' ignored" in log.read_text(),
                  timeout=DISCOVERY_TIMEOUT_S, what='the broken scene to be ignored',
                  spin=teacher.spin)
+        # And an empty one: no start for the robot (robot_name, iiwa14, fills in its robot).
+        teacher.scene_pub.publish(Scene(name='kuka_empty'))
+        wait_for(lambda: "Scene 'kuka_empty' ignored" in log.read_text(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the empty scene to be ignored',
+                 spin=teacher.spin)
         # 2: malformed samples while still: each rejected and logged, the node keeps going.
         nan = teacher.joint_state(np.r_[q[:-1], np.nan])
         short = teacher.joint_state(q)
@@ -268,7 +273,10 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
     assert len(re.findall(r'published test-000\d', text)) == 2, text
     assert ("Scene 'kuka_broken' ignored: scene 'kuka_broken' obstacle 0 ('pillar'): "
             'dimensions must be 3 positive numbers, got [0.1, -0.2, 0.1]') in text, text
-    assert ("Scene 'kuka_shuffled' ignored: its joint names ['iiwa_joint_7', " in text
+    assert ("Scene 'kuka_empty' ignored: start has 0 values, robot 'iiwa14' has 7 joints"
+            in text), text
+    assert ("Scene 'kuka_shuffled' ignored: scene 'kuka_shuffled': joint names "
+            "['iiwa_joint_7', " in text
             and "are not those of robot 'iiwa14' in its order" in text), text
 
 

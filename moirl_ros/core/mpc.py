@@ -28,7 +28,8 @@ import time
 import numpy as np
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, SolverDivergedError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
+                                   SolverDivergedError)
 from moirl_ros.core.ocp import FeatureOCP
 
 
@@ -149,8 +150,16 @@ class ModelPredictiveController:
         return self._last
 
     def set_weights(self, w) -> None:
-        """Apply new weights in place; the next tick starts from the current plan."""
+        """Apply new weights in place; the next tick starts from the current plan.
+
+        Raises:
+            InvalidWeightsError: as FeatureOCP.check_weights, or every weight is 0 (no cost
+                to plan with: any motion is optimal, and the penalties, scaled by the largest
+                weight, vanish too).
+        """
         w = self.ocp.check_weights(w)
+        if not w.any():
+            raise InvalidWeightsError('every weight is 0: there is no cost to plan with')
         self._weights = w.copy()
         self.ocp.set_weights(self.hold_weights(w) if self._holding else w)
 

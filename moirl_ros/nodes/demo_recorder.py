@@ -157,18 +157,16 @@ class DemoRecorder(Node):
 
     # ------------------------------------------------------------------ scene
     def _on_scene(self, msg: Scene) -> None:
-        name = msg.robot_name or self._default_robot
+        # The takes carry their scene, robot named: the learner reads the robot from it.
+        msg.robot_name = name = msg.robot_name or self._default_robot
         try:
-            # Checked here, not only by the learner: a demonstration carries its scene, and
-            # one in a malformed scene would be published and then rejected downstream.
-            conversions.scene_from_msg(msg)
+            # Checked here as the learner checks it (start, goal, boxes, robot, joints in the
+            # robot's order), not only there: a take in a scene it refuses would be recorded
+            # and then thrown away.
+            conversions.task_from_scene_msg(msg)
             robot = self._load_robot(name)
         except MoirlError as exc:
             self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
-            return
-        # Its start and the takes recorded in it are read in the robot's joint order.
-        if msg.joint_names and (problem := robot.joint_order_problem(msg.joint_names)):
-            self.get_logger().error(f'Scene {msg.name!r} ignored: its {problem}')
             return
         names = tuple(robot.joint_names)
         if names != self._joint_names:

@@ -130,8 +130,7 @@ class IrlNode(Node):
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 
-        self._weights_pub = self.create_publisher(CostWeights, '/moirl/weights', WEIGHTS_QOS)
-        self._status_pub = self.create_publisher(IrlStatus, '/moirl/irl_status', STATUS_QOS)
+        self._create_publishers()
         self.create_subscription(Demonstration, p['demonstration_topic'],
                                  self._on_demonstration, DEMONSTRATION_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -143,6 +142,8 @@ class IrlNode(Node):
         # Iterations are numbered on from the saved ones after a restart (the learner counts
         # from 1): published, saved and logged iteration = base + the learner's.
         self._iteration_base = 0
+        # The iteration of the weights held (the latest accepted one), None before any.
+        self._weights_iteration: int | None = None
         resumed = self._resume() if self._state is not None else None
         try:  # the learner checks min_knots, max_knots and seed
             self._learning = self._new_learning(resumed)
@@ -150,6 +151,10 @@ class IrlNode(Node):
             raise parameter_error(exc) from exc
         self._worker = threading.Thread(target=self._work, name='moirl-worker', daemon=True)
         self._worker.start()
+
+    def _create_publishers(self) -> None:
+        self._weights_pub = self.create_publisher(CostWeights, '/moirl/weights', WEIGHTS_QOS)
+        self._status_pub = self.create_publisher(IrlStatus, '/moirl/irl_status', STATUS_QOS)
 
     # ------------------------------------------------------------------ callbacks: enqueue only
     def _on_demonstration(self, msg: Demonstration) -> None:
@@ -164,18 +169,31 @@ class IrlNode(Node):
 
     # ------------------------------------------------------------------ worker
     def _resume(self) -> np.ndarray | None:
-        """Queue the saved demonstrations; returns the saved weights (or None)."""
+        """Publish the saved weights and queue the saved demonstrations; returns the saved
+        weights (or None)."""
         saved = self._state.load_demonstrations()
         record = self._state.load_weights()
         for raw in saved:
             self._inbox.put(('demonstration', deserialize_message(raw, Demonstration), None))
         self._n_saved = len(saved)
+        finished = record.get('finished') if record else None
+        if finished and record.get('demonstrations') == len(saved):
+            # Learning over exactly these demonstrations had stopped. Running it again would
+            # restart the step acceptance on a sample that already fits, where shrinking every
+            # weight alike passes it, changes no solution and drifts the weights towards 0.
+            self._inbox.put(('resumed', finished, None))
         self.get_logger().info(
             f'resuming from {self._state.root}: {len(saved)} demonstration(s), '
-            + (f'weights of iteration {record["iteration"]}' if record else 'no weights'))
+            + (f'weights of iteration {record["iteration"]}' if record else 'no weights')
+            + (f', learning had finished ({finished})' if finished else ''))
         if record is None:
             return None
-        self._iteration_base = int(record['iteration'])
+        self._weights_iteration = int(record['iteration'])
+        self._iteration_base = int(record.get('last_iteration', self._weights_iteration))
+        self._weights_pub.publish(conversions.weights_to_msg(
+            record['feature_names'], record['values'], iteration=self._weights_iteration,
+            source=CostWeights.SOURCE_IRL, stamp=self.get_clock().now().to_msg(),
+            duration_s=record.get('duration_s', 0.0)))
         # A weight at exactly 0 never grows back under multiplicative steps: keep it tiny.
         return np.maximum(np.asarray(record['values'], dtype=float), 1e-12)
 
@@ -199,16 +217,28 @@ class IrlNode(Node):
         self.get_logger().info(
             f'demonstration {msg.id!r}: {trajectory.horizon + 1} knots, learning from '
             f'{self._learning.learner.n_demonstrations} demonstration(s)')
-        if arrived is None:
-            # Resumed: the saved weights, under their saved iteration, for late joiners.
-            self._publish_weights(self._iteration_base)
+
+    def _resumed(self, finished: str) -> None:
+        """After the saved demonstrations: leave learning that had finished over them be."""
+        learner = self._learning.learner
+        if learner is None or learner.n_demonstrations != self._n_saved:
+            return  # some were rejected (other limits now): learn over the ones taken
+        learner.stop(f'{finished} (before the restart)')
+        self.get_logger().info(f'learning had finished before the restart ({finished}); '
+                               'waiting for a new demonstration')
 
     def _reset(self) -> None:
         self._learning = self._new_learning()
         self._n_saved = 0
         self._iteration_base = 0
+        self._weights_iteration = None
         if self._state is not None:
             self._state.clear()
+        # New publishers: the old ones' transient_local history would hand the forgotten
+        # weights and curve to every late joiner.
+        self.destroy_publisher(self._weights_pub)
+        self.destroy_publisher(self._status_pub)
+        self._create_publishers()
         self.get_logger().info('learner reset: weights and demonstrations forgotten')
 
     def _work(self) -> None:
@@ -224,6 +254,8 @@ class IrlNode(Node):
                 if kind == 'reset':
                     self._reset()
                     payload.set()
+                elif kind == 'resumed':
+                    self._resumed(payload)
                 else:
                     self._add(payload, arrived)
             except Exception as exc:  # noqa: BLE001 - a bug must not end learning silently
@@ -241,10 +273,16 @@ class IrlNode(Node):
             return
         iteration = self._iteration_base + record.iteration
         if record.accepted:
-            if self._state is not None:
-                self._state.save_weights(iteration=iteration,
-                                         feature_names=learner.feature_names,
-                                         values=learner.weights)
+            self._weights_iteration = iteration
+        if (self._state is not None and self._weights_iteration is not None
+                and (record.accepted or learner.done)):
+            self._state.save_weights(
+                iteration=self._weights_iteration, last_iteration=iteration,
+                feature_names=learner.feature_names, values=learner.weights,
+                duration_s=self._learning.duration_s,
+                demonstrations=learner.n_demonstrations,
+                finished=learner.message if learner.done else None)
+        if record.accepted:
             self._publish_weights(iteration)
         status = IrlStatus(iteration=iteration, step_accepted=record.accepted,
                            alpha=float(record.alpha), m1=float(record.m1), m2=float(record.m2),

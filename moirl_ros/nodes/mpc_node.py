@@ -134,7 +134,7 @@ class MpcNode(Node):
         self._weights_source = f'file {weights_file}'
 
         self._controller: ModelPredictiveController | None = None
-        self._weights_duration = 0.0  # duration_s of weights that came before the scene
+        self._weights_duration = 0.0  # duration_s of the latest weights: each scene's problem
         self._plan_time: float | None = None  # node-clock time of the latest plan's first knot
         self._joint_names: list[str] = []
         self._scene = None                    # SceneSpec of the current scene
@@ -226,6 +226,7 @@ class MpcNode(Node):
             return
         if not self._apply(weights, source):
             return  # rejected weights change nothing, not even the planned duration
+        self._weights_duration = msg.duration_s  # also for the problems of later scenes
         if not self._duration and msg.duration_s > 0:
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
             self._controller.duration_s = msg.duration_s
