@@ -160,15 +160,24 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
 
 def _check_scene_of_demonstrations(task, messages, scene_file) -> None:
     """Raise InvalidSceneError unless every demonstration was recorded in the scene of
-    ``task`` (its goal and boxes; the start may differ): scored in another scene, the cost
-    ratio would compare the learned weights against the wrong expert, feature by feature."""
+    ``task`` (its robot, goal and boxes; the start may differ): scored in another scene, the
+    cost ratio would compare the learned weights against the wrong expert, feature by
+    feature."""
     from moirl_ros import conversions
+    from moirl_ros.robots.model import ALIASES
     expected = conversions.scene_from_msg(conversions.scene_to_msg(task.scene))
     for message in messages:
         try:
             recorded = conversions.scene_from_msg(message.scene)
         except MoirlError:
             continue        # a malformed scene: the learner rejects the demonstration itself
+        robots = [ALIASES.get(name.lower(), name.lower())
+                  for name in (recorded.robot_name, expected.robot_name)]
+        if robots[0] != robots[1]:
+            raise InvalidSceneError(
+                f'--scene {scene_file}: scene {task.scene.name!r} has robot '
+                f'{expected.robot_name!r}, but demonstration {message.id!r} was recorded on '
+                f'{recorded.robot_name!r}; its joints would be read as the other robot\'s')
         same = conversions.scenes_equal(
             dataclasses.replace(recorded, start=expected.start,
                                 joint_names=expected.joint_names), expected, atol=1e-6)

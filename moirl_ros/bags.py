@@ -779,6 +779,9 @@ class BagReader:
         except (sqlite3.Error, _apsw_error()) as exc:
             raise BagCorruptError(f'{self.path}: corrupt sqlite3 storage: {_one_line(exc)}') \
                 from None
+        except _PARSE_ERRORS as exc:
+            raise BagCorruptError(f'{self.path}: cannot read messages, the storage is corrupt '
+                                  f'({type(exc).__name__}: {_one_line(exc)})') from None
 
     def __iter__(self) -> Iterator[BagMessage]:
         return self.messages()
@@ -853,6 +856,11 @@ def open_bag(path: str | os.PathLike) -> BagReader:
                      end_ns=reader.end_time - 1 if count else None)
 
 
+#: What rosbags' MCAP parsing raises on overwritten bytes besides its ReaderError (a record
+#: length beyond the file: OverflowError; a broken schema name: UnicodeDecodeError).
+_PARSE_ERRORS = (OverflowError, ValueError, IndexError, KeyError, EOFError, struct.error)
+
+
 def _opened_reader(path: Path) -> Reader:
     """An open :func:`_rosbags_reader` of ``path``; BagCorruptError if it cannot be opened."""
     try:
@@ -860,6 +868,9 @@ def _opened_reader(path: Path) -> Reader:
         reader.open()
     except (ReaderError, OSError) as exc:
         raise BagCorruptError(f'{path}: cannot open bag: {_one_line(exc)}') from None
+    except _PARSE_ERRORS as exc:
+        raise BagCorruptError(f'{path}: cannot open bag, the storage is corrupt '
+                              f'({type(exc).__name__}: {_one_line(exc)})') from None
     except _apsw_error() as exc:
         raise BagCorruptError(f'{path}: corrupt sqlite3 storage: {_one_line(exc)}') from None
     return reader
@@ -1448,7 +1459,12 @@ def read_demonstrations(path: str | os.PathLike, *,
     """
     with open_bag(path) as reader:
         _check_topic(reader, topic, DEMONSTRATION_TYPE)
-        return [m.message for m in reader.messages(topics=[topic])]
+        demos = [m.message for m in reader.messages(topics=[topic])]
+        if not demos:
+            raise BagCorruptError(f'{reader.path}: the metadata lists '
+                                  f'{reader.topics[topic].count} message(s) on {topic}, but '
+                                  'none can be read from the storage')
+        return demos
 
 
 def _check_topic(reader: BagReader, topic: str, msgtype: str) -> None:

@@ -56,8 +56,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from moirl_msgs.msg import Scene as SceneMsg
-from moirl_ros.conversions import SceneSpec, scene_to_msg
-from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError
+from moirl_ros.conversions import SceneSpec, scene_to_msg, task_from_scene_msg
+from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.runner import make_executor, run_node
@@ -133,6 +133,14 @@ class SimNode(Node):
                               goal=scene.goal, joint_names=scene.joint_names,
                               start=self._floats('start_configuration', start),
                               frame_id=scene.frame_id)
+        if scene.goal is not None:
+            # A task scene: mpc_node and irl_node build their task from the /moirl/scene it
+            # becomes. What they would refuse (a box in the base, a start in collision, a goal
+            # out of reach) is refused here, where the file is named.
+            try:
+                task_from_scene_msg(scene_to_msg(scene))
+            except InvalidSceneError as exc:
+                raise InvalidSceneError(f'scene_file {scene_file}: {exc}') from exc
         self._scene = scene
         timestep = self._positive('timestep')
         # A smaller step cannot keep up with the wall clock: the node would spin at 100 % CPU,

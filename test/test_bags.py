@@ -256,6 +256,29 @@ def test_bad_bag_gives_one_clear_error_line(tmp_path, capsys, maker, error, prob
     assert err == ([f'moirl bag: error: {text}'] if info_fails else [])
 
 
+def test_overwritten_mcap_bytes_give_a_bag_error_or_the_demonstrations(tmp_path):
+    """Bytes overwritten anywhere (a disk fault, a bad copy): rosbags' MCAP parsing raises
+    whatever it meets (OverflowError, UnicodeDecodeError, ...); each becomes a BagError that
+    names the bag, or the bag still reads."""
+    path = _closed_bag(tmp_path, 'mcap')
+    storage = path / f'{path.name}.mcap'
+    pristine = storage.read_bytes()
+    rng = np.random.default_rng(0)
+    outcomes = []
+    for _ in range(40):
+        data = bytearray(pristine)
+        start, n = int(rng.integers(len(data))), int(rng.choice([1, 8, 200]))
+        data[start:start + n] = rng.integers(0, 256, size=len(data[start:start + n]),
+                                             dtype=np.uint8).tobytes()
+        storage.write_bytes(bytes(data))
+        try:
+            outcomes.append(len(bags.read_demonstrations(path)))
+        except BagError as exc:
+            assert str(exc).startswith(str(path)) and '\n' not in str(exc), exc
+            outcomes.append(type(exc).__name__)
+    assert 'BagCorruptError' in outcomes, outcomes
+
+
 def test_foreign_type_in_sqlite3_bag_is_skipped_and_named_on_replay(tmp_path, capsys):
     """A bag rosbags writes (sqlite3) with a topic of a type nobody here has installed."""
     store = get_typestore(Stores.ROS2_JAZZY)

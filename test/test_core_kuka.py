@@ -239,6 +239,14 @@ def test_malformed_scenes_are_rejected():
         get_task('kuka', scene=_scene_dict(boxes=boxes))
 
 
+def test_a_scene_file_that_is_not_text_is_named(tmp_path):
+    path = tmp_path / 'binary.yaml'
+    path.write_bytes(b'\xff\xfe\x00garbage')
+    with pytest.raises(InvalidSceneError, match=f'cannot read scene {path}: not UTF-8 text '
+                       r'\(byte 0\); a scene is a YAML file'):
+        get_task('kuka', scene=str(path))
+
+
 def test_scene_with_joints_out_of_the_robots_order_is_rejected(task):
     """A scene message's start (and its demonstrations) are read in the robot's joint order,
     so a scene naming the joints in another order is refused rather than misread."""

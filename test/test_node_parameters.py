@@ -1,5 +1,7 @@
 """moirl_ros.nodes.parameters.typed_value: a parameter's value read as its default's type."""
 
+from pathlib import Path
+
 import pytest
 
 from moirl_ros.core.errors import InvalidOptionsError
@@ -41,8 +43,16 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
     import os
     import subprocess
     import sys
+    import yaml
     bin_dir = os.path.dirname(sys.executable)
+    config = Path(__file__).resolve().parent.parent / 'config'
+    in_base = yaml.safe_load((config / 'kuka.yaml').read_text())
+    in_base['boxes'][0]['position'] = [0.0, 0.0, 0.1]
+    (tmp_path / 'in_base.yaml').write_text(yaml.safe_dump(in_base))
     cases = [
+        (['sim_node', '--ros-args', '-p', f'scene_file:={tmp_path / "in_base.yaml"}'],
+         f'sim_node: invalid parameters: scene_file {tmp_path / "in_base.yaml"}: obstacle '
+         "'pillar' at [0.0, 0.0, 0.1] is inside the robot base (iiwa_link_0, iiwa_link_1)\n"),
         (['sim_node', '--ros-args', '--params-file', str(tmp_path / 'missing.yaml')],
          "sim_node: invalid ROS arguments: Failed to parse ROS arguments: Couldn't parse "
          'params file'),

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability
 from rosbags.typesys import get_types_from_msg
 from sensor_msgs.msg import JointState
@@ -56,7 +57,7 @@ from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import bag_commands, bags, conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (BagMessageTypeError, InvalidDemonstrationError,
-                                   InvalidOptionsError)
+                                   InvalidOptionsError, InvalidSceneError)
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.msg_utils import message_to_dict
@@ -421,6 +422,15 @@ def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert ("scene 'kuka_changed' has other boxes or another goal than scene 'kuka' of "
             "demonstration 'slip'" in proc.stderr and 'iter ' not in proc.stdout), proc.stderr
+    # So is the same scene on another robot (the Panda at its own start).
+    panda = yaml.safe_load((config / 'kuka.yaml').read_text())
+    panda['robot'] = 'panda'
+    panda.pop('start', None)
+    (tmp_path / 'panda.yaml').write_text(yaml.safe_dump(panda))
+    with pytest.raises(InvalidSceneError, match=r"scene 'kuka' has robot 'panda', but "
+                       r"demonstration 'slip' was recorded on 'iiwa14'"):
+        api.learn_bag(path, n_rollouts=0, max_knots=150, scene=str(tmp_path / 'panda.yaml'),
+                      on_rejected=lambda *_: None)
     # Limits out of range: exit 2 before the bag is learned from.
     proc = subprocess.run([MOIRL, 'learn', '--bag', str(path), '--max-knots', '5'],
                           capture_output=True, text=True, timeout=300, check=False)

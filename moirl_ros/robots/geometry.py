@@ -258,6 +258,9 @@ def read_scene_yaml(path: str | os.PathLike):
     try:
         with open(path, encoding='utf-8') as fh:
             return yaml.safe_load(fh)
+    except UnicodeDecodeError as exc:
+        raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: not UTF-8 text (byte '
+                                f'{exc.start}); a scene is a YAML file') from exc
     except (OSError, yaml.YAMLError) as exc:
         raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: {exc}') from exc
 
