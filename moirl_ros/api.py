@@ -80,11 +80,13 @@ class LearnReport:
 
     def to_json(self) -> dict:
         """The figures of the table, with the keys documented for ``--json``
-        (``joint_limit_violation`` and ``joint_limit_scale`` are None without a robot)."""
+        (``robot``, ``joint_limit_violation`` and ``joint_limit_scale`` are None without a
+        robot)."""
         ev = self.evaluation
-        robot = getattr(self.task, 'robot', None) is not None
+        robot = getattr(self.task, 'robot', None)
         return {
             'task': self.task.name,
+            'robot': None if robot is None else robot.name,
             'algorithm': self.algorithm,
             'iterations': self.result.iterations,
             'oc_solves': self.result.oc_solves,
@@ -93,7 +95,7 @@ class LearnReport:
             'feature_distance': ev.feature_distance,
             'goal_distance': ev.goal_distance,
             'collisions': ev.collisions,
-            'joint_limit_violation': ev.limit_violation if robot else None,
+            'joint_limit_violation': ev.limit_violation if robot is not None else None,
             'joint_limit_scale': getattr(self.task, 'joint_limits', None),
             'guided_cost_ratio': ev.guided_cost_ratio,
             'guided_collisions': ev.guided.collisions,

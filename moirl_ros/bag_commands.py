@@ -213,9 +213,9 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
 
         def publish(msg: bags.BagMessage) -> None:
             publisher = publishers[msg.topic]
-            if not publisher.get_subscription_count():
+            if _unless_shut_down(publisher.get_subscription_count) == 0:
                 unmatched[msg.topic] += 1
-            _publish_unless_shut_down(publisher, bytes(msg.raw))
+            _unless_shut_down(publisher.publish, bytes(msg.raw))
 
         def report(p: bags.ReplayProgress) -> None:
             print(f'moirl replay: {p.sent}/{p.total} messages, bag time {p.bag_time_s:.1f}/'
@@ -233,7 +233,7 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
             # A reliable writer must outlive the repairs of its last samples: leaving at once
             # would drop what a subscriber has not acknowledged yet.
             _wait_for_acks(publishers, ACK_TIMEOUT_S)
-        _note_unreceived(publishers, unmatched)
+            _note_unreceived(publishers, unmatched)
         return stats
     finally:
         node.destroy_node()
@@ -253,20 +253,22 @@ def _clock_publisher(node: Node) -> Callable[[int], None]:
 
     def publish_time(ns: int) -> None:
         sec, nanosec = divmod(ns, 1_000_000_000)
-        _publish_unless_shut_down(publisher, Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        _unless_shut_down(publisher.publish, Clock(clock=Time(sec=sec, nanosec=nanosec)))
     return publish_time
 
 
-def _publish_unless_shut_down(publisher: Any, msg: Any) -> None:
-    """publisher.publish(msg), or nothing if a signal has just shut rclpy down (its handler
-    invalidates the context between the replay's should_stop() and this publish)."""
+def _unless_shut_down(call: Callable[..., Any], *args: Any) -> Any:
+    """call(*args) (a publisher's publish, its subscription count), or None if a signal has
+    just shut rclpy down (its handler invalidates the context between the replay's
+    should_stop() and this call)."""
     import rclpy
 
     try:
-        publisher.publish(msg)
+        return call(*args)
     except Exception:   # rclpy's RCLError: 'publisher's context is invalid'
         if rclpy.ok():
             raise
+        return None
 
 
 def _wait_for_resume(node: Node) -> bool:

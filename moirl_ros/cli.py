@@ -12,7 +12,7 @@ import sys
 from moirl_ros.argtypes import nonnegative_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
-from moirl_ros.output import IMAGE_SUFFIXES, check_output_file, write_json
+from moirl_ros.output import IMAGE_SUFFIXES, check_output_file, write_json, writing
 
 
 def _fmt_record(r) -> str:
@@ -111,11 +111,13 @@ def _cmd_learn(args) -> int:
               f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}{outside}  '
               f'{"ok" if r.success else "FAIL"}')
     if args.json:
-        write_json(args.json, data)
+        with writing(args.json, what='--json'):
+            write_json(args.json, data)
         print(f'wrote {args.json}')
     if args.png:
         from moirl_ros import plots
-        plots.plot_learning(report, args.png)
+        with writing(args.png, what='--png'):
+            plots.plot_learning(report, args.png)
         print(f'wrote {args.png}')
     return 0
 

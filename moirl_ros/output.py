@@ -7,13 +7,15 @@ run, so the paths are checked first. JSON has no NaN or infinity (Python writes 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
-from moirl_ros.core.errors import InvalidOptionsError
+from moirl_ros.core.errors import InvalidOptionsError, OutputWriteError
 
 #: Image formats plots are written in (matplotlib's raster and vector backends).
 IMAGE_SUFFIXES = ('.png', '.pdf', '.svg', '.jpg', '.jpeg')
@@ -61,6 +63,17 @@ def json_safe(value: Any) -> Any:
 def dumps_json(data: Any) -> str:
     """Indented strict JSON of data (NaN and infinities as null), ending in a newline."""
     return json.dumps(json_safe(data), indent=2, allow_nan=False) + '\n'
+
+
+@contextlib.contextmanager
+def writing(path: str | os.PathLike, *, what: str) -> Iterator[None]:
+    """Turn an OSError while writing ``path`` into OutputWriteError naming it and ``what``
+    (the check before the work cannot see a full disk or a file system that refuses files)."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputWriteError(f'cannot write {what} {os.fspath(path)!r}: '
+                               f'{exc.strerror or exc}') from exc
 
 
 def write_json(path: str | os.PathLike, data: Any) -> None:

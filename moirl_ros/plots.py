@@ -171,7 +171,8 @@ def plot_learning_arm(report, path) -> None:
                     p = task.ee_positions(tr)
                     ax.plot(p[:, ij[0]], p[:, ij[1]], '-', lw=1,
                             color=plt.cm.viridis(k / max(len(samples) - 1, 1)))
-                ax.set_title(f'{task.name}, {view}: sampled trajectories ({len(samples)})')
+                ax.set_title(f'{task.name} ({task.robot.name}), {view}: sampled trajectories '
+                             f'({len(samples)})')
             else:
                 for r in (ev.rollout, *ev.generalization):
                     p = task.ee_positions(r.trajectory)
@@ -264,15 +265,18 @@ def plot_teaching_demo(path, task, status, arrays, *,
     Args:
         path: output PNG.
         task: the Kuka task (boxes, goal).
-        status: moirl_msgs/IrlStatus messages in order (iteration, m1, m2, step_accepted).
+        status: moirl_msgs/IrlStatus messages in order (iteration, m2, cost_gap,
+            step_accepted).
         arrays: 'demo_ee' and 'exec_ee', (N, 3) end-effector positions.
         colours: matplotlib colours of the demonstration and the execution.
     """
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     its = [s.iteration for s in status]
     ax = axes[0]
-    ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-', label='m2 feature distance')
-    ax.semilogy(its, [max(s.m1, 1e-16) for s in status], 's-', label='m1 cost gap')
+    ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-',
+                label='feature distance, per-feature normalised (m2)')
+    ax.semilogy(its, [max(abs(s.cost_gap), 1e-12) for s in status], 's-',
+                label='|cost gap| (relative; converged below 1 %)')
     for s in status:
         if not s.step_accepted:
             ax.axvline(s.iteration, color='r', alpha=0.2)

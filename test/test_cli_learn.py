@@ -14,7 +14,7 @@ from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',
         'goal_distance', 'collisions', 'generalization_success_rate', 'weights',
-        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation'}
+        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation', 'robot'}
 
 
 def test_learn_pm1_json_png_and_table(tmp_path, capsys):
@@ -31,6 +31,7 @@ def test_learn_pm1_json_png_and_table(tmp_path, capsys):
     assert data['task'] == 'pm1' and data['collisions'] == 0
     # The point mass has no joints: no limits to report.
     assert data['joint_limit_violation'] is None and data['joint_limit_scale'] is None
+    assert data['robot'] is None
     assert 'joint limits' not in text
     assert data['cost_ratio'] <= 1.02
     assert set(data['weights']) == set(builtin_scene('pm1').feature_names())
@@ -154,6 +155,7 @@ def test_kuka_with_and_without_joint_limits(tmp_path, capsys):
     text = capsys.readouterr().out
     limited, free = json.loads(limited.read_text()), json.loads(free.read_text())
     assert limited['joint_limit_violation'] == 0 and limited['joint_limit_scale'] == 10.0
+    assert limited['robot'] == free['robot'] == 'iiwa14'
     assert free['joint_limit_violation'] > 0.2 and free['joint_limit_scale'] is None
     # The other starts' rollouts: success needs the limits too, and each row says by how much.
     assert 'reach the goal without collision, within the joint limits' in text
@@ -166,3 +168,13 @@ def test_no_joint_limits_is_refused_where_it_means_nothing(tmp_path, capsys):
     assert "task 'pm1' has no joint limits to leave out" in capsys.readouterr().err
     assert cli.main(['learn', '--bag', str(tmp_path / 'no_bag'), '--no-joint-limits']) == 2
     assert '--bag learns with the problem irl_node solves' in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not os.path.exists('/dev/full'), reason='needs /dev/full')
+def test_an_output_that_fails_while_written_is_named_not_a_traceback(capsys):
+    """The check before learning passes /dev/full (a writable file); the write then fails."""
+    assert cli.main(['learn', 'pm1', '--rollouts', '0', '--json', '/dev/full']) == 2
+    captured = capsys.readouterr()
+    assert "moirl learn: error: cannot write --json '/dev/full': No space left on device" in (
+        captured.err), captured.err
+    assert 'cost ratio' in captured.out  # the table was printed before

@@ -36,8 +36,8 @@ def test_scene_render_shows_both_paths_and_names_them(task_and_arrays, tmp_path)
 
 def test_teaching_demo_figure_has_curves_and_paths(task_and_arrays, tmp_path):
     task, arrays = task_and_arrays
-    status = [IrlStatus(iteration=i, m1=10.0 ** -i, m2=100.0 / i, step_accepted=i != 3)
-              for i in range(1, 6)]
+    status = [IrlStatus(iteration=i, m1=10.0 ** -i, m2=100.0 / i, cost_gap=0.5 / i,
+                        step_accepted=i != 3) for i in range(1, 6)]
     path = tmp_path / 'teaching_demo.png'
     plots.plot_teaching_demo(path, task, status, arrays,
                              colours=(teaching_demo.DEMO_COLOUR, teaching_demo.EXECUTED_COLOUR))

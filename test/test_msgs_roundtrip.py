@@ -48,7 +48,8 @@ def make_messages() -> dict:
     weights = CostWeights(iteration=4, feature_names=['running/goal', 'terminal/goal'],
                           values=[0.123456789012345, 1.0 / 3.0], source=CostWeights.SOURCE_IRL)
     status = IrlStatus(iteration=4, step_accepted=True, alpha=0.25, m1=1.5e-9, m2=0.0625,
-                       window_size=3, demonstrations=2, converged=False, finished=True,
+                       cost_gap=-0.0123, window_size=3, demonstrations=2, converged=False,
+                       finished=True,
                        message='step accepted',
                        wall_time_s=0.0123)
     return {'/rt/scene': scene, '/rt/demonstration': demonstration, '/rt/weights': weights,
@@ -97,7 +98,7 @@ def test_message_contract_fields(message_type):
                 'start_positions', 'joint_names'},
         Demonstration: {'header', 'id', 'scene', 'joint_names', 'trajectory'},
         CostWeights: {'header', 'iteration', 'feature_names', 'values', 'source'},
-        IrlStatus: {'header', 'iteration', 'step_accepted', 'alpha', 'm1', 'm2', 'window_size',
-                    'converged', 'finished', 'message', 'wall_time_s'},
+        IrlStatus: {'header', 'iteration', 'step_accepted', 'alpha', 'm1', 'm2', 'cost_gap',
+                    'window_size', 'converged', 'finished', 'message', 'wall_time_s'},
     }[message_type]
     assert required <= set(message_type.get_fields_and_field_types())

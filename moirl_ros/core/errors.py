@@ -64,6 +64,11 @@ class InvalidCommandError(MoirlError, ValueError):
     """A joint command (e.g. an effort vector) has the wrong length or non-finite values."""
 
 
+class OutputWriteError(MoirlError, OSError):
+    """A result file (``--json``, ``--png``, a report) could not be written: disk full, a
+    path that exists only to the check (``/proc``), permissions changed meanwhile."""
+
+
 class RenderError(MoirlError, RuntimeError):
     """Offscreen rendering is unavailable (no EGL / OSMesa) or failed."""
 

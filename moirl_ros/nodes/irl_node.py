@@ -286,6 +286,7 @@ class IrlNode(Node):
             self._publish_weights(iteration)
         status = IrlStatus(iteration=iteration, step_accepted=record.accepted,
                            alpha=float(record.alpha), m1=float(record.m1), m2=float(record.m2),
+                           cost_gap=float(record.cost_gap),
                            window_size=record.n_samples,
                            demonstrations=learner.n_demonstrations,
                            converged=learner.converged, finished=learner.done,

@@ -9,9 +9,16 @@ bool step_accepted
 # Step size alpha of the accepted (or last tried) step.
 float64 alpha
 
-# Merit values after the iteration: m1 cost gap (eq. m1), m2 feature distance (eq. m2).
+# Merit values after the iteration: m1 (eq. m1), half the squared cost difference
+# 0.5 (w . (Phi* - Phi~))^2; m2 (eq. m2), the feature distance ||Phi* - Phi~|| (per-feature
+# normalised unless moirl.normalize_merits is false). Summed over the demonstrations.
 float64 m1
 float64 m2
+
+# Relative cost gap w . (Phi* - Phi~) / w . Phi*: how much cheaper the learner's solution is
+# than the demonstrations under the learned weights; learning converges below
+# moirl.cost_gap_tol (1 %).
+float64 cost_gap
 
 # Number of sampled trajectories in the partition function (moving window size L in use).
 uint32 window_size
