@@ -488,11 +488,14 @@ def _full_topic_name(name: str) -> str:
     from rclpy.expand_topic_name import expand_topic_name
     from rclpy.validate_full_topic_name import validate_full_topic_name
 
+    from moirl_ros.msg_utils import rcl_error_line
+
     try:
         full = expand_topic_name(name, 'moirl_record', '/')
         validate_full_topic_name(full)
     except (InvalidTopicNameException, ValueError) as exc:
-        raise BagError(f'--topics: {name!r} is not a valid topic name: {exc}') from None
+        raise BagError(f'--topics: {name!r} is not a valid topic name: '
+                       f'{rcl_error_line(exc)}') from None
     return full
 
 

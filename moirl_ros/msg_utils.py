@@ -1,4 +1,5 @@
-"""Generic helpers on ROS messages that need no rosidl_runtime_py (not on PyPI)."""
+"""Generic helpers on ROS messages (and rcl's errors) that need no rosidl_runtime_py (not
+on PyPI)."""
 
 from __future__ import annotations
 
@@ -29,3 +30,9 @@ def message_to_dict(message: Any) -> Any:
     if isinstance(message, np.generic):
         return message.item()
     return message
+
+
+def rcl_error_line(exc: BaseException) -> str:
+    """An rcl error's message without its source location: rcl's messages run on with
+    ', at /path/file.c:LINE' and a backtrace of such lines."""
+    return str(exc).splitlines()[0].split(', at ')[0]

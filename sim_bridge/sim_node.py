@@ -43,7 +43,6 @@ command resumes torque control.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -60,6 +59,7 @@ from moirl_ros.conversions import SceneSpec, scene_to_msg, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
+from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import make_executor, run_node
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
@@ -175,8 +175,9 @@ class SimNode(Node):
         # before the timer's k-th tick, so timer jitter below half a period moves no sample.
         self._steps_per_sample = self._rtf / (self._rate * timestep)
         self._sample = 1
-        self._rejected = 0
-        self._reject_log: dict[str, tuple[float, int]] = {}  # kind -> (last logged, skipped)
+        self._rejections = RejectionLog(self.get_logger().error,
+                                        what=f'effort command on {COMMAND_TOPIC}',
+                                        period_s=LOG_PERIOD_S)
         self._contact_ticks = 0
         self._lag_drops = 0.0
         self._commands = 0
@@ -270,8 +271,10 @@ class SimNode(Node):
             accepted = True
         except InvalidCommandError as exc:
             accepted = False
-            self._rejected += 1
-            self._log_rejection(msg, exc)
+            # Per kind, so a wrong length right after a NaN is still reported.
+            self._rejections.reject(
+                f'{exc}; keeping the last good command',
+                kind='length' if len(msg.data) != self._sim.nq else 'value')
         self._commands += 1
         if accepted and was_holding and self._commands > 1:
             self.get_logger().info('effort commands resumed: torque control')
@@ -282,21 +285,6 @@ class SimNode(Node):
             self._publish_state()
         elif accepted:
             self._last_command_wall = now
-
-    def _log_rejection(self, msg: Float64MultiArray, exc: InvalidCommandError) -> None:
-        """Log a rejected command, at most once per LOG_PERIOD_S per kind of fault."""
-        # Per kind, so a wrong length right after a NaN is still reported.
-        kind = 'length' if len(msg.data) != self._sim.nq else 'value'
-        now = time.monotonic()
-        last, suppressed = self._reject_log.get(kind, (-math.inf, 0))
-        if now - last < LOG_PERIOD_S:
-            self._reject_log[kind] = (last, suppressed + 1)
-            return
-        more = f', {suppressed} similar not logged' if suppressed else ''
-        self.get_logger().error(
-            f'rejected effort command on {COMMAND_TOPIC} ({self._rejected} rejected so far'
-            f'{more}): {exc}; keeping the last good command')
-        self._reject_log[kind] = (now, 0)
 
     def _check_contacts(self) -> None:
         contacts = self._sim.contacts()
@@ -328,7 +316,7 @@ class SimNode(Node):
         """Log a one-line summary, then destroy the node."""
         if getattr(self, '_ready', False):
             text = (f'stopping after {self._steps * self._sim.timestep:.3f} s simulated, '
-                    f'{self._commands} commands ({self._rejected} rejected), '
+                    f'{self._commands} commands ({self._rejections.count} rejected), '
                     f'{self._contact_ticks} ticks in contact, {self._lag_drops:.3f} s dropped')
             if self.context.ok():
                 self.get_logger().info(text)

@@ -616,7 +616,9 @@ def test_record_refuses_an_invalid_topic_name_before_creating_the_bag(tmp_path, 
     for name in ('not a topic', '/a//b'):
         out = tmp_path / 'never'
         assert cli.main(['record', str(out), '--topics', name]) == 2
-        assert f"--topics: {name!r} is not a valid topic name" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert f"--topics: {name!r} is not a valid topic name" in err
+        assert ', at /' not in err and '.c:' not in err, err   # not rcl's source location
         assert not out.exists()
     assert bag_commands._full_topic_name('chatter') == '/chatter'   # as the graph lists it
 

@@ -1,4 +1,5 @@
-"""moirl_ros.nodes.parameters.typed_value: a parameter's value read as its default's type."""
+"""moirl_ros.nodes: parameters read as their defaults' types and checked, by function and by
+process; the rejection log."""
 
 from pathlib import Path
 
@@ -102,3 +103,21 @@ def test_a_parameter_the_node_does_not_have_is_warned_about_and_the_node_runs(tm
             'min_samples?)') in text, text
     assert 'parameter zzz_unrelated is not a parameter of demo_recorder: ignored\n' in text, text
     assert proc.returncode == 0 and 'Traceback' not in text, text
+
+
+def test_rejections_are_logged_once_a_period_per_kind_with_what_went_unlogged():
+    from moirl_ros.nodes.rejections import RejectionLog
+    lines, now = [], [0.0]
+    log = RejectionLog(lines.append, what='JointState', period_s=1.0, clock=lambda: now[0])
+    log.reject('knot 5 is NaN')
+    log.reject('knot 9 is NaN')                      # the same kind, within the period
+    log.reject('7 names but 6 position values')      # another kind: logged at once
+    now[0] = 1.5
+    log.reject('knot 2 is NaN')
+    log.reject('effort too short', kind='length')
+    assert lines == [
+        'rejected JointState (1 rejected so far): knot 5 is NaN',
+        'rejected JointState (3 rejected so far): 7 names but 6 position values',
+        'rejected JointState (4 rejected so far, 1 similar not logged): knot 2 is NaN',
+        'rejected JointState (5 rejected so far): effort too short']
+    assert log.count == 5

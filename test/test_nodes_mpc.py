@@ -403,7 +403,7 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
             return loop.mpc_log_has(reason)
 
         loop.wait(logged, f'mpc_node to log: {reason}', timeout=DISCOVERY_TIMEOUT_S)
-    assert 'JointState rejected' in loop.mpc_log.read_text(errors='replace')
+    assert 'rejected JointState (' in loop.mpc_log.read_text(errors='replace')
     n_commands = len(probe.commands)
     loop.wait(lambda: len(probe.commands) > n_commands + 10, 'commands after the bad states',
               timeout=DISCOVERY_TIMEOUT_S)
@@ -473,6 +473,16 @@ def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected
     loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-order': joints "
                                        f"{names[::-1]} are not in the order of its scene"),
               'the demonstration in another joint order to be rejected',
+              timeout=DISCOVERY_TIMEOUT_S)
+    # An encoder glitch (joint 1 at 5 rad from knot 50): irl_node would not learn from it.
+    glitch_xs = np.array(demo.xs)
+    glitch_xs[50:, 0] = 5.0
+    probe.demo_pub.publish(conversions.demonstration_to_msg(
+        Trajectory(xs=glitch_xs, us=demo.us, dt=demo.dt), scene_msg=probe.scene,
+        joint_names=names, demo_id='demo-glitch'))
+    loop.wait(lambda: loop.mpc_log_has('Demonstration rejected as a guide: demonstration '
+                                       'leaves the joint limits by more than 0.05 rad'),
+              'the demonstration beyond the joint limits to be rejected',
               timeout=DISCOVERY_TIMEOUT_S)
     other = conversions.scene_from_msg(probe.scene)
     other_msg = conversions.scene_to_msg(dataclasses.replace(other, goal=other.goal + 0.1))

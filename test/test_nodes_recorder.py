@@ -231,7 +231,9 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         backwards = teacher.joint_state(q, stamp=teacher.stamp(0))
         repeated = teacher.joint_state(q, stamp=teacher.stamp(teacher.k - 1))  # not an error
         still = np.repeat(q[None], int(0.3 * RATE_HZ), axis=0)
-        teacher.stream(still, bad={0: repeated, 10: nan, 20: short, 30: unknown, 40: backwards})
+        unstamped = teacher.joint_state(q, stamp=0.0)
+        teacher.stream(still, bad={0: repeated, 10: nan, 20: short, 30: unknown, 40: backwards,
+                                   50: JointState(), 60: unstamped})
         # 3: a blip of motion too short to be a demonstration: rejected with its reason.
         blip = np.vstack([still[-1] + 0.02 * i for i in (1, 2, 3)])
         teacher.stream(np.vstack([blip, np.repeat(blip[-1:], int(0.3 * RATE_HZ), axis=0)]))
@@ -268,7 +270,11 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
                for line in rejected), text
     assert any('(4 rejected so far): stamp 1000.000000 s goes back in time' in line
                for line in rejected), text
-    assert len(rejected) == 5, text  # the repeated sample is not one
+    assert any('(5 rejected so far): JointState has no joint names' in line
+               for line in rejected), text
+    assert any('(6 rejected so far): JointState header.stamp is zero' in line
+               for line in rejected), text
+    assert len(rejected) == 7, text  # the repeated sample is not one
     assert re.search(r'demonstration rejected, 5 samples .*at least 10 are needed', text), text
     assert len(re.findall(r'published test-000\d', text)) == 2, text
     assert ("Scene 'kuka_broken' ignored: scene 'kuka_broken' obstacle 0 ('pillar'): "
@@ -378,3 +384,32 @@ def test_help_and_bad_parameters(tmp_path):
         done = subprocess.run(argv + ['--ros-args', '--params-file', str(params)],
                               capture_output=True, text=True, timeout=30)
         assert done.returncode == 2 and words in done.stderr, done.stderr
+
+
+def test_ctrl_c_mid_recording_says_the_take_is_discarded(tmp_path, teacher):
+    params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='cut')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log) as proc:
+        start = teacher.node.create_client(Trigger, '/demo_recorder/start')
+        teacher.publish_scene()
+        teacher.wait_for_recorder()
+        wait_for(start.service_is_ready, timeout=DISCOVERY_TIMEOUT_S, what='~/start',
+                 spin=teacher.spin)
+
+        def call():
+            future = start.call_async(Trigger.Request())
+            wait_for(future.done, timeout=DISCOVERY_TIMEOUT_S, what='~/start',
+                     spin=teacher.spin)
+            return future.result()
+
+        assert call().success
+        rows = teacher.still_move_still(still=0.0, tail=0.0, move=0.4)
+        teacher.stream(rows)
+        wait_for(lambda: f'already recording ({len(rows)} samples)' in call().message,
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder to hold the samples')
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    text = log.read_text()
+    assert re.search(r'stopping: the recording in progress \(0\.\d\d s\) is discarded, '
+                     r'unfinished', text), text
+    assert teacher.demos == []

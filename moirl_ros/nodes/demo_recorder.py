@@ -18,7 +18,6 @@ import argparse
 import datetime
 import re
 import sys
-import time
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
@@ -34,6 +33,7 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateE
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
                                         check_topic_parameter, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
+from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
 
@@ -105,8 +105,8 @@ class DemoRecorder(Node):
         self._recording = False  # service mode: between ~/start and ~/stop
         self._last_stamp: float | None = None
         self._backwards = 0
-        self._n_rejected_samples = 0
-        self._reject_log: dict[str, float] = {}
+        self._rejections = RejectionLog(self.get_logger().warning, what='JointState',
+                                        period_s=REJECT_LOG_PERIOD_S)
         self._n_published = 0
 
         self._pub = self.create_publisher(Demonstration, DEMONSTRATION_TOPIC, DEMONSTRATION_QOS)
@@ -189,16 +189,6 @@ class DemoRecorder(Node):
             self._finish(samples, how)
 
     # ------------------------------------------------------------------ samples
-    def _reject_sample(self, reason: str) -> None:
-        """Count and log a rejected JointState; each kind of problem at most every 2 s."""
-        self._n_rejected_samples += 1
-        kind = re.sub(r'\d+(\.\d+)?', '#', reason)
-        now = time.monotonic()
-        if now - self._reject_log.get(kind, -float('inf')) >= REJECT_LOG_PERIOD_S:
-            self._reject_log[kind] = now
-            self.get_logger().warning(
-                f'rejected JointState ({self._n_rejected_samples} rejected so far): {reason}')
-
     def _on_joint_state(self, msg: JointState) -> None:
         if self._take_complete:
             return  # later motion (e.g. the learner's) is not recorded
@@ -207,12 +197,13 @@ class DemoRecorder(Node):
         else:
             stamp = conversions.time_to_seconds(msg.header.stamp)
         try:
+            # The content first: an empty message is one without joints, not an unstamped one.
+            q, v, tau = conversions.joint_state_arrays(msg, joint_names=self._joint_names,
+                                                       require_velocity=False)
             if stamp <= 0.0:
                 raise InvalidJointStateError(
                     'JointState header.stamp is zero (set use_receive_time for unstamped '
                     'sources)')
-            q, v, tau = conversions.joint_state_arrays(msg, joint_names=self._joint_names,
-                                                       require_velocity=False)
             if stamp == self._last_stamp:
                 # A republished sample (e.g. the sim's start state before the first command,
                 # sent again with its stamp): nothing new, and nothing wrong either.
@@ -223,7 +214,7 @@ class DemoRecorder(Node):
                     f'stamp {stamp:.6f} s goes back in time: the previous sample was at '
                     f'{self._last_stamp:.6f} s')
         except InvalidJointStateError as exc:
-            self._reject_sample(str(exc))
+            self._rejections.reject(str(exc))
             if self._backwards >= CLOCK_RESTART_SAMPLES:
                 self.get_logger().warning(
                     f'{self._backwards} samples in a row went back in time: the source\'s '
@@ -368,6 +359,12 @@ class DemoRecorder(Node):
         return raw[:4 + end]
 
     def destroy_node(self) -> None:
+        if self._segmenter.recording or self._recording:
+            # Ctrl-C mid-motion: an unfinished take is no demonstration; say it is gone.
+            seconds = (self._segmenter.duration if self._mode == 'auto'
+                       else self._buffer.duration)
+            self.get_logger().warning(f'stopping: the recording in progress ({seconds:.2f} s) '
+                                      'is discarded, unfinished')
         if self._bag is not None:
             try:
                 self._bag.close()

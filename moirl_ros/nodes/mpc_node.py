@@ -44,6 +44,7 @@ from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
                                         declare_parameters)
 from moirl_ros.nodes.qos import LATCHED
+from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
 
 #: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
@@ -137,6 +138,8 @@ class MpcNode(Node):
         self._weights_duration = 0.0  # duration_s of the latest weights: each scene's problem
         self._plan_time: float | None = None  # node-clock time of the latest plan's first knot
         self._joint_names: list[str] = []
+        self._rejections = RejectionLog(self.get_logger().error, what='JointState',
+                                        period_s=1.0)
         self._scene = None                    # SceneSpec of the current scene
         self._guide: tuple[str, Trajectory, object] | None = None  # (id, motion, SceneSpec)
         self._guiding = p['guide_with_demonstration']
@@ -166,6 +169,12 @@ class MpcNode(Node):
         self._report_period = 1.0
         self._last_report = time.monotonic()
         self.create_timer(self._report_period, self._report)
+        sources = ([f'weights file {weights_file}'] if weights_file else []) + (
+            ['weights on /moirl/weights'] if p['listen_weights'] else [])
+        self.get_logger().info(
+            f'task {self._task_name!r}: waiting for a scene on /moirl/scene and joint states '
+            f"on {p['joint_states_topic']}; {' and '.join(sources) or 'no weights source'}; "
+            f"commands on {p['command_topic']} at {self._rate:g} Hz")
 
     def _on_scene(self, msg: Scene) -> None:
         try:
@@ -236,6 +245,10 @@ class MpcNode(Node):
         try:
             trajectory, _, scene_msg = conversions.demonstration_from_msg(msg)
             scene = conversions.scene_from_msg(scene_msg)
+            # What irl_node would not learn from (beyond the joint limits, a glitch) does not
+            # guide a plan either.
+            conversions.task_from_scene_msg(scene_msg, task=self._task_name).check_demonstration(
+                trajectory, any_horizon=True)
         except MoirlError as exc:
             self.get_logger().error(f'Demonstration rejected as a guide: {exc}')
             return
@@ -272,7 +285,7 @@ class MpcNode(Node):
         try:
             q, v, _ = conversions.joint_state_arrays(msg, joint_names=self._joint_names)
         except MoirlError as exc:
-            self.get_logger().error(f'JointState rejected: {exc}', throttle_duration_sec=1.0)
+            self._rejections.reject(str(exc))
             return
         self._x = np.concatenate([q, v])
         self._x_stamp = self.get_clock().now()

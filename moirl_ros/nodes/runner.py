@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from moirl_ros.core.errors import MoirlError
+from moirl_ros.msg_utils import rcl_error_line
 
 
 def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
@@ -41,7 +42,7 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
         # Our own SIGINT/SIGTERM handling (spin_until_signalled), not rclpy's.
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RCLInvalidROSArgsError as exc:     # e.g. --params-file of a missing file
-        print(f'{parser.prog}: invalid ROS arguments: {_first_line(exc)}', file=sys.stderr)
+        print(f'{parser.prog}: invalid ROS arguments: {rcl_error_line(exc)}', file=sys.stderr)
         return 2
     node = None
     status = 0
@@ -80,11 +81,6 @@ def warn_unknown_parameters(node: Node) -> None:
         hint = f' (did you mean {close[0]}?)' if close else ''
         node.get_logger().warning(
             f'parameter {name} is not a parameter of {node.get_name()}: ignored{hint}')
-
-
-def _first_line(exc: BaseException) -> str:
-    # rcl's messages run on with ', at /path/file.c:LINE' and a backtrace of such lines.
-    return str(exc).splitlines()[0].split(', at ')[0]
 
 
 def spin_until_signalled(node: Node, *, executor: Executor | None = None) -> None:
