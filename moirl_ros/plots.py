@@ -8,9 +8,10 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-#: The learner's own per-iteration feature distance (IterationRecord.feature_distance):
-#: normalised per feature like its merit m2, so not the raw one `moirl learn` prints.
-SAMPLE_DISTANCE_LABEL = 'feature distance of the sample, per-feature normalised (m2)'
+#: The learner's own per-iteration feature distance (IterationRecord.feature_distance): its
+#: merit m2 over the demonstration's own norm, both per-feature normalised, so neither the
+#: m2 nor the raw distance that `moirl learn` prints.
+SAMPLE_DISTANCE_LABEL = 'feature distance of the sample, m2 / ||Phi*|| (per-feature normalised)'
 
 
 def _generalisation(ev) -> str:

@@ -43,6 +43,9 @@ PAPER_TIME = {'pm1': {'mo': 22.22, 'is': 34.53, 'pi2': 4.16},
               'pm2': {'mo': 10.14, 'is': 86.02, 'pi2': 9.58},
               'pm3': {'mo': 19.37, 'is': 92.68, 'pi2': 5.96},
               'kuka': {'mo': 22.39, 'is': 50.61, 'pi2': 100.41}}
+#: Tasks whose paper row is a transfer (weights learned on 'kuka', rolled out there): beside
+#: our learning in that scene they would compare two experiments; the transfer table has them.
+PAPER_TRANSFER_ROWS = {'kuka_changed'}
 #: The paper's sample counts (Sec. IV-B, Kuka) and MO-IRL iterations (Sec. IV-A).
 PAPER_SAMPLES = {'kuka': {'mo': 14, 'is': 55, 'pi2': 20}}
 PAPER_ITERATIONS = {'pm1': {'mo': 6}, 'pm2': {'mo': 2}, 'pm3': {'mo': 2}}
@@ -290,21 +293,25 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
         ours = [_f(entry[a]['cost_x1e4'], '.4g', not entry[a]['reached_target'])
                 for a in algs]
         demo = _f(entry[algs[0]]['demo_cost_x1e4'], '.4g')
-        paper = [_f(PAPER_COST.get(name, {}).get(a), '.4f', (name, a) in PAPER_MISSED)
-                 for a in algs]
+        pc = {} if name in PAPER_TRANSFER_ROWS else PAPER_COST.get(name, {})
+        paper = [_f(pc.get(a), '.4f', (name, a) in PAPER_MISSED) for a in algs]
         lines.append(f'| {name} | ' + ' | '.join(ours) + f' | {demo} | ' + ' | '.join(paper)
-                     + f' | {_f(PAPER_COST.get(name, {}).get("demo"))} |')
+                     + f' | {_f(pc.get("demo"))} |')
     lines += ['', '## Cost ratio w*.Phi / w*.Phi* (the comparable figure)', '',
               '| task | ' + ' | '.join(f'ours {x}' for x in lab) + ' | '
               + ' | '.join(f'paper {x}' for x in lab) + ' |',
               '|---' * (2 * len(algs) + 1) + '|']
     for name, entry in tasks.items():
-        pc = PAPER_COST.get(name, {})
+        pc = {} if name in PAPER_TRANSFER_ROWS else PAPER_COST.get(name, {})
         paper = [_f(pc[a] / pc['demo'] if a in pc else None, '.3f',
                     (name, a) in PAPER_MISSED) for a in algs]
         lines.append(f'| {name} | ' + ' | '.join(
             _f(entry[a]['cost_ratio'], '.4f', not entry[a]['reached_target']) for a in algs)
             + ' | ' + ' | '.join(paper) + ' |')
+    if set(tasks) & PAPER_TRANSFER_ROWS:
+        lines += ['', 'kuka_changed above is learned from a demonstration in the moved scene. '
+                  "The paper's 'Changed Env.' row is another experiment, weights learned on "
+                  'the same task and rolled out in the moved scene: it is in the table below.']
     for key, tr in data.get('transfer', {}).items():
         pc = PAPER_COST['kuka_changed']
         lines += ['', f'Changed environment as the paper runs it ({key}: weights learned on '
@@ -314,8 +321,9 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                   '| ours cost x 1e4 | ' + ' | '.join(
                       _f(tr[a]['cost_x1e4'], '.4g', not tr[a]['reached_target'])
                       for a in algs) + f' | {_f(tr[algs[0]]["demo_cost_x1e4"], ".4g")} |',
-                  '| ours ratio | ' + ' | '.join(_f(tr[a]['cost_ratio'], '.3f') for a in algs)
-                  + ' | 1 |',
+                  '| ours ratio | ' + ' | '.join(
+                      _f(tr[a]['cost_ratio'], '.3f', not tr[a]['reached_target'])
+                      for a in algs) + ' | 1 |',
                   '| ours collisions | ' + ' | '.join(str(tr[a]['collisions']) for a in algs)
                   + ' | - |',
                   '| paper ratio | ' + ' | '.join(
