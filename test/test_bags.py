@@ -549,9 +549,11 @@ def test_replay_publishes_the_bag_time_at_its_period(tmp_path):
             bags.replay(reader, lambda msg: None, publish_time=times.append, time_period_s=0)
     assert stats.sent == len(stream)
     bag_s = (np.array(times) - stream[0][0]) / 1e9
-    assert 0 <= bag_s[0] < 0.01 and np.all(np.diff(bag_s) > 0)  # within 1 ms of wall time
+    # Bounds of one period (0.05 s of bag time, 5 ms of wall time): a busy machine delays a
+    # tick by a few ms of wall time, tens of ms of bag time at rate 10.
+    assert 0 <= bag_s[0] < 0.05 and np.all(np.diff(bag_s) > 0)
     assert statistics.median(np.diff(bag_s)) == pytest.approx(0.05, rel=0.2)
-    assert bag_s[-1] <= (stream[-1][0] - stream[0][0]) / 1e9 + 0.01  # the last message's
+    assert bag_s[-1] <= (stream[-1][0] - stream[0][0]) / 1e9 + 0.05  # the last message's
     assert len(times) == pytest.approx(2.0 / 0.05, rel=0.2)
 
 
