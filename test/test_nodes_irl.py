@@ -61,12 +61,20 @@ class Teacher:
         self.prefix = prefix
         self.demo_pub = self.node.create_publisher(
             Demonstration, f'{prefix}/moirl/demonstration', DEMONSTRATION_QOS)
+        self.subscribe()
+        self.reset_client = self.node.create_client(Trigger, f'/{node_name}/reset')
+
+    def subscribe(self) -> None:
+        """(Re)subscribe to weights and status with empty records: samples of an earlier node
+        still queued in old subscriptions (read by nobody since) must not count."""
+        for sub in (getattr(self, 'weights_sub', None), getattr(self, 'status_sub', None)):
+            if sub is not None:
+                self.node.destroy_subscription(sub)
         self.weights: list[CostWeights] = []
         self.status: list[IrlStatus] = []
         self.weights_sub = self.subscribe_weights(self.weights)
         self.status_sub = self.node.create_subscription(
-            IrlStatus, f'{prefix}/moirl/irl_status', self.status.append, STATUS_QOS)
-        self.reset_client = self.node.create_client(Trigger, f'/{node_name}/reset')
+            IrlStatus, f'{self.prefix}/moirl/irl_status', self.status.append, STATUS_QOS)
 
     def subscribe_weights(self, into: list):
         return self.node.create_subscription(CostWeights, f'{self.prefix}/moirl/weights',
@@ -108,6 +116,17 @@ def irl_argv(*ros_args: str) -> list[str]:
     return [IRL_NODE, '--ros-args', *ros_args]
 
 
+def restartable_node(tmp_path, name: str):
+    """(state_dir, argv, Teacher) of an irl_node 'irl_<name>' with a state directory and its
+    topics under /<name>, away from the module's node."""
+    state = tmp_path / 'state'
+    remaps = ['-r', f'__node:=irl_{name}']
+    for topic in ('demonstration', 'weights', 'irl_status'):
+        remaps += ['-r', f'/moirl/{topic}:=/{name}/moirl/{topic}']
+    argv = irl_argv(*remaps, '-p', f'state_dir:={state}')
+    return state, argv, Teacher(f'irl_{name}_teacher', prefix=f'/{name}', node_name=f'irl_{name}')
+
+
 def log_lines(log) -> list[str]:
     return log.read_text(encoding='utf-8', errors='replace').splitlines()
 
@@ -137,12 +156,7 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
 # ------------------------------------------------------------------------------ kill -9
 def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, task):
     """kill -9 after the first accepted step; the restarted node carries on from state_dir."""
-    state = tmp_path / 'state'
-    remaps = ['-r', '__node:=irl_killed', '-r', '/moirl/demonstration:=/kill/moirl/demonstration',
-              '-r', '/moirl/weights:=/kill/moirl/weights',
-              '-r', '/moirl/irl_status:=/kill/moirl/irl_status']
-    argv = irl_argv(*remaps, '-p', f'state_dir:={state}')
-    teacher = Teacher('irl_kill_teacher', prefix='/kill', node_name='irl_killed')
+    state, argv, teacher = restartable_node(tmp_path, 'kill')
     try:
         log1 = tmp_path / 'irl_first.log'
         with process(argv, log_path=log1) as proc:
@@ -161,14 +175,7 @@ def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, tas
         n = saved['iteration']
         print(f'killed after iteration {n} was saved')
 
-        # Fresh subscriptions: samples of the killed node still queued in the old ones (read
-        # by nobody since) must not count as the restarted node's.
-        teacher.node.destroy_subscription(teacher.weights_sub)
-        teacher.node.destroy_subscription(teacher.status_sub)
-        teacher.weights, teacher.status = [], []
-        teacher.weights_sub = teacher.subscribe_weights(teacher.weights)
-        teacher.status_sub = teacher.node.create_subscription(
-            IrlStatus, '/kill/moirl/irl_status', teacher.status.append, STATUS_QOS)
+        teacher.subscribe()  # what the killed node sent is not the restarted node's
         log2 = tmp_path / 'irl_second.log'
         with process(argv, log_path=log2) as proc:
             # Weights are republished at start, without a new demonstration.
@@ -201,12 +208,7 @@ def test_a_restart_after_finished_learning_keeps_the_weights_until_a_new_demonst
     """Learning that had stopped is not run again over the same demonstrations (it used to
     accept steps that shrink every weight alike, drifting them towards 0); the saved weights
     are published at start, and a new demonstration learns on from them."""
-    state = tmp_path / 'state'
-    remaps = ['-r', '__node:=irl_done', '-r', '/moirl/demonstration:=/done/moirl/demonstration',
-              '-r', '/moirl/weights:=/done/moirl/weights',
-              '-r', '/moirl/irl_status:=/done/moirl/irl_status']
-    argv = irl_argv(*remaps, '-p', f'state_dir:={state}')
-    teacher = Teacher('irl_done_teacher', prefix='/done', node_name='irl_done')
+    state, argv, teacher = restartable_node(tmp_path, 'done')
     try:
         log1 = tmp_path / 'irl_first.log'
         with process(argv, log_path=log1) as proc:
@@ -220,12 +222,7 @@ def test_a_restart_after_finished_learning_keeps_the_weights_until_a_new_demonst
         assert saved['last_iteration'] == last.iteration
         assert saved['duration_s'] == pytest.approx(task.duration_s)
         teacher.node.destroy_publisher(teacher.demo_pub)
-        teacher.node.destroy_subscription(teacher.weights_sub)
-        teacher.node.destroy_subscription(teacher.status_sub)
-        teacher.weights, teacher.status = [], []
-        teacher.weights_sub = teacher.subscribe_weights(teacher.weights)
-        teacher.status_sub = teacher.node.create_subscription(
-            IrlStatus, '/done/moirl/irl_status', teacher.status.append, STATUS_QOS)
+        teacher.subscribe()
 
         log2 = tmp_path / 'irl_second.log'
         with process(argv, log_path=log2) as proc:
