@@ -197,3 +197,19 @@ def test_bad_inputs_raise_package_errors(task, demo):
         return Trajectory(xs=np.full(demo.xs.shape, np.nan), us=demo.us, dt=demo.dt)
     with pytest.raises(SolverDivergedError, match='diverged'):
         irl.add_demonstration(demo, features=ocp, oc=diverging)
+
+
+def test_learner_arguments_of_the_wrong_kind_are_named_before_any_solve():
+    from moirl_ros.core.irl import isirl, pi2irl
+    task = get_task('pm1')
+    demo, ocp = task.demonstration(), task.make_ocp()
+    for learn in (moirl, isirl, pi2irl):
+        with pytest.raises(InvalidOptionsError, match=r'options must be \w+Options, got dict'):
+            learn(demo, features=ocp, options={'max_iter': 3})
+        with pytest.raises(InvalidOptionsError, match=r'rng must be a numpy.random.Generator '
+                           r'\(np.random.default_rng\(seed\)\), got int'):
+            learn(demo, features=ocp, rng=0)
+        with pytest.raises(InvalidOptionsError, match='callback must be callable, got int'):
+            learn(demo, features=ocp, callback=3)
+    with pytest.raises(InvalidWeightsError, match=r"feature names repeat: \['a'\]"):
+        MoIrl(['a', 'a', 'b'])

@@ -195,3 +195,13 @@ def test_features_reject_foreign_trajectories(ocp, task):
     from moirl_ros.core.demo import Trajectory
     with pytest.raises(InvalidDemonstrationError, match='dt'):
         ocp.features(Trajectory(xs=traj.xs, us=traj.us, dt=0.01))
+
+
+def test_solver_limits_out_of_range_are_named(ocp):
+    from moirl_ros.core.errors import InvalidOptionsError
+    with pytest.raises(InvalidOptionsError, match=r'max_iter must be an integer >= 0, got -1'):
+        ocp.solve(max_iter=-1)
+    with pytest.raises(InvalidOptionsError, match=r'max_iter must be an integer >= 0, got 2.5'):
+        ocp.solve(max_iter=2.5)
+    with pytest.raises(InvalidOptionsError, match=r'tol must be a finite number > 0, got nan'):
+        ocp.solve(tol=float('nan'))

@@ -21,7 +21,7 @@ import crocoddyl
 import mim_solvers
 
 from moirl_ros.core.demo import Trajectory, validate_trajectory
-from moirl_ros.core.errors import InvalidWeightsError, SolverDivergedError
+from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError, SolverDivergedError
 
 RUNNING = 'running'
 TERMINAL = 'terminal'
@@ -257,8 +257,13 @@ class FeatureOCP:
             The solution; converged=False if max_iter was reached.
 
         Raises:
+            InvalidOptionsError: max_iter or tol out of range.
             SolverDivergedError: the solver produced non-finite states, controls or cost.
         """
+        if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
+            raise InvalidOptionsError(f'max_iter must be an integer >= 0, got {max_iter!r}')
+        if not (np.isfinite(tol) and tol > 0):
+            raise InvalidOptionsError(f'tol must be a finite number > 0, got {tol!r}')
         if w is not None:
             self.set_weights(w)
         if x0 is not None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import MoirlError, SolverDivergedError
+from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.metrics import feature_distance
 from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
@@ -94,8 +95,7 @@ def isirl(demo: Trajectory, *, features, oc: Callable | None = None,
         IrlResult; samples[0] is the initial set followed by the OC sample of each
         iteration, trajectories[0] the last OC sample.
     """
-    o = options or IsIrlOptions()
-    rng = rng if rng is not None else np.random.default_rng(0)
+    o, rng = learner_arguments(options, IsIrlOptions, rng, callback)
     t_start = time.perf_counter()
     if oc is None:
         oc = features.oc(x0=demo.xs[0], max_iter=o.oc_max_iter, tol=o.oc_tol)

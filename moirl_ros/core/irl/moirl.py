@@ -27,6 +27,7 @@ from scipy.optimize import minimize
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidOptionsError, InvalidWeightsError,
                                    LearningFinishedError, MoirlError, SolverDivergedError)
+from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.identifiability import feature_families, fill_unidentified
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 
@@ -302,12 +303,14 @@ class MoIrl:
     def __init__(self, feature_names: Sequence[str], *, options: MoIrlOptions | None = None,
                  rng: np.random.Generator | None = None, weights0=None,
                  callback: Callable[[IterationRecord], None] | None = None):
-        self.options = options or MoIrlOptions()
+        self.options, self.rng = learner_arguments(options, MoIrlOptions, rng, callback)
         self.feature_names = tuple(feature_names)
         self.n = len(self.feature_names)
         if self.n == 0:
             raise InvalidWeightsError('no features')
-        self.rng = rng if rng is not None else np.random.default_rng(0)
+        if len(set(self.feature_names)) != self.n:
+            repeated = sorted({f for f in self.feature_names if self.feature_names.count(f) > 1})
+            raise InvalidWeightsError(f'feature names repeat: {repeated}')
         if weights0 is None:
             w = np.full(self.n, self.options.w0)
             if self.options.w0_jitter:

@@ -23,6 +23,7 @@ import numpy as np
 
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import MoirlError
+from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.metrics import feature_distance
 from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
@@ -65,8 +66,7 @@ def pi2irl(demo: Trajectory, *, features, oc: Callable | None = None,
         IrlResult; history has one record (the fit is one convex solve), samples[0] is the
         initial set, trajectories[0] the OC solution with the learned weights.
     """
-    o = options or Pi2IrlOptions()
-    rng = rng if rng is not None else np.random.default_rng(0)
+    o, rng = learner_arguments(options, Pi2IrlOptions, rng, callback)
     t0 = time.perf_counter()
     if oc is None:
         oc = features.oc(x0=demo.xs[0], max_iter=o.oc_max_iter, tol=o.oc_tol)

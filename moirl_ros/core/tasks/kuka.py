@@ -29,8 +29,8 @@ import crocoddyl
 
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import MAX_KNOTS, Trajectory, validate_trajectory
-from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidSceneError,
-                                   UnknownRobotError)
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   InvalidSceneError, UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP, Penalty
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
@@ -321,10 +321,10 @@ class KukaTask(Task):
     def __init__(self, scene: KukaScene, *, name: str | None = None, residual: str = 'auto',
                  joint_limits: float | None = JOINT_LIMIT_SCALE):
         if residual not in residuals.BACKENDS:
-            raise ValueError(f'unknown residual backend {residual!r}; use one of '
-                             f'{residuals.BACKENDS}')
+            raise InvalidOptionsError(f'unknown residual backend {residual!r}; use one of '
+                                      f'{residuals.BACKENDS}')
         if joint_limits is not None and not (math.isfinite(joint_limits) and joint_limits > 0):
-            raise ValueError(f'joint_limits must be > 0 or None, got {joint_limits}')
+            raise InvalidOptionsError(f'joint_limits must be > 0 or None, got {joint_limits}')
         self.scene = scene
         self.name = name or scene.name
         self.residual = residual

@@ -23,7 +23,7 @@ from moirl_ros.core.demo import MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
-from moirl_ros.robots.geometry import (finite_vector, positive_number, read_scene_yaml,
+from moirl_ros.robots.geometry import (finite_vector, load_scene_file, positive_number,
                                       scene_name)
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
@@ -173,8 +173,9 @@ class PointMassScene:
 
     @classmethod
     def from_yaml(cls, path) -> 'PointMassScene':
-        """Load a scene file. Raises InvalidSceneError if unreadable or malformed."""
-        return cls.from_dict(read_scene_yaml(path), name=str(path))
+        """Load a scene file. Raises InvalidSceneError, naming the file, if it is unreadable
+        or malformed."""
+        return load_scene_file(path, cls.from_dict)
 
 
 def _weights(goal, xreg, ureg, obstacle, t_goal, t_xreg, t_obstacle) -> dict:
