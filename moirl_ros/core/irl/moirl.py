@@ -56,7 +56,7 @@ class MoIrlOptions:
 
     Attributes:
         w0: initial weight of every feature (Algorithm 1 line 1).
-        max_iter: iteration cap.
+        max_iter: iteration cap, counted from the latest added demonstration.
         n_subsets: N, the number of suffix starts d in D (1 = no sub-sampling).
         l1: lambda of the elastic net (eq. 'delta_w_reg').
         l2: beta of the elastic net.
@@ -335,6 +335,7 @@ class MoIrl:
         self._converged = False
         self._message = 'no demonstration yet'
         self._wall = 0.0
+        self._history_at_add = 0            # len(history) when the latest demo was added
 
     # ------------------------------------------------------------------ public state
     @property
@@ -430,6 +431,7 @@ class MoIrl:
         self._done = False
         self._converged = False
         self._message = 'running'
+        self._history_at_add = len(self._history)
         return len(self._demos) - 1
 
     def _units(self, features, trajectory, phi_star) -> np.ndarray:
@@ -609,7 +611,8 @@ class MoIrl:
         else:
             self._done = True
             self._message = f'no acceptable step in {o.max_trials} trials'
-        if not self._done and len(self._history) + 1 >= o.max_iter:
+        # The cap is per demonstration set: a demonstration added later gets its own budget.
+        if not self._done and len(self._history) + 1 - self._history_at_add >= o.max_iter:
             self._done = True
             self._message = f'iteration cap {o.max_iter} reached'
         wall = time.perf_counter() - t0
