@@ -41,3 +41,4 @@ irl_node:
       lbfgs_gtol: 1.0e-08
       w0_jitter: 0.0
       unidentified_prior: family_max
+      relative_m1: false   # true after a restart from saved weights (README)

@@ -213,3 +213,39 @@ def test_learner_arguments_of_the_wrong_kind_are_named_before_any_solve():
             learn(demo, features=ocp, callback=3)
     with pytest.raises(InvalidWeightsError, match=r"feature names repeat: \['a'\]"):
         MoIrl(['a', 'a', 'b'])
+
+
+def test_the_iteration_cap_counts_from_the_latest_demonstration():
+    """A demonstration added to a learner that hit its cap gets max_iter iterations of its
+    own (it used to get what was left: none)."""
+    task = get_task('pm1')
+    demo = task.demonstration()
+    options = MoIrlOptions(max_iter=2, cost_gap_tol=None, feature_tol=0.0, weight_tol=0.0)
+    learner = MoIrl(task.make_ocp().feature_names, options=options)
+    learner.add_demonstration(demo, features=task.make_ocp())
+    learner.run()
+    assert len(learner.history) == 2 and learner.message == 'iteration cap 2 reached'
+    learner.add_demonstration(demo, features=task.make_ocp())
+    learner.run()
+    assert len(learner.history) == 4 and learner.message == 'iteration cap 2 reached'
+
+
+def test_relative_m1_does_not_fall_when_every_weight_shrinks_alike():
+    """Eq. 'm1' falls as c^2 under w -> c w, which changes no OC solution; the relative m1
+    does not, and its slope along a step matches finite differences."""
+    task = get_task('pm1')
+    demo = task.demonstration()
+    for relative in (False, True):
+        learner = MoIrl(task.make_ocp().feature_names,
+                        options=MoIrlOptions(relative_m1=relative))
+        learner.add_demonstration(demo, features=task.make_ocp())
+        w = learner.weights * np.linspace(1.0, 3.0, learner.n)
+        phis = [d.phi for d in learner._demos]
+        m1 = learner._merits(w, phis)[0]
+        shrunk = learner._merits(0.5 * w, phis)[0]
+        assert shrunk == pytest.approx(m1 if relative else 0.25 * m1, rel=1e-12)
+        dw = np.random.default_rng(1).normal(size=learner.n) * w
+        h = 1e-6
+        numeric = (learner._merits(w + h * dw, phis)[0]
+                   - learner._merits(w - h * dw, phis)[0]) / (2 * h)
+        assert learner._dm1(w, dw, phis) == pytest.approx(numeric, rel=1e-5)

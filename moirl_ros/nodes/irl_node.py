@@ -204,7 +204,13 @@ class IrlNode(Node):
         return np.maximum(np.asarray(record['values'], dtype=float), 1e-12)
 
     def _new_learning(self, weights0=None) -> DemonstrationLearner:
-        return DemonstrationLearner(task=self._task_name, options=self._options,
+        options = self._options
+        if weights0 is not None and not options.relative_m1:
+            # Resumed from fitted weights, eq. 'm1' accepts steps that only shrink every
+            # weight (see MoIrlOptions.relative_m1): learning on from them, over a new
+            # demonstration, drifted the weights towards 0.
+            options = options.replace(relative_m1=True)
+        return DemonstrationLearner(task=self._task_name, options=options,
                                     seed=self._seed, oc_max_iter=self._oc_max_iter,
                                     oc_tol=self._oc_tol, weights0=weights0,
                                     min_knots=self._min_knots, max_knots=self._max_knots)

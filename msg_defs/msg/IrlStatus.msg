@@ -10,8 +10,9 @@ bool step_accepted
 float64 alpha
 
 # Merit values after the iteration: m1 (eq. m1), half the squared cost difference
-# 0.5 (w . (Phi* - Phi~))^2; m2 (eq. m2), the feature distance ||Phi* - Phi~|| (per-feature
-# normalised unless moirl.normalize_merits is false). Summed over the demonstrations.
+# 0.5 (w . (Phi* - Phi~))^2 (over (w . Phi*)^2 with moirl.relative_m1, as after a restart);
+# m2 (eq. m2), the feature distance ||Phi* - Phi~|| (per-feature normalised unless
+# moirl.normalize_merits is false). Summed over the demonstrations.
 float64 m1
 float64 m2
 

@@ -68,6 +68,11 @@ class MoIrlOptions:
         sign_flip_damping: halve a weight's allowed step range when its step changes sign.
         step_acceptance: False accepts alpha = 1 always (ablation).
         c1: Armijo constant on m1.
+        relative_m1: m1 = 0.5 (w.(Phi* - Phi~) / w.Phi*)^2 instead of eq. 'm1'. Eq. 'm1'
+            falls when every weight shrinks alike, which changes no OC solution: learning
+            resumed from fitted weights (irl_node after a restart) accepted such steps until
+            the weights collapsed. Off by default: from w0 it measured slightly worse (Kuka
+            9/15 against 10/15 successes over 15 expert weightings, PM3 9/12 against 10/12).
         c2: curvature (Wolfe) constant on m1.
         alpha_factor: alpha <- alpha * alpha_factor after a rejected trial.
         max_trials: step-size trials before the algorithm stops.
@@ -121,6 +126,7 @@ class MoIrlOptions:
     lbfgs_gtol: float = 1e-8
     w0_jitter: float = 0.0
     unidentified_prior: str | None = None
+    relative_m1: bool = False
 
     def __post_init__(self):
         def check(option, ok, requirement):
@@ -158,7 +164,7 @@ class MoIrlOptions:
     def paper(cls, **changes) -> 'MoIrlOptions':
         """The paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits."""
         base = dict(window=1, shrink_floor=0.0, skip_m1_if_ascent=False, m2_initial='inf',
-                    normalize_merits=False)
+                    normalize_merits=False, relative_m1=False)
         return cls(**{**base, **changes})
 
     ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
@@ -518,7 +524,7 @@ class MoIrl:
         cost_star = 0.0
         for d, phi in zip(self._demos, phis):
             e = d.phi_star - phi
-            m1 += 0.5 * float(w @ e) ** 2
+            m1 += 0.5 * (float(w @ e) / self._m1_scale(w, d)) ** 2
             u = d.units if self.options.normalize_merits else 1.0
             sq += float(np.sum((e / u) ** 2))
             ref += float(np.sum((d.phi_star / u) ** 2))
@@ -534,8 +540,20 @@ class MoIrl:
         total = 0.0
         for d, phi in zip(self._demos, phis):
             e = d.phi_star - phi
-            total += float(w @ e) * float(e @ dw)
+            if self.options.relative_m1:
+                # r = w.e / w.Phi*: dr = (dw.e (w.Phi*) - (w.e)(dw.Phi*)) / (w.Phi*)^2.
+                c = self._m1_scale(w, d)
+                r = float(w @ e) / c
+                total += r * (float(e @ dw) * c - float(w @ e) * float(d.phi_star @ dw)) / c**2
+            else:
+                total += float(w @ e) * float(e @ dw)
         return total
+
+    def _m1_scale(self, w, d) -> float:
+        """The divisor of the cost difference in m1: w . Phi* (relative_m1), else 1."""
+        if not self.options.relative_m1:
+            return 1.0
+        return max(float(w @ d.phi_star), 1e-300)
 
     # ------------------------------------------------------------------ one iteration
     def step(self) -> IterationRecord:
