@@ -360,8 +360,8 @@ def test_weights_are_applied_in_place_and_bad_weights_rejected(loop, expert):
     # Every weight 0: any motion is optimal and the joint-limit penalty vanishes with them.
     probe.weights_pub.publish(weights_msg(names, 0.0 * w, iteration=11,
                                           duration_s=expert.duration_s))
-    loop.wait(lambda: loop.mpc_log_has('weights from irl iteration 11 rejected: every weight '
-                                       'is 0: there is no cost to plan with'),
+    loop.wait(lambda: loop.mpc_log_has('CostWeights rejected: every weight is 0: there is no '
+                                       'cost to plan with'),
               'the all-zero weights to be rejected', timeout=DISCOVERY_TIMEOUT_S)
     text = loop.mpc_log.read_text(errors='replace')
     assert "unknown ['running/no_such_feature']" in text, text

@@ -76,6 +76,14 @@ def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.nd
     return xs, us
 
 
+def check_plannable(w):
+    """``w`` unless every weight is 0, else InvalidWeightsError: any motion is then optimal,
+    and the penalties, scaled by the largest weight, vanish too."""
+    if not np.any(w):
+        raise InvalidWeightsError('every weight is 0: there is no cost to plan with')
+    return w
+
+
 class ModelPredictiveController:
     """Shrinking-horizon SQP on a FeatureOCP (receding once the task time is over).
 
@@ -157,9 +165,7 @@ class ModelPredictiveController:
                 to plan with: any motion is optimal, and the penalties, scaled by the largest
                 weight, vanish too).
         """
-        w = self.ocp.check_weights(w)
-        if not w.any():
-            raise InvalidWeightsError('every weight is 0: there is no cost to plan with')
+        w = check_plannable(self.ocp.check_weights(w))
         self._weights = w.copy()
         self.ocp.set_weights(self.hold_weights(w) if self._holding else w)
 

@@ -38,7 +38,7 @@ from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
-from moirl_ros.core.mpc import ModelPredictiveController
+from moirl_ros.core.mpc import ModelPredictiveController, check_plannable
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
@@ -223,6 +223,8 @@ class MpcNode(Node):
     def _on_weights(self, msg: CostWeights) -> None:
         try:
             weights = conversions.weights_from_msg(msg)
+            # Now, not only when applied: weights that wait for the scene replace good ones.
+            check_plannable(list(weights.values()))
         except MoirlError as exc:
             self.get_logger().error(f'CostWeights rejected: {exc}')
             return
