@@ -293,8 +293,13 @@ class MpcNode(Node):
         self._x_stamp = self.get_clock().now()
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
-            self._publish_torque(last.torque(self._x, max(self._x_time() - self._plan_time,
-                                                          0.0)))
+            elapsed = max(self._x_time() - self._plan_time, 0.0)
+            if self._max_tick_gap and elapsed > self._max_tick_gap:
+                # A plan that old was made for another moment (a restarted robot, a stall):
+                # its feedback gains on this state gave 124 Nm to a restarted simulation.
+                # The next tick plans from this state.
+                return
+            self._publish_torque(last.torque(self._x, elapsed))
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
