@@ -305,3 +305,19 @@ def test_rollout_starts_are_free_and_at_rest(task):
     for x in starts:
         assert x.shape == (14,) and np.all(x[7:] == 0)
         assert np.abs(x[:7] - task.scene.start).max() <= kuka.ROLLOUT_NOISE
+
+
+def test_a_demonstration_of_a_scene_with_other_boxes_is_refused_in_a_short_message():
+    from moirl_ros.core.errors import InvalidWeightsError
+    from moirl_ros.core.irl import MoIrl
+    kuka, changed = get_task('kuka'), get_task('kuka_changed')
+    learner = MoIrl(kuka.make_ocp().feature_names)
+    with pytest.raises(InvalidWeightsError) as info:
+        learner.add_demonstration(changed.demonstration(), features=changed.make_ocp())
+    text = str(info.value)
+    assert text.startswith("its features are not the learner's: unknown ['running/obstacle_"
+                           "iiwa_link_4_back', "), text
+    assert 'and 29 more' in text and 'one node per scene' in text and len(text) < 600, text
+    with pytest.raises(InvalidWeightsError, match=r'and 29 more; the obstacle features are '
+                       r"named by the scene's boxes"):
+        kuka.make_ocp().weights_from_dict(dict.fromkeys(changed.make_ocp().feature_names, 1.0))

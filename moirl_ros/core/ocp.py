@@ -27,6 +27,23 @@ RUNNING = 'running'
 TERMINAL = 'terminal'
 
 
+#: Why feature names differ between two problems of one robot: their boxes (one obstacle
+#: feature per link and box, named by the box).
+_SCENE_HINT = ('; the obstacle features are named by the scene\'s boxes: weights and '
+               'demonstrations of a scene with other boxes do not fit this problem')
+
+
+def name_difference(given, expected, *, shown: int = 3) -> str:
+    """'unknown [...], missing [...]' of two name collections, at most ``shown`` names each
+    (a scene's 37 features would fill a log line twice over)."""
+    def some(names):
+        names = sorted(names)
+        more = f' and {len(names) - shown} more' if len(names) > shown else ''
+        return f'{names[:shown]}{more}'
+    given, expected = set(given), set(expected)
+    return f'unknown {some(given - expected)}, missing {some(expected - given)}'
+
+
 @dataclasses.dataclass(frozen=True)
 class Feature:
     """One named cost feature.
@@ -206,7 +223,9 @@ class FeatureOCP:
         unknown = sorted(set(weights) - set(self.feature_names))
         missing = [n for n in self.feature_names if n not in weights]
         if unknown or missing:
-            raise InvalidWeightsError(f'weights by name: unknown {unknown}, missing {missing}')
+            raise InvalidWeightsError(
+                f'weights by name: {name_difference(weights, self.feature_names)}'
+                + _SCENE_HINT)
         return self.check_weights([weights[n] for n in self.feature_names])
 
     def set_weights(self, w) -> None:

@@ -30,6 +30,7 @@ from moirl_ros.core.errors import (InvalidOptionsError, InvalidWeightsError,
 from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.identifiability import feature_families, fill_unidentified
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
+from moirl_ros.core.ocp import name_difference
 
 OcCallable = Callable[[np.ndarray, 'Trajectory | None'], Trajectory]
 
@@ -404,9 +405,14 @@ class MoIrl:
             InvalidDemonstrationError, InvalidWeightsError, SolverDivergedError.
         """
         if tuple(features.feature_names) != self.feature_names:
+            if set(features.feature_names) == set(self.feature_names):
+                raise InvalidWeightsError('the feature map has the learner\'s features in '
+                                          'another order')
             raise InvalidWeightsError(
-                f'feature map has features {features.feature_names}, the learner '
-                f'{self.feature_names}')
+                'its features are not the learner\'s: '
+                f'{name_difference(features.feature_names, self.feature_names)}; the obstacle '
+                "features are named by the scene's boxes: one learner learns over scenes with "
+                'the same boxes (irl_node: ~/reset, or one node per scene)')
         validate_trajectory(trajectory, nx=features.nx, nu=features.nu, dt=features.dt,
                             horizon=features.horizon)
         if oc is None:
