@@ -410,6 +410,35 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
     assert all(math.isfinite(x) for _, c in probe.commands[n_commands:] for x in c.data)
 
 
+def test_all_zero_weights_before_the_scene_do_not_replace_the_good_ones(loop, expert,
+                                                                      tmp_path):
+    """Weights wait for the scene; all-zero ones are refused on arrival, so the scene applies
+    the good weights that came before them."""
+    probe = loop.probe
+    names, w = list(expert.feature_names), np.asarray(expert.expert_weights, float)
+    scene_pub = probe.node.create_publisher(Scene, '/zero/scene', LATCHED)
+    weights_pub = probe.node.create_publisher(CostWeights, '/zero/weights', LATCHED)
+    log = tmp_path / 'zero_mpc.log'
+    argv = [MPC_NODE, '--ros-args', '-r', '__node:=zero_mpc', '-r', '/moirl/scene:=/zero/scene',
+            '-r', '/moirl/weights:=/zero/weights', '-p', 'command_topic:=/zero/commands']
+    with process(argv, log_path=log) as node:
+        loop.wait(lambda: weights_pub.get_subscription_count() > 0
+                  and scene_pub.get_subscription_count() > 0, 'the node to subscribe',
+                  timeout=DISCOVERY_TIMEOUT_S)
+        weights_pub.publish(weights_msg(names, w, iteration=21, duration_s=expert.duration_s))
+        loop.wait(lambda: 'weights from irl iteration 21 kept until a scene arrives'
+                  in log.read_text(), 'the good weights to arrive', timeout=DISCOVERY_TIMEOUT_S)
+        weights_pub.publish(weights_msg(names, 0.0 * w, iteration=22, duration_s=0.5))
+        loop.wait(lambda: 'CostWeights rejected: every weight is 0' in log.read_text(),
+                  'the all-zero weights to be refused', timeout=DISCOVERY_TIMEOUT_S)
+        scene_pub.publish(probe.scene)
+        loop.wait(lambda: 'weights from irl iteration 21 applied' in log.read_text(),
+                  'the scene to apply the good weights', timeout=DISCOVERY_TIMEOUT_S)
+        assert node.poll() is None, log.read_text()
+    text = log.read_text()
+    assert f"scene 'kuka': 20 knots over {expert.duration_s:g} s" in text, text
+
+
 def test_a_late_node_with_learned_weights_waits_for_their_demonstration_then_plans(
         loop, expert, tmp_path):
     """A node that gets learned (IRL) weights but no demonstration waits GUIDE_WAIT_S from

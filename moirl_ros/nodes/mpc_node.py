@@ -234,6 +234,7 @@ class MpcNode(Node):
             self._weights = weights  # applied when the scene arrives
             self._weights_source = source
             self._weights_duration = msg.duration_s
+            self.get_logger().info(f'weights from {source} kept until a scene arrives')
             return
         if not self._apply(weights, source):
             return  # rejected weights change nothing, not even the planned duration
