@@ -233,6 +233,13 @@ def test_a_restart_after_finished_learning_keeps_the_weights_until_a_new_demonst
             np.testing.assert_array_equal(first.values, saved['values'])
             teacher.wait(lambda: 'learning had finished before the restart' in log2.read_text(),
                          'the node to leave finished learning be', proc=proc, log=log2)
+            # One status says so, for a monitor: finished, numbered as the last iteration.
+            teacher.wait(lambda: teacher.status, 'the status of the resumed node', proc=proc,
+                         log=log2)
+            resumed = teacher.status.pop(0)
+            assert resumed.finished and not resumed.step_accepted, resumed
+            assert resumed.iteration == last.iteration and resumed.demonstrations == 1
+            assert resumed.message == f'{last.message} (before the restart)'
             # A new demonstration (the first 0.6 s) learns on, over both, numbered on.
             teacher.demo_pub = teacher.node.create_publisher(
                 Demonstration, '/done/moirl/demonstration', DEMONSTRATION_QOS)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import queue
 import sys
 import threading
@@ -236,6 +237,13 @@ class IrlNode(Node):
         if learner is None or learner.n_demonstrations != self._n_saved:
             return  # some were rejected (other limits now): learn over the ones taken
         learner.stop(f'{finished} (before the restart)')
+        # A monitor that joins now learns that learning is over (no iteration will say it).
+        status = IrlStatus(iteration=self._iteration_base, step_accepted=False, alpha=0.0,
+                           m1=math.nan, m2=math.nan, cost_gap=math.nan, window_size=0,
+                           demonstrations=learner.n_demonstrations, converged=False,
+                           finished=True, message=learner.message, wall_time_s=0.0)
+        status.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(status)
         self.get_logger().info(f'learning had finished before the restart ({finished}); '
                                'waiting for a new demonstration')
 
