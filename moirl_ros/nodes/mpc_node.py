@@ -241,6 +241,9 @@ class MpcNode(Node):
         self._weights_duration = msg.duration_s  # also for the problems of later scenes
         if not self._duration and msg.duration_s > 0:
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
+            if msg.duration_s != self._controller.duration_s:
+                self.get_logger().info(f'task duration {msg.duration_s:g} s, the weights\' '
+                                       f'(was {self._controller.duration_s:g} s)')
             self._controller.duration_s = msg.duration_s
             self._controller.min_horizon_s = min(self._min_horizon, msg.duration_s)
 
