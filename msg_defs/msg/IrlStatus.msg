@@ -16,11 +16,6 @@ float64 alpha
 float64 m1
 float64 m2
 
-# Relative cost gap w . (Phi* - Phi~) / w . Phi*: how much cheaper the learner's solution is
-# than the demonstrations under the learned weights; learning converges below
-# moirl.cost_gap_tol (1 %).
-float64 cost_gap
-
 # Number of sampled trajectories in the partition function (moving window size L in use).
 uint32 window_size
 
@@ -37,3 +32,9 @@ string message
 
 # Wall time of the iteration, s.
 float64 wall_time_s
+
+# Relative cost gap w . (Phi* - Phi~) / w . Phi*: how much cheaper the learner's solution is
+# than the demonstrations under the learned weights; learning converges below
+# moirl.cost_gap_tol (1 %). Last, so that a message of the definition before it (a bag
+# recorded earlier) fails to decode instead of being misread.
+float64 cost_gap
