@@ -166,16 +166,15 @@ def _check_scene_of_demonstrations(task, messages, scene_file) -> None:
     cost ratio would compare the learned weights against the wrong expert, feature by
     feature."""
     from moirl_ros import conversions
-    from moirl_ros.robots.model import ALIASES
+    from moirl_ros.robots.model import canonical_robot_name
     expected = conversions.scene_from_msg(conversions.scene_to_msg(task.scene))
     for message in messages:
         try:
             recorded = conversions.scene_from_msg(message.scene)
         except MoirlError:
             continue        # a malformed scene: the learner rejects the demonstration itself
-        robots = [ALIASES.get(name.lower(), name.lower())
-                  for name in (recorded.robot_name, expected.robot_name)]
-        if robots[0] != robots[1]:
+        if (canonical_robot_name(recorded.robot_name)
+                != canonical_robot_name(expected.robot_name)):
             raise InvalidSceneError(
                 f'--scene {scene_file}: scene {task.scene.name!r} has robot '
                 f'{expected.robot_name!r}, but demonstration {message.id!r} was recorded on '

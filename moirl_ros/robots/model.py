@@ -193,6 +193,12 @@ def known_robots() -> tuple[str, ...]:
     return tuple(_LOADERS)
 
 
+def canonical_robot_name(name: str) -> str:
+    """The name :func:`load_robot` knows a robot by ('KUKA' and 'iiwa' -> 'iiwa14')."""
+    key = str(name).lower()
+    return ALIASES.get(key, key)
+
+
 def load_robot(name: str) -> RobotModel:
     """Load a robot by name; nothing is downloaded.
 
@@ -206,8 +212,7 @@ def load_robot(name: str) -> RobotModel:
     Raises:
         UnknownRobotError: the name is not known; the message lists the known names.
     """
-    key = ALIASES.get(str(name).lower(), str(name).lower())
-    loader = _LOADERS.get(key)
+    loader = _LOADERS.get(canonical_robot_name(name))
     if loader is None:
         raise UnknownRobotError(
             f'unknown robot {name!r}; known robots: {", ".join(known_robots())} '
