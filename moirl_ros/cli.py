@@ -54,10 +54,8 @@ def _cmd_learn(args) -> int:
         except InvalidOptionsError as exc:
             if exc.option not in ('min_knots', 'max_knots'):
                 raise
-            raise InvalidOptionsError(
-                f'--{exc.option.replace("_", "-")} must be '
-                f'{exc.requirement.replace("min_knots", "--min-knots")}, got {exc.value!r}'
-            ) from exc
+            raise exc.renamed(f'--{exc.option.replace("_", "-")}', requirement=(
+                exc.requirement.replace('min_knots', '--min-knots'))) from exc
     elif args.task is None:
         raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
     else:

@@ -55,6 +55,16 @@ class InvalidOptionsError(MoirlError, ValueError):
         return cls(f'{owner}: {option} must be {requirement}, got {value!r}', option=option,
                    requirement=requirement, value=value)
 
+    def renamed(self, option: str, *, kind: str = '',
+                requirement: str | None = None) -> 'InvalidOptionsError':
+        """This error about the same value, of the option as a caller names it
+        ('moirl.max_trials' with kind 'parameter ', '--max-knots'): 'KINDOPTION must be
+        REQUIREMENT, got VALUE'; ``requirement`` rewords the requirement too. Only for an
+        error about one option (``option`` set)."""
+        requirement = self.requirement if requirement is None else requirement
+        return type(self)(f'{kind}{option} must be {requirement}, got {self.value!r}',
+                          option=option, requirement=requirement, value=self.value)
+
 
 class LearningFinishedError(MoirlError, RuntimeError):
     """A learner was stepped after it terminated (add a demonstration to continue)."""

@@ -70,10 +70,7 @@ def parameter_error(exc: InvalidOptionsError, *, prefix: str = '') -> InvalidOpt
     returned as it is."""
     if exc.option is None:
         return exc
-    name = prefix + exc.option
-    return InvalidOptionsError(
-        f'parameter {name} must be {exc.requirement}, got {exc.value!r}', option=name,
-        requirement=exc.requirement, value=exc.value)
+    return exc.renamed(prefix + exc.option, kind='parameter ')
 
 
 def check_positive(name: str, value: float) -> float:
