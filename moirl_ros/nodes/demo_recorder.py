@@ -93,8 +93,7 @@ class DemoRecorder(Node):
         self._default_robot = p['robot_name']
         self._id_prefix = p['id_prefix'] or 'demo-' + datetime.datetime.now(
             datetime.timezone.utc).strftime('%Y%m%dT%H%M%S')
-        self._robots = {}
-        self._robot = self._load_robot(self._default_robot)  # fails early on a bad name
+        self._robot = load_robot(self._default_robot)  # fails early on a bad name
         self._joint_names = tuple(self._robot.joint_names)
 
         self._scene: Scene | None = None
@@ -150,11 +149,6 @@ class DemoRecorder(Node):
                         re.fullmatch(r'[A-Za-z0-9_.-]*', p['id_prefix']) is not None,
                         "letters, digits, '_', '.' and '-' only")
 
-    def _load_robot(self, name: str):
-        if name not in self._robots:
-            self._robots[name] = load_robot(name)
-        return self._robots[name]
-
     # ------------------------------------------------------------------ scene
     def _on_scene(self, msg: Scene) -> None:
         # The takes carry their scene, robot named: the learner reads the robot from it.
@@ -163,8 +157,7 @@ class DemoRecorder(Node):
             # Checked here as the learner checks it (start, goal, boxes, robot, joints in the
             # robot's order), not only there: a take in a scene it refuses would be recorded
             # and then thrown away.
-            conversions.task_from_scene_msg(msg)
-            robot = self._load_robot(name)
+            robot = conversions.task_from_scene_msg(msg).robot
         except MoirlError as exc:
             self.get_logger().error(f'Scene {msg.name!r} ignored: {exc}')
             return
