@@ -7,12 +7,14 @@ it to SUBCOMMANDS.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 
 from moirl_ros.argtypes import nonnegative_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
-from moirl_ros.output import IMAGE_SUFFIXES, check_output_file, write_json, writing
+from moirl_ros.output import (IMAGE_SUFFIXES, check_output_file, dumps_json, write_json,
+                              writing)
 
 
 def _fmt_record(r) -> str:
@@ -23,6 +25,17 @@ def _fmt_record(r) -> str:
 
 
 def _cmd_learn(args) -> int:
+    if args.json != '-':
+        return _learn(args)
+    # --json -: the JSON alone on stdout (for a pipe into jq), the report on stderr.
+    with contextlib.redirect_stdout(sys.stderr):
+        data = _learn(args)
+    sys.stdout.write(dumps_json(data))
+    return 0
+
+
+def _learn(args):
+    """Learn and print the report; returns 0, or the JSON data with --json -."""
     from moirl_ros import api
 
     def progress(record):
@@ -33,7 +46,7 @@ def _cmd_learn(args) -> int:
               flush=True)
 
     # Checked before learning: a run must not be lost to a path it cannot write at the end.
-    if args.json:
+    if args.json and args.json != '-':
         check_output_file(args.json, what='--json')
     if args.png:
         check_output_file(args.png, what='--png', suffixes=IMAGE_SUFFIXES)
@@ -65,17 +78,24 @@ def _cmd_learn(args) -> int:
     data = report.to_json()
     ev = report.evaluation
     print(f'\n{report.result.message}')
+    # Only the hidden expert weights score a cost: a bag's scene, or a --scene without them,
+    # has none.
+    def scored(ratio: float) -> str:
+        if report.task.expert_weights is None:
+            return 'n/a (the scene has no expert_weights)'
+        return f'{ratio:.4f}'
+    ratio = scored(data['cost_ratio'])
+    guided = f'{scored(data["guided_cost_ratio"])} ({data["guided_collisions"]} colliding knots)'
     rows = [('task', data['task']), ('algorithm', data['algorithm']),
             ('iterations', data['iterations']), ('OC solves', data['oc_solves']),
             ('wall time [s]', f'{data["wall_time_s"]:.3f}'),
-            ('cost ratio w*.Phi / w*.Phi* (learned / demo)', f'{data["cost_ratio"]:.4f}'),
+            ('cost ratio w*.Phi / w*.Phi* (learned / demo)', ratio),
             ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
             ('collisions [knots]', data['collisions']),
             *([] if data['joint_limit_violation'] is None else [
                 ('outside the joint limits by [rad]', f'{data["joint_limit_violation"]:.3f}')]),
-            ('cost ratio, warm-started from the demo',
-             f'{data["guided_cost_ratio"]:.4f} ({data["guided_collisions"]} colliding knots)')]
+            ('cost ratio, warm-started from the demo', guided)]
     width = max(len(k) for k, _ in rows)
     print('-' * (width + 14))
     for key, value in rows:
@@ -108,7 +128,7 @@ def _cmd_learn(args) -> int:
         print(f'  start ({start})  goal distance '
               f'{r.goal_distance:6.3f} m  collisions {r.collisions:2d}{outside}  '
               f'{"ok" if r.success else "FAIL"}')
-    if args.json:
+    if args.json and args.json != '-':
         with writing(args.json, what='--json'):
             write_json(args.json, data)
         print(f'wrote {args.json}')
@@ -117,7 +137,7 @@ def _cmd_learn(args) -> int:
         with writing(args.png, what='--png'):
             plots.plot_learning(report, args.png)
         print(f'wrote {args.png}')
-    return 0
+    return data if args.json == '-' else 0
 
 
 def add_learn(subparsers) -> None:
@@ -140,7 +160,8 @@ def add_learn(subparsers) -> None:
     p.add_argument('--max-knots', type=nonnegative_int, default=MAX_KNOTS,
                    help='with --bag: skip a demonstration with more knots, as irl_node\'s '
                    f'max_knots (default {MAX_KNOTS})')
-    p.add_argument('--json', metavar='FILE', help='write the figures as JSON')
+    p.add_argument('--json', metavar='FILE', help='write the figures as JSON (- for stdout; '
+                   'the report then goes to stderr)')
     p.add_argument('--png', metavar='FILE', help='write a figure like the paper\'s Fig. 1')
     p.add_argument('--seed', type=nonnegative_int, default=0, help='random seed (default 0)')
     p.add_argument('--algorithm',

@@ -49,6 +49,17 @@ def test_learn_pm1_json_png_and_table(tmp_path, capsys):
         data['normalized_weights']['running/goal'], rel=1e-3)
 
 
+def test_json_dash_writes_the_json_alone_to_stdout_and_the_report_to_stderr(
+        tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)          # a file named '-' would land here
+    assert cli.main(['learn', 'pm1', '--rollouts', '0', '--json', '-']) == 0
+    out, err = capsys.readouterr()
+    data = json.loads(out)
+    assert KEYS <= set(data) and data['task'] == 'pm1'
+    assert err.splitlines()[0].startswith('iter   1') and 'cost ratio' in err
+    assert 'wrote' not in err and not (tmp_path / '-').exists()
+
+
 def test_learn_without_rollouts_prints_no_generalisation_line(capsys):
     assert cli.main(['learn', 'pm1', '--rollouts', '0']) == 0
     assert 'generalisation' not in capsys.readouterr().out

@@ -351,6 +351,9 @@ def test_moirl_learn_bag_learns_from_the_recorded_demonstration_as_from_the_mess
     learned = json.loads(out.read_text())
     assert learned['weights'] == online.weights_by_name()  # same seed, same weights, exactly
     assert learned['iterations'] == online.iterations
+    # The bag's scene carries no hidden weights: the table says so instead of 'nan'.
+    assert learned['cost_ratio'] is None
+    assert 'n/a (the scene has no expert_weights)' in proc.stdout, proc.stdout
 
 
 def _demonstration_bag(path, scene, demos):
