@@ -93,7 +93,10 @@ def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled)
         during = [t for t, _ in loop.probe.commands if t0 + 0.15 < t < t1]
         assert during == [], f'{len(during)} commands on states older than 0.1 s'
         assert any(t > t1 for t, _ in loop.probe.commands)
-        assert 's old (more than max_tick_gap_s 0.1 s): no plan and no command' in log, log
+        stale = [line for line in log.splitlines() if 's old (more than max_tick_gap_s 0.1 s): '
+                 'no plan and no command' in line]
+        assert len(stale) == 1, log          # said once per gap, not once a tick
+        assert 'joint states arrive again after' in log, log
 
 
 def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):

@@ -147,6 +147,8 @@ class MpcNode(Node):
         self._ready_at: float | None = None    # when the node could first plan this task
         self._x: np.ndarray | None = None
         self._x_stamp = None  # node-clock Time the latest state arrived: the task's time
+        self._stale_since: float | None = None  # arrival of the state the watchdog found old
+        self._stale_said = -math.inf             # when it last said so
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
@@ -295,6 +297,11 @@ class MpcNode(Node):
             return
         self._x = np.concatenate([q, v])
         self._x_stamp = self.get_clock().now()
+        if self._stale_since is not None:
+            self.get_logger().info(
+                f'joint states arrive again after {self._x_time() - self._stale_since:.3f} s '
+                'without: planning from the latest')
+            self._stale_since = None
         last = self._controller.last if self._controller is not None else None
         if last is not None and self._weights is not None and self._plan_time is not None:
             elapsed = max(self._x_time() - self._plan_time, 0.0)
@@ -312,10 +319,17 @@ class MpcNode(Node):
         if self._max_tick_gap and age > self._max_tick_gap:
             # A watchdog: torques planned from a stale state are open loop for a robot that
             # may still move; without commands the driver's own timeout holds it (sim_node).
-            self.get_logger().warning(
-                f'the latest joint state is {age:.3f} s old (more than max_tick_gap_s '
-                f'{self._max_tick_gap:g} s): no plan and no command until a new one arrives',
-                throttle_duration_sec=1.0)
+            # Said once per gap, then every 10 s while it lasts (a robot restarting takes
+            # seconds), and the end of the gap is logged.
+            if self._stale_since is None:
+                self._stale_since = self._x_time()
+                self._stale_said = -math.inf
+            if self._clock_s() - self._stale_said >= 10.0:
+                self._stale_said = self._clock_s()
+                self.get_logger().warning(
+                    f'the latest joint state is {age:.3f} s old (more than max_tick_gap_s '
+                    f'{self._max_tick_gap:g} s): no plan and no command until a new one '
+                    'arrives')
             return
         try:
             if self._controller.last is None:
