@@ -8,10 +8,13 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-#: The learner's own per-iteration feature distance (IterationRecord.feature_distance): its
-#: merit m2 over the demonstration's own norm, both per-feature normalised, so neither the
-#: m2 nor the raw distance that `moirl learn` prints.
-SAMPLE_DISTANCE_LABEL = 'feature distance of the sample, m2 / ||Phi*|| (per-feature normalised)'
+#: The learner's own per-iteration feature distance (IterationRecord.feature_distance). MO-IRL's
+#: is its merit m2 over the demonstration's own norm, both per-feature normalised, so neither
+#: the m2 nor the raw distance that `moirl learn` prints; the baselines' is the raw one.
+SAMPLE_DISTANCE_LABELS = {
+    'mo': 'feature distance of the sample, m2 / ||Phi*|| (per-feature normalised)',
+    'is': 'feature distance of the OC solution, ||Phi* - Phi|| / ||Phi*||',
+    'pi2': 'feature distance of the OC solution, ||Phi* - Phi|| / ||Phi*||'}
 
 
 def _generalisation(ev) -> str:
@@ -66,7 +69,8 @@ def plot_learning(report, path) -> None:
     hist = report.result.history
     it = [r.iteration for r in hist]
     ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='|cost gap|')
-    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label=SAMPLE_DISTANCE_LABEL)
+    ax.semilogy(it, [r.feature_distance for r in hist], 's-',
+                label=SAMPLE_DISTANCE_LABELS[report.algorithm])
     ax.set_xlabel('iteration')
     ax.set_title(f'cost ratio {ev.cost_ratio:.4f}')
     ax.legend(fontsize=8)
@@ -192,7 +196,8 @@ def plot_learning_arm(report, path) -> None:
     hist = report.result.history
     it = [r.iteration for r in hist]
     ax.semilogy(it, [max(abs(r.cost_gap), 1e-12) for r in hist], 'o-', label='|cost gap|')
-    ax.semilogy(it, [r.feature_distance for r in hist], 's-', label=SAMPLE_DISTANCE_LABEL)
+    ax.semilogy(it, [r.feature_distance for r in hist], 's-',
+                label=SAMPLE_DISTANCE_LABELS[report.algorithm])
     ax.set_xlabel('iteration')
     ax.set_title(f'cost ratio {ev.cost_ratio:.4f}, collisions {ev.collisions}')
     ax.legend(fontsize=8)

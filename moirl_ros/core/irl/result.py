@@ -26,7 +26,9 @@ class IterationRecord:
         n_samples: trajectories in the partition function (all demonstrations).
         oc_solves: OC solves so far (cumulative).
         wall_time_s: wall time of this iteration.
-        feature_distance: relative distance of the features, normalised as m2.
+        feature_distance: relative distance of the features: MO-IRL's m2 / ||Phi*||,
+            normalised as m2; IS-IRL's and PI2-IRL's raw ||Phi* - Phi|| / ||Phi*|| (they
+            have no per-feature units).
         cost_gap: w.(Phi* - Phi~) / w.Phi*, summed over demonstrations (>= 0 when the OC
             solves are optimal).
         converged: the convergence test passed after this iteration.
