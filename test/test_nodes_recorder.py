@@ -413,3 +413,32 @@ def test_ctrl_c_mid_recording_says_the_take_is_discarded(tmp_path, teacher):
     assert re.search(r'stopping: the recording in progress \(0\.\d\d s\) is discarded, '
                      r'unfinished', text), text
     assert teacher.demos == []
+
+
+def test_auto_mode_after_the_stream_restarts_records_only_a_motion_it_saw_start(tmp_path,
+                                                                               teacher):
+    """The simulation restarts (32 s without joint states) and the recorder's first new
+    sample is already moving: that motion is named and not recorded (it used to be rejected
+    later as 'a gap of 32 s between samples 0 and 1'); the next whole motion is."""
+    params = write_params(tmp_path / 'recorder.yaml', mode='auto', dt=DT,
+                          velocity_threshold=THRESHOLD, still_time=STILL_TIME, id_prefix='rs')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log):
+        teacher.publish_scene()
+        teacher.wait_for_recorder()
+        teacher.stream(np.repeat(teacher.q[None], int(0.4 * RATE_HZ), axis=0))  # armed
+        teacher.k += int(32 * RATE_HZ)
+        rows = teacher.still_move_still(still=0.0)
+        teacher.stream(rows[int(0.2 * RATE_HZ):])                 # joined mid-motion
+        wait_for(lambda: 'motion not recorded: no joint state for 32.' in log.read_text(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the interrupted motion to be named',
+                 spin=teacher.spin)
+        assert 'its start was not seen' in log.read_text()
+        rows = teacher.still_move_still()
+        stamps = teacher.stream(rows)
+        teacher.wait_for_demos(1, 'the next demonstration')
+        assert [d.id for d in teacher.demos] == ['rs-0001']
+        t0, t1 = expected_segment(stamps, rows)
+        check_demonstration(teacher.demos[0], teacher.robot, t0=t0, t1=t1,
+                            q_of_t=CubicSpline(stamps, rows, axis=0))
+    assert 'rejected' not in log.read_text(), log.read_text()

@@ -5,7 +5,8 @@ import pinocchio as pin
 import pytest
 
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   RecordingInterruptedError)
 from moirl_ros.core.recording import (MotionSegmenter, SampleBuffer, knot_times,
                                       samples_to_trajectory, validate_samples,
                                       zoh_interval_means)
@@ -109,6 +110,71 @@ def test_segmenter_abort_and_bad_options():
         with pytest.raises(InvalidOptionsError, match=next(iter(
                 k for k, val in kwargs.items() if not val > 0))):
             MotionSegmenter(**kwargs)
+
+
+def feed_until_interrupted(seg, t, q, v=None):
+    """Feed samples; (motions found, index of the sample that raised or None, its text)."""
+    found = []
+    for k in range(len(t)):
+        try:
+            out = seg.update(t[k], q[k], None if v is None else v[k], payload=k)
+        except RecordingInterruptedError as exc:
+            assert 'more than max_gap 0.1 s' in str(exc)
+            return found, k, str(exc)
+        if out is not None:
+            found.append(out)
+    return found, None, None
+
+
+@pytest.mark.parametrize('with_velocity', [True, False])
+def test_segmenter_drops_a_motion_the_stream_breaks_and_records_the_next(with_velocity):
+    t, q, v = still_move_still()
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25, max_gap=0.1)
+    # The source stops 0.3 s mid-motion (samples 0.9-1.2 s lost): the motion is dropped.
+    keep = (t < 100.9) | (t > 101.2)
+    t, q, v = t[keep], q[keep], (v[keep] if with_velocity else None)
+    found, k, text = feed_until_interrupted(seg, t, q, v)
+    assert found == [] and k is not None and 'middle of a motion' in text
+    assert seg.state == MotionSegmenter.SETTLING
+    # What follows is the end of that motion, then rest: nothing, until a whole new motion.
+    assert run_segmenter(seg, t[k + 1:], q[k + 1:], None if v is None else v[k + 1:]) == []
+    t2, q2, v2 = still_move_still(t0=t[-1] + 1.0 / RATE_HZ)
+    found = run_segmenter(seg, t2, q2 - q2[0] + q[-1], v2 if with_velocity else None)
+    assert len(found) == 1 and found[0].times[0] > t2[0]
+
+
+@pytest.mark.parametrize('with_velocity', [True, False])
+def test_segmenter_after_a_restart_records_only_a_motion_it_saw_start(with_velocity):
+    t, q, v = still_move_still()
+    v = v if with_velocity else None
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25, max_gap=0.1)
+    still = int(0.4 * RATE_HZ)
+    assert run_segmenter(seg, t[:still], q[:still], None if v is None else v[:still]) == []
+    assert seg.state == MotionSegmenter.ARMED
+    # The source restarts 32 s later and its first sample is already moving (the recorder
+    # saw it late): the motion's start is lost, so it is not recorded, not even partly.
+    # Without velocities, the second sample after the gap is the first with a speed.
+    later = t + 32.0
+    start = int(0.7 * RATE_HZ)
+    found, k, text = feed_until_interrupted(seg, later[start:], q[start:],
+                                            None if v is None else v[start:])
+    assert k == (0 if with_velocity else 1) and 'its start was not seen' in text
+    assert text.startswith('no joint state for 32.')
+    rest = start + k + 1
+    assert run_segmenter(seg, later[rest:], q[rest:], None if v is None else v[rest:]) == []
+    # The same restart with the arm still: the next motion is recorded from its new rest.
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25, max_gap=0.1)
+    run_segmenter(seg, t[:still], q[:still], None if v is None else v[:still])
+    found, k, _ = feed_until_interrupted(seg, later[still:], q[still:],
+                                         None if v is None else v[still:])
+    assert k is None and len(found) == 1
+    assert found[0].times[0] >= later[still]            # no sample from before the gap
+    assert np.diff(found[0].times).max() < 0.1
+
+
+def test_segmenter_max_gap_must_be_positive():
+    with pytest.raises(InvalidOptionsError, match='max_gap'):
+        MotionSegmenter(velocity_threshold=0.05, still_time=0.25, max_gap=0.0)
 
 
 def cubic(t, coeffs):

@@ -111,6 +111,11 @@ class BagWriteError(BagError):
     """A bag cannot be created or written (it exists already, unknown type, closed writer)."""
 
 
+class RecordingInterruptedError(InvalidDemonstrationError):
+    """The joint stream broke (a gap longer than max_gap) during a motion, or just before one:
+    that motion cannot be recorded from rest to rest."""
+
+
 class InvalidJointStateError(InvalidDemonstrationError):
     """A JointState sample is malformed: lengths, NaN, unknown or missing joints, stamps.
 

@@ -24,7 +24,8 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from moirl_ros.core.demo import MIN_KNOTS, Trajectory, validate_trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   RecordingInterruptedError)
 
 #: Fewest raw samples a recording may have; a cubic spline needs 4 points to be a cubic.
 MIN_SAMPLES = 4
@@ -143,22 +144,34 @@ class MotionSegmenter:
     Speeds come from measured velocities when a sample has them, else from the finite
     difference to the previous sample.
 
+    With ``max_gap``, a stream that breaks for longer (a source restarted, a lost link) ends
+    what it interrupts: a motion in progress is dropped, and a motion already under way in
+    the first sample after the gap (its start was never seen) is not recorded; either way
+    update() raises RecordingInterruptedError and the arm must be still for still_time again.
+    A gap while the arm is still changes nothing: the next still sample is the rest start.
+
     Args:
         velocity_threshold: speed (rad/s) above which the arm moves, > 0.
         still_time: time (s) the arm must stay still to end (and arm) a motion, > 0.
+        max_gap: largest time (s) between samples of a motion, > 0; None: no check (the
+            recording's validation still rejects a motion with a gap).
     """
 
     SETTLING = 'settling'  #: waiting for the arm to be still for still_time
     ARMED = 'armed'  #: still; the next moving sample starts a recording
     MOVING = 'moving'  #: recording
 
-    def __init__(self, *, velocity_threshold: float, still_time: float) -> None:
+    def __init__(self, *, velocity_threshold: float, still_time: float,
+                 max_gap: float | None = None) -> None:
         for name, value in (('velocity_threshold', velocity_threshold),
-                            ('still_time', still_time)):
+                            ('still_time', still_time), ('max_gap', max_gap)):
+            if value is None and name == 'max_gap':
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidOptionsError(f'{name} must be a positive number, got {value!r}')
         self.velocity_threshold = float(velocity_threshold)
         self.still_time = float(still_time)
+        self.max_gap = None if max_gap is None else float(max_gap)
         self._buffer = SampleBuffer()
         self._prev: tuple[float, np.ndarray] | None = None
         self.abort()
@@ -185,6 +198,16 @@ class MotionSegmenter:
         self._first_still = -1
         self._buffer.clear()
         self._pre_roll: tuple | None = None
+        self._unseen_gap: float | None = None   # gap before the last sample, speed unknown
+
+    def _interrupt(self, sample: tuple, moving: bool, gap: float, where: str) -> None:
+        """Wait for stillness again from ``sample`` on, and raise RecordingInterruptedError."""
+        self.abort()
+        self._still_since = None if moving else float(sample[0])
+        self._pre_roll = sample
+        raise RecordingInterruptedError(
+            f'no joint state for {gap:.3f} s (more than max_gap {self.max_gap:g} s) {where}; '
+            f'the arm must be still for {self.still_time:g} s before the next recording')
 
     def speed(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> float:
         """Largest joint speed (rad/s) of a sample: from v, or the difference to the previous."""
@@ -208,11 +231,30 @@ class MotionSegmenter:
         Returns:
             The motion's samples (from the last still sample before it to the first still
             sample after it), or None.
+
+        Raises:
+            RecordingInterruptedError: with max_gap, this sample came after a gap that broke
+                a motion (see the class); the sample is taken, as the first of a new wait
+                for the arm to be still.
         """
         q = np.asarray(q, dtype=float)
+        gap = t - self._prev[0] if self._prev is not None else 0.0
+        broke = self.max_gap is not None and gap > self.max_gap
+        if broke:
+            self._prev = None               # no finite-difference speed across the gap
         moving = self.speed(t, q, v) > self.velocity_threshold
         self._prev = (float(t), q)
         sample = (t, q, v, tau, payload)
+        # Without measured velocities the first sample after a gap has no speed: the next
+        # one tells whether the arm was already moving when the stream resumed.
+        after_gap, self._unseen_gap = self._unseen_gap, (gap if broke and v is None else None)
+        if broke and self._state == self.MOVING:
+            self._interrupt(sample, moving, gap, 'in the middle of a motion: the motion is '
+                            'dropped')
+        if self._state == self.ARMED and moving and (broke or after_gap is not None):
+            self._interrupt(sample, moving, gap if broke else after_gap,
+                            'and the arm was moving when they resumed: that motion is not '
+                            'recorded (its start was not seen)')
         if self._state == self.SETTLING:
             if moving:
                 self._still_since = None

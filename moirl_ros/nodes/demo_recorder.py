@@ -29,7 +29,7 @@ from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
-                                   InvalidOptionsError, MoirlError)
+                                   InvalidOptionsError, MoirlError, RecordingInterruptedError)
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
                                         check_topic_parameter, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
@@ -99,7 +99,8 @@ class DemoRecorder(Node):
         self._scene: Scene | None = None
         self._pending: list[tuple[tuple[str, ...], recording.Samples, str]] = []
         self._segmenter = recording.MotionSegmenter(
-            velocity_threshold=float(p['velocity_threshold']), still_time=float(p['still_time']))
+            velocity_threshold=float(p['velocity_threshold']), still_time=float(p['still_time']),
+            max_gap=self._max_gap)
         self._buffer = recording.SampleBuffer()
         self._recording = False  # service mode: between ~/start and ~/stop
         self._last_stamp: float | None = None
@@ -222,7 +223,12 @@ class DemoRecorder(Node):
         # Only a bag needs the raw messages (with their arrival time), so only keep them then.
         payload = (self.get_clock().now().nanoseconds, msg) if self._bag is not None else None
         if self._mode == 'auto':
-            samples = self._segmenter.update(stamp, q, v, tau, payload)
+            try:
+                samples = self._segmenter.update(stamp, q, v, tau, payload)
+            except RecordingInterruptedError as exc:
+                # E.g. the simulation restarted while the teacher moved the arm.
+                self.get_logger().error(f'motion not recorded: {exc}')
+                return
             if self._segmenter.duration > self._max_duration:
                 self.get_logger().error(
                     f'recording discarded: the arm has moved for more than max_duration '
