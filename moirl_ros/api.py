@@ -94,6 +94,7 @@ class LearnReport:
             'cost_ratio': ev.cost_ratio,
             'feature_distance': ev.feature_distance,
             'goal_distance': ev.goal_distance,
+            'demonstration_goal_distance': self.task.goal_distance(self.demonstration),
             'collisions': ev.collisions,
             'joint_limit_violation': ev.limit_violation if robot is not None else None,
             'joint_limit_scale': getattr(self.task, 'joint_limits', None),

@@ -92,6 +92,8 @@ def _learn(args):
             ('cost ratio w*.Phi / w*.Phi* (learned / demo)', ratio),
             ('feature distance ||Phi* - Phi||/||Phi*||', f'{data["feature_distance"]:.4f}'),
             ('goal distance [m]', f'{data["goal_distance"]:.3f}'),
+            ('goal distance of the demonstration [m]',
+             f'{data["demonstration_goal_distance"]:.3f}'),
             ('collisions [knots]', data['collisions']),
             *([] if data['joint_limit_violation'] is None else [
                 ('outside the joint limits by [rad]', f'{data["joint_limit_violation"]:.3f}')]),
@@ -101,6 +103,14 @@ def _learn(args):
     for key, value in rows:
         print(f'{key:<{width}}  {value}')
     print('-' * (width + 14))
+    tolerance = report.task.goal_tolerance
+    if data['demonstration_goal_distance'] >= tolerance:
+        # Then no learner can reach it either: say so before anyone reads the weights.
+        duration = getattr(report.task, 'duration_s', None)
+        print(f'note: the demonstration itself ends {data["demonstration_goal_distance"]:.3f} m '
+              f'from the goal (tolerance {tolerance:g} m)'
+              + (f'; is the goal reachable in the task\'s {duration:.3g} s?'
+                 if duration is not None else ''))
     learned = data['normalized_weights']
     expert = report.task.expert_weights
     width = max(len(n) for n in learned)

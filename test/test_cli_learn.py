@@ -14,7 +14,8 @@ from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',
         'goal_distance', 'collisions', 'generalization_success_rate', 'weights',
-        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation', 'robot'}
+        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation', 'robot',
+        'demonstration_goal_distance'}
 
 
 def test_learn_pm1_json_png_and_table(tmp_path, capsys):
@@ -33,6 +34,7 @@ def test_learn_pm1_json_png_and_table(tmp_path, capsys):
     assert data['joint_limit_violation'] is None and data['joint_limit_scale'] is None
     assert data['robot'] is None
     assert 'joint limits' not in text
+    assert data['demonstration_goal_distance'] < 0.5 and 'note: the demonstration' not in text
     assert data['cost_ratio'] <= 1.02
     assert set(data['weights']) == set(builtin_scene('pm1').feature_names())
     assert 0.0 <= data['generalization_success_rate'] <= 1.0
@@ -58,6 +60,18 @@ def test_json_dash_writes_the_json_alone_to_stdout_and_the_report_to_stderr(
     assert KEYS <= set(data) and data['task'] == 'pm1'
     assert err.splitlines()[0].startswith('iter   1') and 'cost ratio' in err
     assert 'wrote' not in err and not (tmp_path / '-').exists()
+
+
+def test_a_scene_whose_own_demonstration_misses_the_goal_is_pointed_out(tmp_path, capsys):
+    # A legal but odd time step: 100 knots of 1 ns, no time to move.
+    data = yaml.safe_load(open(os.path.join(CONFIG, 'kuka.yaml')))
+    data['dt'] = 1e-9
+    scene = tmp_path / 'instant.yaml'
+    scene.write_text(yaml.safe_dump(data))
+    assert cli.main(['learn', 'kuka', '--scene', str(scene), '--rollouts', '0']) == 0
+    text = capsys.readouterr().out
+    assert re.search(r'note: the demonstration itself ends 0\.\d+ m from the goal \(tolerance '
+                     r"0\.02 m\); is the goal reachable in the task's 1e-07 s\?", text), text
 
 
 def test_learn_without_rollouts_prints_no_generalisation_line(capsys):
