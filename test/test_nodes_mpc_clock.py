@@ -5,7 +5,9 @@ task: sim_node held the arm (no commands for 0.2 s), and when the node came back
 of the 1 s task were left. The rushed rest of the motion went through the pillar and the
 demonstration had 9 collisions. A stall now pauses the task clock (max_tick_gap_s); here the
 stall is real, SIGSTOP on the node's process. And the task runs on the node's clock, so with
-use_sim_time it follows a simulation slower than real time. Own processes, so it runs after
+use_sim_time it follows a simulation slower than real time. And a plan older than
+max_tick_gap_s gives no feedback torque: after a restart of the simulation its gains sent the
+arm, suddenly somewhere else, up to 124 Nm (68 Nm here). Own processes, so it runs after
 (not beside) test_nodes_mpc's module-scoped loop.
 """
 
@@ -14,7 +16,9 @@ from __future__ import annotations
 import signal
 import time
 
+import numpy as np
 import pytest
+from sensor_msgs.msg import JointState
 
 from moirl_ros.core.tasks import get_task
 from ros_helpers import DISCOVERY_TIMEOUT_S
@@ -22,6 +26,17 @@ from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motio
                             running_loop)
 
 STALL_S = 0.5
+#: How long no command must have come after sim_node stopped before the test sends the jumped
+#: state (s): the watchdog ends the commands max_tick_gap_s (0.1 s) after the last state, so
+#: later ones answer the jumped state, and the node's latest plan is then older than 0.1 s.
+QUIET_S = 0.3
+#: The first command after the jump may differ this much (N m, any joint) from the first-knot
+#: torque of the first plan from the jumped state. With the guard they are the same float64s
+#: (one tick publishes both); without it the old plan's feedback came first, 50-57 Nm off
+#: (4 runs; 68 Nm on joint 1 against the plan's 12 Nm).
+TORQUE_TOLERANCE_NM = 1.0
+#: The rate the test publishes the jumped state at (Hz; sim_node's publish_rate).
+DRIVER_RATE_HZ = 250.0
 
 
 def reach(tmp_path, *, sim_args=(), mpc_args=(), after_start=None, timeout=REACH_TIMEOUT_S):
@@ -107,3 +122,77 @@ def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
         mpc_args=('-p', 'use_sim_time:=true'), timeout=2 * REACH_TIMEOUT_S)
     assert_no_collision(loop, start, reached)
     assert reached - start > 1.5  # 1 s of task at half speed, and settling
+
+
+def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_path):
+    """The robot comes back elsewhere after a gap in its joint states longer than
+    max_tick_gap_s (a restarted simulation): mpc_node sends no feedback torque along its old
+    plan; the first torque command is the first-knot torque of a plan from the new state.
+
+    sim_node holds the arm at the goal, then stops; the test is then the restarted driver:
+    it publishes the state sim_node starts in (the scene start, at rest) at sim_node's rate.
+    Not a restarted sim_node: it publishes its scene again, and mpc_node rebuilds its
+    controller when a scene arrives, before or after the first new state as discovery goes
+    (1.3-2.1 s from a restarted sim_node's first state to mpc_node's first command, measured),
+    so which plan the new state meets would be chance.
+    """
+    expert = get_task('kuka', scene=str(SCENE_FILE))
+    with running_loop(tmp_path, expert, weights_on_topic=True) as loop:
+        probe = loop.probe
+        loop.wait(lambda: loop.mpc_log_has('holding the goal'), 'mpc_node to hold the goal',
+                  timeout=DISCOVERY_TIMEOUT_S + 15)
+        loop.sim.send_signal(signal.SIGINT)
+        assert loop.sim.wait(timeout=10) == 0, loop.logs()
+        loop.sim = None  # stopped on purpose: Loop.wait fails when a process it watches exits
+        stopped = time.monotonic()
+
+        def quiet() -> bool:
+            last = probe.commands[-1][0] if probe.commands else stopped
+            return time.monotonic() - max(stopped, last) > QUIET_S
+
+        loop.wait(quiet, f'no command for {QUIET_S:g} s after sim_node stopped',
+                  timeout=DISCOVERY_TIMEOUT_S)
+        names = list(probe.scene.joint_names)
+        jumped = np.array(probe.scene.start_positions)
+        n_commands, n_plans = len(probe.commands), len(probe.plans)
+
+        def first_plan():
+            """The first plan from the jumped state (its first knot is the state), or None."""
+            return next((p for p in probe.plans[n_plans:]
+                         if np.abs(np.array(p.points[0].positions) - jumped).max() < 1e-9
+                         and np.abs(p.points[0].velocities).max() < 1e-9), None)
+
+        def matches(data, plan) -> bool:
+            """Whether a command is the plan's first-knot torque (the same float64s)."""
+            return np.abs(np.array(data) - np.array(plan.points[0].effort)).max() < 1e-9
+
+        sent = [0.0]
+
+        def answered() -> bool:
+            # A stream, as a driver's: one state could meet a tick delayed past the watchdog.
+            if time.monotonic() - sent[0] >= 1.0 / DRIVER_RATE_HZ:
+                msg = JointState(name=names, position=jumped.tolist(),
+                                 velocity=[0.0] * len(names))
+                msg.header.stamp = probe.node.get_clock().now().to_msg()
+                probe.state_pub.publish(msg)
+                sent[0] = time.monotonic()
+            plan = first_plan()
+            return plan is not None and any(matches(c.data, plan)
+                                            for _, c in probe.commands[n_commands:])
+
+        loop.wait(answered, 'a plan from the jumped state and its torque command',
+                  timeout=DISCOVERY_TIMEOUT_S)
+    plan = first_plan()
+    after = [np.array(c.data) for _, c in probe.commands[n_commands:]]
+    before = after[:next(i for i, c in enumerate(after) if matches(c, plan))]
+    u0 = np.array(plan.points[0].effort)
+    off = np.abs(after[0] - u0).max()
+    stale = max((np.abs(c).max() for c in before), default=0.0)
+    print(f'after the jump: {len(before)} command(s) before the first plan\'s (up to '
+          f'{stale:.1f} Nm), the first {off:.2f} Nm off that plan\'s first-knot torque '
+          f'(up to {np.abs(u0).max():.1f} Nm)')
+    assert off < TORQUE_TOLERANCE_NM, (
+        f'{len(before)} torque command(s) reached the arm after the jump before the first '
+        f'plan from its new state, up to {stale:.1f} Nm; the first {off:.1f} Nm off the '
+        f'plan\'s first-knot torque: {np.round(after[0], 1).tolist()} instead of '
+        f'{np.round(u0, 1).tolist()}\n{loop.logs()}')
