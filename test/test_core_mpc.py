@@ -66,6 +66,17 @@ def test_weights_change_in_place(task):
     np.testing.assert_array_equal(mpc.ocp.weights, w)  # the rejected ones changed nothing
 
 
+def test_position_error_is_the_largest_joint_distance_from_the_plan(task):
+    mpc = controller(task)
+    x = np.r_[task.scene.start, np.zeros(7)]
+    step = mpc.prepare(x)
+    assert step.position_error(x) == 0.0
+    later = 0.5 * step.plan.dt
+    q_later = 0.5 * (step.plan.xs[0, :7] + step.plan.xs[1, :7])   # linear between knots
+    moved = np.r_[q_later + np.r_[0.3, np.zeros(6)], np.full(7, 9.0)]  # velocities ignored
+    assert step.position_error(moved, later) == pytest.approx(0.3)
+
+
 def test_bad_state_is_rejected(task):
     mpc = controller(task)
     with pytest.raises(InvalidDemonstrationError, match='14 finite numbers'):

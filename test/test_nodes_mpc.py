@@ -197,10 +197,12 @@ def test_parameters_are_typed_as_their_defaults():
                              stderr=subprocess.PIPE, text=True)
             for args in (('-p', 'rate_hz:=100', '-p', 'knots:=1'), ('-p', 'knots:=twenty'),
                          ('-p', 'max_tick_gap_s:=-0.5'), ('-p', 'rate_hz:=10'),
-                         ('-p', 'task:=pm2'))]
-    (_, range_err), (_, type_err), (_, gap_err), (_, slow_err), (_, task_err) = [
+                         ('-p', 'task:=pm2'), ('-p', 'restart_after_jump_rad:=-1.0'))]
+    (_, range_err), (_, type_err), (_, gap_err), (_, slow_err), (_, task_err), (_, jump_err) = [
         p.communicate(timeout=60) for p in runs]
-    assert [p.returncode for p in runs] == [2, 2, 2, 2, 2], range_err + type_err + gap_err
+    assert [p.returncode for p in runs] == [2] * 6, range_err + type_err + gap_err + jump_err
+    assert 'parameter restart_after_jump_rad must be finite and >= 0, got -1.0' in jump_err, \
+        jump_err
     assert ("mpc_node: invalid parameters: parameter task 'pm2' is a point-mass task with no "
             'robot') in task_err, task_err
     assert 'parameter knots must be >= 2, got 1' in range_err, range_err

@@ -6,9 +6,10 @@ of the 1 s task were left. The rushed rest of the motion went through the pillar
 demonstration had 9 collisions. A stall now pauses the task clock (max_tick_gap_s); here the
 stall is real, SIGSTOP on the node's process. And the task runs on the node's clock, so with
 use_sim_time it follows a simulation slower than real time. And a plan older than
-max_tick_gap_s gives no feedback torque: after a restart of the simulation its gains sent the
-arm, suddenly somewhere else, up to 124 Nm (68 Nm here). Own processes, so it runs after
-(not beside) test_nodes_mpc's module-scoped loop.
+max_tick_gap_s gives no feedback torque: its gains sent an arm suddenly somewhere else (a
+restarted simulation) 68 Nm; and an arm back far from the plan restarts the task (the hold's
+short plan from there went 10 mm into a box). Own processes, so it runs after (not beside)
+test_nodes_mpc's module-scoped loop.
 """
 
 from __future__ import annotations
@@ -191,6 +192,12 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
     print(f'after the jump: {len(before)} command(s) before the first plan\'s (up to '
           f'{stale:.1f} Nm), the first {off:.2f} Nm off that plan\'s first-knot torque '
           f'(up to {np.abs(u0).max():.1f} Nm)')
+    # The arm came back 0.7 m from the goal it held: the task restarted from there, so the
+    # plan spans the whole task again, not the receding 0.5 s of the hold (a rushed motion
+    # that went 10 mm into a box).
+    span = plan.points[-1].time_from_start
+    assert span.sec + 1e-9 * span.nanosec > 0.9 * loop.task.duration_s, plan.points[-1]
+    assert 'the task restarts from there' in loop.mpc_log.read_text(errors='replace')
     assert off < TORQUE_TOLERANCE_NM, (
         f'{len(before)} torque command(s) reached the arm after the jump before the first '
         f'plan from its new state, up to {stale:.1f} Nm; the first {off:.1f} Nm off the '

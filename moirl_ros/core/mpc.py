@@ -67,6 +67,14 @@ class MpcStep:
         return us[0] - self.gains[k] @ (np.asarray(x, dtype=float) - xs[0])
 
 
+    def position_error(self, x: np.ndarray, elapsed_s: float = 0.0) -> float:
+        """Largest joint-position difference (rad) between x and the plan elapsed_s after its
+        first knot: how far the robot is from where this plan has it (state (q, v))."""
+        xs, _ = _interpolate(self.plan, np.array([elapsed_s, elapsed_s]))
+        nq = xs.shape[1] // 2
+        return float(np.max(np.abs(np.asarray(x, dtype=float)[:nq] - xs[0, :nq])))
+
+
 def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """States at ``times`` (N+1,) and controls at ``times[:-1]``, held beyond the plan's end."""
     t_x = np.arange(plan.xs.shape[0]) * plan.dt

@@ -76,6 +76,10 @@ PARAMETERS = {
                             'rushing the rest of the motion; and the oldest state a plan '
                             'starts from: no command on an older one. 0 = no limit, else at '
                             'least two tick periods'),
+    'restart_after_jump_rad': (0.2, 'when the joint states come again after more than '
+                                    'max_tick_gap_s without, and a joint is farther than this '
+                                    'from the latest plan (a restarted robot, one moved by '
+                                    'hand), the task restarts from there; 0 = never'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
@@ -107,6 +111,7 @@ class MpcNode(Node):
         self._rate = p['rate_hz']
         self._sqp_iterations = p['sqp_iterations']
         self._max_tick_gap = p['max_tick_gap_s']
+        self._jump_rad = p['restart_after_jump_rad']
         for name, ok, requirement in (
                 ('knots', self._knots >= 2, '>= 2'),
                 ('duration_s', math.isfinite(self._duration) and self._duration >= 0,
@@ -120,6 +125,8 @@ class MpcNode(Node):
                 ('sqp_iterations', self._sqp_iterations >= 1, '>= 1'),
                 ('max_tick_gap_s',
                  math.isfinite(self._max_tick_gap) and self._max_tick_gap >= 0,
+                 'finite and >= 0'),
+                ('restart_after_jump_rad', math.isfinite(self._jump_rad) and self._jump_rad >= 0,
                  'finite and >= 0')):
             check_parameter(name, p[name], ok, requirement)
         for name in ('command_topic', 'joint_states_topic', 'demonstration_topic'):
@@ -193,6 +200,7 @@ class MpcNode(Node):
             self.get_logger().error(f'scene rejected: {exc}')
             return
         self._controller = controller
+        self._task_restarted()
         self._joint_names = list(msg.joint_names)
         self._scene = scene
         self.get_logger().info(
@@ -205,12 +213,16 @@ class MpcNode(Node):
         response.success = self._controller is not None
         if self._controller is not None:
             self._controller.restart()
-            self._plan_time = None
+            self._task_restarted()
             self._ready_at = None
-            self._solve_ms.clear()  # the rate window restarts with the task clock
-            self._ticks = 0
         response.message = 'task clock restarted' if response.success else 'no scene yet'
         return response
+
+    def _task_restarted(self) -> None:
+        """Forget the timing of the task before (a restart, a new scene's controller)."""
+        self._plan_time = None
+        self._solve_ms.clear()  # the rate window restarts with the task clock
+        self._ticks = 0
 
     def _apply(self, weights: dict[str, float], source: str) -> bool:
         try:
@@ -297,20 +309,41 @@ class MpcNode(Node):
             return
         self._x = np.concatenate([q, v])
         self._x_stamp = self.get_clock().now()
-        if self._stale_since is not None:
-            self.get_logger().info(
-                f'joint states arrive again after {self._x_time() - self._stale_since:.3f} s '
-                'without: planning from the latest')
-            self._stale_since = None
         last = self._controller.last if self._controller is not None else None
+        if self._stale_since is not None:
+            self._on_states_resumed(last)
+            last = self._controller.last
         if last is not None and self._weights is not None and self._plan_time is not None:
-            elapsed = max(self._x_time() - self._plan_time, 0.0)
-            if self._max_tick_gap and elapsed > self._max_tick_gap:
-                # A plan that old was made for another moment (a restarted robot, a stall):
-                # its feedback gains on this state gave 124 Nm to a restarted simulation.
+            elapsed = self._x_time() - self._plan_time
+            if elapsed < 0 or (self._max_tick_gap and elapsed > self._max_tick_gap):
+                # A plan that old was made for another moment (a restarted robot, a stall),
+                # one from later for another clock (reset simulated time): its feedback gains
+                # on this state gave 68 Nm to a robot back at its start (test_nodes_mpc_clock).
                 # The next tick plans from this state.
                 return
             self._publish_torque(last.torque(self._x, elapsed))
+
+    def _on_states_resumed(self, last) -> None:
+        """The first joint state after the watchdog found the latest one too old: restart
+        the task if the arm is not where the latest plan has it."""
+        gap = self._x_time() - self._stale_since
+        # Against where the plan had the arm at the last state before the gap: a robot held
+        # by its driver through the gap (a stalled simulation) is still about there.
+        moved = (last.position_error(self._x, max(self._stale_since - self._plan_time, 0.0))
+                 if last is not None and self._plan_time is not None else 0.0)
+        self._stale_since = None
+        if self._jump_rad and moved > self._jump_rad:
+            # Going on would plan the rest of the task (or the short hold) from far away: a
+            # rushed motion through the boxes the whole task goes round (seen: 10 mm deep).
+            self._controller.restart()
+            self._task_restarted()
+            self.get_logger().warning(
+                f'joint states arrive again after {gap:.3f} s without, the arm {moved:.2f} rad '
+                f'from the plan (more than restart_after_jump_rad {self._jump_rad:g}): the '
+                'task restarts from there')
+        else:
+            self.get_logger().info(f'joint states arrive again after {gap:.3f} s without, the '
+                                   f'arm {moved:.3f} rad from the plan: planning from there')
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
