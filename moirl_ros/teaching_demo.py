@@ -448,7 +448,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'  {key:<{width}}  {shown}')
     run_dir = pathlib.Path(summary['run_dir'])
     files = sorted(p.name + ('/' if p.is_dir() else '') for p in run_dir.iterdir())
-    print(f'\nfiles in {run_dir} (runs/latest points there): {", ".join(files)}')
+    print(f'\nfiles in {run_dir} ({run_dir.parent / "latest"} points there): '
+          f'{", ".join(files)}')
     return 0
 
 

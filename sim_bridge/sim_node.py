@@ -113,6 +113,13 @@ class SimNode(Node):
     def _setup(self) -> None:
         # Read-only and typed as the defaults (a params file may write 250 for 250.0).
         self._params = declare_parameters(self, PARAMETERS)
+        if self.get_parameter('use_sim_time').value:
+            # Its own /clock would be its only clock: it would wait for itself, simulating
+            # nothing, without a word.
+            raise InvalidOptionsError(
+                'parameter use_sim_time: sim_node is the simulation, it runs on the wall clock '
+                '(real_time_factor) and makes the simulated time (publish_clock:=true puts it '
+                'on /clock); set use_sim_time:=true on the other nodes')
         scene_file = _resolve(self._params['scene_file'])
         if scene_file:
             scene, ignored = load_scene(scene_file)

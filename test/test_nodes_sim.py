@@ -237,7 +237,10 @@ def test_sim_node_refuses_bad_parameters_naming_them(tmp_path):
     # A start beyond a joint limit (MuJoCo threw the arm about), a step too small to run.
     for change, words in (({'start_configuration': [100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
                            'iiwa_joint_1 100 rad not in [-2.967, 2.967]'),
-                          ({'timestep': 1e-9}, 'parameter timestep must be >= 1e-05 s')):
+                          ({'timestep': 1e-9}, 'parameter timestep must be >= 1e-05 s'),
+                          # It would wait for its own /clock and simulate nothing, silently.
+                          ({'use_sim_time': True}, 'parameter use_sim_time: sim_node is the '
+                           'simulation, it runs on the wall clock')):
         params, _ = write_params(tmp_path, **change)
         result = subprocess.run([SIM_NODE, '--ros-args', '--params-file', params],
                                 capture_output=True, text=True, timeout=30)
