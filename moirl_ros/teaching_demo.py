@@ -36,6 +36,11 @@ BAG_TOPICS = ('/joint_states', '/effort_controller/commands', '/moirl/scene',
               '/moirl/planned_trajectory')
 
 
+#: Log lines saying the one take of the demo will not be learned from: (process, text).
+TAKE_REJECTED = (('recorder', 'demonstration rejected'), ('recorder', 'motion not recorded'),
+                 ('recorder', 'recording discarded'), ('irl', 'rejected:'))
+
+
 class DemoError(RuntimeError):
     """A stage of the teaching demo failed; the message names it."""
 
@@ -65,6 +70,25 @@ class Processes:
             if proc.poll() is not None:
                 raise DemoError(f'{name} exited with code {proc.returncode}; see '
                                 f'{self.log_dir / (name + ".log")}')
+
+    def check_logs(self, fails: tuple[tuple[str, str], ...], *, what: str) -> None:
+        """Raise DemoError naming the first line of a log that says ``what`` will not come.
+
+        Args:
+            fails: (process name, text) pairs: a line of that process's log containing the
+                text.
+            what: what the demo waits for.
+        """
+        for name, text in fails:
+            path = self.log_dir / f'{name}.log'
+            if not path.exists():
+                continue
+            line = next((line.strip() for line in path.read_text(errors='replace').splitlines()
+                         if text in line), None)
+            if line is not None:
+                raise DemoError(f'while waiting for {what}, {name} logged: {line} (so the take '
+                                f'will not be learned from; see {path}; a busy machine can '
+                                'spoil the expert\'s take: then run the demo again)')
 
     def stop(self, name: str, *, timeout: float = 10.0) -> int:
         proc = self.running.pop(name)
@@ -185,13 +209,20 @@ class Observer:
                     with self.lock:
                         self.diagnostics.append(values)
 
-    def wait(self, predicate, *, timeout: float, what: str, processes: Processes) -> None:
+    def wait(self, predicate, *, timeout: float, what: str, processes: Processes,
+             fails: tuple[tuple[str, str], ...] = ()) -> None:
+        """Wait for predicate; fails: (process, log text) pairs that end the wait at once
+        (e.g. the take rejected: what is waited for will not come)."""
         deadline = time.monotonic() + timeout
+        checked = 0.0
         while True:
             with self.lock:
                 if predicate():
                     return
             processes.check()
+            if fails and time.monotonic() - checked > 0.5:
+                checked = time.monotonic()
+                processes.check_logs(fails, what=what)
             if time.monotonic() > deadline:
                 raise DemoError(f'timed out after {timeout:.0f} s waiting for {what}')
             time.sleep(0.02)
@@ -358,7 +389,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         processes.start('expert', 'mpc_node', *mpc_ros, '-r', '__node:=expert_mpc',
                         '-p', f'weights_file:={expert_file}', '-p', 'listen_weights:=false')
         observer.wait(lambda: observer.demonstrations, timeout=45, what='a demonstration',
-                      processes=processes)
+                      processes=processes, fails=TAKE_REJECTED)
         demo_msg = observer.demonstrations[0]
         _log(t0, f'demonstration {demo_msg.id!r}: {len(demo_msg.trajectory.points)} knots')
         demo, _, _ = conversions.demonstration_from_msg(demo_msg)
@@ -370,7 +401,8 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         # own motion must not become a demonstration), and its latched demonstration guides
         # the learner MPC's first plan.
         observer.wait(lambda: observer.weights is not None, timeout=30,
-                      what='the first learned weights', processes=processes)
+                      what='the first learned weights', processes=processes,
+                      fails=TAKE_REJECTED)
         first_weights_s = observer.weights_time - observer.demonstration_time
         _log(t0, f'first weights {first_weights_s:.2f} s after the demonstration')
         observer.wait(lambda: observer.status and observer.status[-1].finished, timeout=60,
