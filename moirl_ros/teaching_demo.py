@@ -87,8 +87,9 @@ class Processes:
                          if text in line), None)
             if line is not None:
                 raise DemoError(f'while waiting for {what}, {name} logged: {line} (so the take '
-                                f'will not be learned from; see {path}; a busy machine can '
-                                'spoil the expert\'s take: then run the demo again)')
+                                f'will not be learned from; see {path}. Check the demo\'s '
+                                '--mpc-param values; with none, a busy machine may have '
+                                'slowed the expert: run the demo again)')
 
     def stop(self, name: str, *, timeout: float = 10.0) -> int:
         proc = self.running.pop(name)

@@ -326,15 +326,21 @@ class MpcNode(Node):
     def _on_states_resumed(self, last) -> None:
         """The first joint state after the watchdog found the latest one too old: restart
         the task if the arm is not where the latest plan has it."""
-        gap = self._x_time() - self._stale_since
+        before, self._stale_since = self._stale_since, None
+        gap = self._x_time() - before
+        if last is None or self._plan_time is None:
+            # A new scene or a restart came first: the task starts from this state anyway.
+            self.get_logger().info(f'joint states arrive again after {gap:.3f} s without; the '
+                                   'task starts from the latest')
+            return
         # Against where the plan had the arm at the last state before the gap: a robot held
         # by its driver through the gap (a stalled simulation) is still about there.
-        moved = (last.position_error(self._x, max(self._stale_since - self._plan_time, 0.0))
-                 if last is not None and self._plan_time is not None else 0.0)
-        self._stale_since = None
+        moved = last.position_error(self._x, max(before - self._plan_time, 0.0))
         if self._jump_rad and moved > self._jump_rad:
-            # Going on would plan the rest of the task (or the short hold) from far away: a
+            # Going on would plan the rest of the task (or the short hold) from elsewhere: a
             # rushed motion through the boxes the whole task goes round (seen: 10 mm deep).
+            # Not caught: a robot back at the start within about 0.3 s of the task's start
+            # (0.02-0.13 rad away; README).
             self._controller.restart()
             self._task_restarted()
             self.get_logger().warning(
