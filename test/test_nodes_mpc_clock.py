@@ -125,7 +125,8 @@ def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
     assert reached - start > 1.5  # 1 s of task at half speed, and settling
 
 
-def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_path):
+@pytest.mark.parametrize('when', ['holding', 'early'])
+def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_path, when):
     """The robot comes back elsewhere after a gap in its joint states longer than
     max_tick_gap_s (a restarted simulation): mpc_node sends no feedback torque along its old
     plan; the first torque command is the first-knot torque of a plan from the new state.
@@ -136,11 +137,16 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
     controller when a scene arrives, before or after the first new state as discovery goes
     (1.3-2.1 s from a restarted sim_node's first state to mpc_node's first command, measured),
     so which plan the new state meets would be chance.
+
+    when: 'holding' stops sim_node once the arm holds the goal (0.7 rad from the start);
+    'early' right after the task starts, when the plan is still near the start (0.02-0.13
+    rad): either way the arm, at rest at the start, restarts the task.
     """
     expert = get_task('kuka', scene=str(SCENE_FILE))
     with running_loop(tmp_path, expert, weights_on_topic=True) as loop:
         probe = loop.probe
-        loop.wait(lambda: loop.mpc_log_has('holding the goal'), 'mpc_node to hold the goal',
+        cue = 'holding the goal' if when == 'holding' else '; starting'
+        loop.wait(lambda: loop.mpc_log_has(cue), f'mpc_node to log {cue!r}',
                   timeout=DISCOVERY_TIMEOUT_S + 15)
         loop.sim.send_signal(signal.SIGINT)
         assert loop.sim.wait(timeout=10) == 0, loop.logs()
@@ -192,9 +198,9 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
     print(f'after the jump: {len(before)} command(s) before the first plan\'s (up to '
           f'{stale:.1f} Nm), the first {off:.2f} Nm off that plan\'s first-knot torque '
           f'(up to {np.abs(u0).max():.1f} Nm)')
-    # The arm came back 0.7 m from the goal it held: the task restarted from there, so the
-    # plan spans the whole task again, not the receding 0.5 s of the hold (a rushed motion
-    # that went 10 mm into a box).
+    # The arm came back at the start: the task restarted from there, so the plan spans the
+    # whole task again, not the receding 0.5 s of the hold (a rushed motion that went 10 mm
+    # into a box) or what was left of the task.
     span = plan.points[-1].time_from_start
     assert span.sec + 1e-9 * span.nanosec > 0.9 * loop.task.duration_s, plan.points[-1]
     assert 'the task restarts from there' in loop.mpc_log.read_text(errors='replace')

@@ -78,8 +78,9 @@ PARAMETERS = {
                             'least two tick periods'),
     'restart_after_jump_rad': (0.2, 'when the joint states come again after more than '
                                     'max_tick_gap_s without, and a joint is farther than this '
-                                    'from the latest plan (a restarted robot, one moved by '
-                                    'hand), the task restarts from there; 0 = never'),
+                                    'from the latest plan, or the arm is at rest at the task\'s '
+                                    'start (a restarted robot, one moved by hand), the task '
+                                    'restarts from there; 0 = never'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
@@ -93,6 +94,11 @@ PARAMETERS = {
     'command_topic': ('/effort_controller/commands', 'std_msgs/Float64MultiArray joint torque '
                                                      'commands'),
 }
+
+
+#: An arm within these of the task's start state (largest joint) is at rest there.
+AT_START_RAD = 0.005
+AT_REST_RAD_S = 0.01
 
 
 class MpcNode(Node):
@@ -156,6 +162,7 @@ class MpcNode(Node):
         self._x_stamp = None  # node-clock Time the latest state arrived: the task's time
         self._stale_since: float | None = None  # arrival of the state the watchdog found old
         self._stale_said = -math.inf             # when it last said so
+        self._task_start: np.ndarray | None = None  # (nq,) where the running task started
         self._solve_ms: list[float] = []
         self._ticks = 0
         self._command_pub = self.create_publisher(
@@ -221,6 +228,7 @@ class MpcNode(Node):
     def _task_restarted(self) -> None:
         """Forget the timing of the task before (a restart, a new scene's controller)."""
         self._plan_time = None
+        self._task_start = None
         self._solve_ms.clear()  # the rate window restarts with the task clock
         self._ticks = 0
 
@@ -335,21 +343,37 @@ class MpcNode(Node):
             return
         # Against where the plan had the arm at the last state before the gap: a robot held
         # by its driver through the gap (a stalled simulation) is still about there.
-        moved = last.position_error(self._x, max(before - self._plan_time, 0.0))
+        planned = last.position(max(before - self._plan_time, 0.0))
+        q = self._x[:planned.size]
+        moved = float(np.max(np.abs(q - planned)))
+        # Early in a task the plan is still near the start, so a robot restarted there is
+        # within the threshold (0.02-0.13 rad 0.05-0.25 s in), while the task's time went on
+        # without it: the rushed rest touched the pillar (up to 189 sim ticks). An arm at rest
+        # at the task's start is such a robot. (A stall before the motion began leaves it
+        # there too: a restart then loses nothing. A stalled simulation keeps its speed.)
+        start = self._task_start if self._task_start is not None else planned
+        back = float(np.max(np.abs(q - start)))
+        speed = float(np.max(np.abs(self._x[planned.size:])))
+        why = None
         if self._jump_rad and moved > self._jump_rad:
+            why = (f'the arm {moved:.2f} rad from the plan (more than restart_after_jump_rad '
+                   f'{self._jump_rad:g})')
+        elif (self._jump_rad and self._task_start is not None and back <= AT_START_RAD
+              and speed <= AT_REST_RAD_S):
+            why = (f'the arm at rest at the task\'s start ({back:.4f} rad from it, '
+                   f'{moved:.3f} rad from the plan)')
+        if why is not None:
             # Going on would plan the rest of the task (or the short hold) from elsewhere: a
             # rushed motion through the boxes the whole task goes round (seen: 10 mm deep).
-            # Not caught: a robot back at the start within about 0.3 s of the task's start
-            # (0.02-0.13 rad away; README).
             self._controller.restart()
             self._task_restarted()
-            self.get_logger().warning(
-                f'joint states arrive again after {gap:.3f} s without, the arm {moved:.2f} rad '
-                f'from the plan (more than restart_after_jump_rad {self._jump_rad:g}): the '
-                'task restarts from there')
+            self.get_logger().warning(f'joint states arrive again after {gap:.3f} s without, '
+                                      f'{why}: the task restarts from there')
         else:
             self.get_logger().info(f'joint states arrive again after {gap:.3f} s without, the '
-                                   f'arm {moved:.3f} rad from the plan: planning from there')
+                                   f'arm {moved:.3f} rad from the plan ({back:.3f} rad and '
+                                   f'{speed:.3f} rad/s from rest at the task\'s start): '
+                                   'planning from there')
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
@@ -383,6 +407,7 @@ class MpcNode(Node):
                                             f'guide: {exc}')
                     self._guide = None
                     return
+                self._task_start = self._x[:self._x.size // 2].copy()
                 start = (f'from demonstration {self._guide[0]!r}' if guide is not None
                          else 'from standing still')
                 self.get_logger().info(f'task planned {start} in {step.solve_time_s:.2f} s '
