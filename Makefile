@@ -63,7 +63,7 @@ $(STAMPS)/workspace: $(STAMPS)/colcon tools/link_workspace.py
 	  && $(VPY) tools/link_workspace.py $(INSTALL) && touch $@)
 
 demo: setup
-	@$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( RANDOM % 100 + 1 ))} $(VPY) -m moirl_ros.teaching_demo
+	@$(ROS_ENV) $(VPY) -m moirl_ros.teaching_demo
 
 # pytest's exit 5 (no tests collected) is a failure: it means collection broke.
 test: setup

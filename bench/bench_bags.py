@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import re
 import shutil
 import statistics
@@ -35,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from moirl_ros import bags
+from moirl_ros.ros_domain import use_local_domain
 
 RATE_HZ = 250
 JOINTS = [f'iiwa_joint_{i}' for i in range(1, 8)]
@@ -228,9 +228,7 @@ def main() -> int:
                         choices=bags.STORAGES)
     parser.add_argument('--no-replay', action='store_true')
     args = parser.parse_args()
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
     n = round(args.minutes * 60 * RATE_HZ)
     began = time.perf_counter()
     messages = joint_states(n, 1_700_000_000_000_000_000)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
-import random
 import statistics
 import sys
 import tempfile
@@ -26,6 +25,7 @@ import time
 
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
+from moirl_ros.ros_domain import use_local_domain
 from moirl_ros.teaching_demo import (BAG_TOPICS, ROOT, Observer, Processes, executed_motion,
                                      mpc_rate_hz)
 
@@ -36,8 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml')
     ap.add_argument('--load', action='store_true', help="add make demo's bag recorder")
     args = ap.parse_args(argv)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
+    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
     task = get_task('kuka', scene=str(args.scene))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)

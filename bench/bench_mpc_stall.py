@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
-import random
 import re
 import signal
 import sys
@@ -28,6 +27,7 @@ import time
 
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
+from moirl_ros.ros_domain import use_local_domain
 from moirl_ros.teaching_demo import ROOT, Observer, Processes, executed_motion
 
 #: After the node logs the start of the task: a few ticks into the motion.
@@ -88,8 +88,7 @@ def main(argv=None) -> int:
                     help='the process that stalls: mpc_node, or sim_node (a simulation '
                     'that falls behind)')
     args = ap.parse_args(argv)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
+    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
     task = get_task('kuka', scene=str(args.scene))
     print('stall s  max_tick_gap_s  collision knots  sim ticks in contact  goal mm  '
           'clock waited s')

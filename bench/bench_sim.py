@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import statistics
 import subprocess
 import sys
@@ -157,8 +156,8 @@ def main() -> int:
     if args.commander:
         commander()
         return 0
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+    from moirl_ros.ros_domain import use_local_domain
+    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
     bench_alone()
     for rtf in (1.0, 20.0):
         bench_node(rtf, args.seconds)

@@ -27,6 +27,7 @@ import numpy as np
 
 from moirl_ros.argtypes import positive_float
 from moirl_ros.output import write_json
+from moirl_ros.ros_domain import use_local_domain
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent
@@ -463,7 +464,10 @@ def main(argv: list[str] | None = None) -> int:
     bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]
     if bad:
         parser.error(f'--mpc-param takes NAME:=VALUE, got {bad}')
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # A domain no other run on this machine holds (make test's, a benchmark's), unless the
+    # user chose one.
+    domain = use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    print(f'ROS_DOMAIN_ID={domain}', flush=True)
     try:
         summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,
                       execute_s=args.execute_s, record_bag=not args.no_bag,

@@ -1,0 +1,89 @@
+"""A DDS domain of its own for a run of processes on this machine: the tests, a benchmark,
+the teaching demo.
+
+Runs that pick a random domain in 1-100 meet one time in a hundred and then fail on each
+other's messages (a helper's ``make test`` did, beside another run). A run here reserves its
+domain as ROS's own ``domain_coordinator`` (launch_testing's) does, by binding the local port
+``PORT_BASE + domain`` for as long as it holds it, so no two runs that reserve one share it,
+ours or launch_testing's. Not its context manager: an OSError raised in the ``with`` body goes
+to its retry loop, which then yields a second domain. Nodes run by hand are outside all this:
+the README's example domain is never picked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import socket
+from typing import Iterator
+
+from domain_coordinator.impl import PORT_BASE
+
+#: The README's domain for nodes run by hand.
+BY_HAND_DOMAIN = 42
+
+
+@contextlib.contextmanager
+def local_domain(given: str | None = None) -> Iterator[int]:
+    """Set ``ROS_DOMAIN_ID`` for this process and its children, and DDS on loopback unless
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
+
+    Args:
+        given: the domain the user chose (e.g. ``MOIRL_TEST_DOMAIN_ID``), used as it is;
+            None or '' reserves a free one in 1-100 for the time of the ``with``.
+
+    Yields:
+        The domain id. ``ROS_DOMAIN_ID`` is as before after the ``with``.
+
+    Raises:
+        RuntimeError: every domain in 1-100 is reserved by another run.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)  # deprecated in Jazzy; it would only warn
+    before = os.environ.get('ROS_DOMAIN_ID')
+    try:
+        if given:
+            os.environ['ROS_DOMAIN_ID'] = str(int(given))
+            yield int(given)
+        else:
+            with _reserved() as domain:
+                os.environ['ROS_DOMAIN_ID'] = str(domain)
+                yield domain
+    finally:
+        if before is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = before
+
+
+@contextlib.contextmanager
+def _reserved() -> Iterator[int]:
+    """A domain in 1-100 (not BY_HAND_DOMAIN) whose port no other run holds, held."""
+    candidates = [d for d in range(1, 101) if d != BY_HAND_DOMAIN]
+    random.SystemRandom().shuffle(candidates)
+    for domain in candidates:
+        reservation = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            reservation.bind(('', PORT_BASE + domain))
+        except OSError:
+            reservation.close()
+            continue
+        try:
+            yield domain
+        finally:
+            reservation.close()
+        return
+    raise RuntimeError('every ROS domain in 1-100 is reserved by another run on this machine')
+
+
+_HELD: list = []
+
+
+def use_local_domain(given: str | None = None) -> int:
+    """:func:`local_domain` for the rest of this process (a benchmark's, the demo's): the
+    reservation ends with the process. Returns the domain id."""
+    held = local_domain(given)
+    domain = held.__enter__()
+    _HELD.append(held)
+    return domain
