@@ -26,6 +26,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>crocoddyl</exec_depend>
+  <!-- moirl demo and the tests reserve their ROS_DOMAIN_ID by its port convention -->
+  <exec_depend>domain_coordinator</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
