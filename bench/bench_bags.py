@@ -21,7 +21,6 @@ Usage: python bench/bench_bags.py [--repeats 3] [--minutes 10] [--replay-seconds
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shutil
 import statistics
@@ -228,7 +227,7 @@ def main() -> int:
                         choices=bags.STORAGES)
     parser.add_argument('--no-replay', action='store_true')
     args = parser.parse_args()
-    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    use_local_domain()
     n = round(args.minutes * 60 * RATE_HZ)
     began = time.perf_counter()
     messages = joint_states(n, 1_700_000_000_000_000_000)

@@ -16,7 +16,6 @@ topics), as in ``make demo``.
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import statistics
 import sys
@@ -36,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument('--scene', type=pathlib.Path, default=ROOT / 'config' / 'kuka.yaml')
     ap.add_argument('--load', action='store_true', help="add make demo's bag recorder")
     args = ap.parse_args(argv)
-    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    use_local_domain()
     task = get_task('kuka', scene=str(args.scene))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)

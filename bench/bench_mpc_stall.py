@@ -17,7 +17,6 @@ clock waited.
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import re
 import signal
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
                     help='the process that stalls: mpc_node, or sim_node (a simulation '
                     'that falls behind)')
     args = ap.parse_args(argv)
-    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    use_local_domain()
     task = get_task('kuka', scene=str(args.scene))
     print('stall s  max_tick_gap_s  collision knots  sim ticks in contact  goal mm  '
           'clock waited s')

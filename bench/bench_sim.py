@@ -157,7 +157,7 @@ def main() -> int:
         commander()
         return 0
     from moirl_ros.ros_domain import use_local_domain
-    use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    use_local_domain()
     bench_alone()
     for rtf in (1.0, 20.0):
         bench_node(rtf, args.seconds)

@@ -26,7 +26,8 @@ def _fmt_record(r) -> str:
 
 def _cmd_learn(args) -> int:
     if args.json != '-':
-        return _learn(args)
+        _learn(args)
+        return 0
     # --json -: the JSON alone on stdout (for a pipe into jq), the report on stderr.
     with contextlib.redirect_stdout(sys.stderr):
         data = _learn(args)
@@ -34,8 +35,8 @@ def _cmd_learn(args) -> int:
     return 0
 
 
-def _learn(args):
-    """Learn and print the report; returns 0, or the JSON data with --json -."""
+def _learn(args) -> dict:
+    """Learn, print the report and write --json FILE and --png; returns the JSON data."""
     from moirl_ros import api
 
     def progress(record):
@@ -78,6 +79,7 @@ def _learn(args):
     data = report.to_json()
     ev = report.evaluation
     print(f'\n{report.result.message}')
+
     # Only the hidden expert weights score a cost: a bag's scene, or a --scene without them,
     # has none.
     def scored(ratio: float) -> str:
@@ -147,7 +149,7 @@ def _learn(args):
         with writing(args.png, what='--png'):
             plots.plot_learning(report, args.png)
         print(f'wrote {args.png}')
-    return data if args.json == '-' else 0
+    return data
 
 
 def add_learn(subparsers) -> None:

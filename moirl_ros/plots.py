@@ -11,10 +11,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 #: The learner's own per-iteration feature distance (IterationRecord.feature_distance). MO-IRL's
 #: is its merit m2 over the demonstration's own norm, both per-feature normalised, so neither
 #: the m2 nor the raw distance that `moirl learn` prints; the baselines' is the raw one.
+_RAW_DISTANCE_LABEL = 'feature distance of the OC solution, ||Phi* - Phi|| / ||Phi*||'
 SAMPLE_DISTANCE_LABELS = {
     'mo': 'feature distance of the sample, m2 / ||Phi*|| (per-feature normalised)',
-    'is': 'feature distance of the OC solution, ||Phi* - Phi|| / ||Phi*||',
-    'pi2': 'feature distance of the OC solution, ||Phi* - Phi|| / ||Phi*||'}
+    'is': _RAW_DISTANCE_LABEL, 'pi2': _RAW_DISTANCE_LABEL}
 
 
 def _generalisation(ev) -> str:
@@ -78,7 +78,6 @@ def plot_learning(report, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
 
 
 def plot_iterations(curves: dict, path, *, title: str = '', labels: dict | None = None) -> None:

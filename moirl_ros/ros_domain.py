@@ -77,13 +77,11 @@ def _reserved() -> Iterator[int]:
     raise RuntimeError('every ROS domain in 1-100 is reserved by another run on this machine')
 
 
-_HELD: list = []
+_HELD = contextlib.ExitStack()
 
 
-def use_local_domain(given: str | None = None) -> int:
-    """:func:`local_domain` for the rest of this process (a benchmark's, the demo's): the
-    reservation ends with the process. Returns the domain id."""
-    held = local_domain(given)
-    domain = held.__enter__()
-    _HELD.append(held)
-    return domain
+def use_local_domain() -> int:
+    """:func:`local_domain` for the rest of this process (a benchmark's, the demo's), with
+    ``ROS_DOMAIN_ID`` when the user set it: the reservation ends with the process. Returns the
+    domain id."""
+    return _HELD.enter_context(local_domain(os.environ.get('ROS_DOMAIN_ID')))

@@ -466,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f'--mpc-param takes NAME:=VALUE, got {bad}')
     # A domain no other run on this machine holds (make test's, a benchmark's), unless the
     # user chose one.
-    domain = use_local_domain(os.environ.get('ROS_DOMAIN_ID'))
+    domain = use_local_domain()
     print(f'ROS_DOMAIN_ID={domain}', flush=True)
     try:
         summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,

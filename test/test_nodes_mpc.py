@@ -413,7 +413,7 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
 
 
 def test_all_zero_weights_before_the_scene_do_not_replace_the_good_ones(loop, expert,
-                                                                      tmp_path):
+                                                                        tmp_path):
     """Weights wait for the scene; all-zero ones are refused on arrival, so the scene applies
     the good weights that came before them."""
     probe = loop.probe

@@ -35,7 +35,7 @@ LATCHED = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE,
 def recorder_argv(params_file):
     script = os.path.join(os.path.dirname(sys.executable), 'demo_recorder')
     argv = [script] if os.path.exists(script) else [sys.executable, '-m',
-                                                     'moirl_ros.nodes.demo_recorder']
+                                                    'moirl_ros.nodes.demo_recorder']
     return argv + ['--ros-args', '--params-file', str(params_file)]
 
 
@@ -415,8 +415,8 @@ def test_ctrl_c_mid_recording_says_the_take_is_discarded(tmp_path, teacher):
     assert teacher.demos == []
 
 
-def test_auto_mode_after_the_stream_restarts_records_only_a_motion_it_saw_start(tmp_path,
-                                                                               teacher):
+def test_auto_mode_after_the_stream_restarts_records_only_a_motion_it_saw_start(
+        tmp_path, teacher):
     """The simulation restarts (32 s without joint states) and the recorder's first new
     sample is already moving: that motion is named and not recorded (it used to be rejected
     later as 'a gap of 32 s between samples 0 and 1'); the next whole motion is."""

@@ -183,7 +183,7 @@ def test_sim_node_publishes_rejects_bad_commands_and_holds_after_timeout(tmp_pat
 
 
 def test_lockstep_advances_exactly_one_period_per_command_like_the_plain_sim(tmp_path,
-                                                                            probe):
+                                                                             probe):
     start = [0.1, 0.4, 0.0, -1.0, 0.0, 0.7, 0.0]  # overrides the scene file's start
     params, scene_file = write_params(tmp_path, lockstep=True, lockstep_period=0.005,
                                       start_configuration=start)

@@ -273,7 +273,7 @@ def good_samples(k=50):
 def test_each_bad_recording_raises_naming_the_problem(case, match, robot):
     t, q = good_samples()
     v, tau, kwargs = None, np.zeros_like(q), {'dt': 0.01, 'min_samples': 10,
-                                               'max_gap': 0.1, 'model': robot.model}
+                                              'max_gap': 0.1, 'model': robot.model}
     if case == 'nan_position':
         q[7, 2] = np.nan
     elif case == 'inf_velocity':

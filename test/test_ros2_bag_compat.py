@@ -367,7 +367,7 @@ def _demonstration_bag(path, scene, demos):
 
 
 def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
-                                                                      kuka_demonstration):
+                                                                     kuka_demonstration):
     demo, scene, online = kuka_demonstration
     task = get_task('kuka')
     traj = task.demonstration()

@@ -66,17 +66,12 @@ class MpcStep:
         # Euclidean state (q, v): the state difference is x - x_ref.
         return us[0] - self.gains[k] @ (np.asarray(x, dtype=float) - xs[0])
 
-
-    def position(self, elapsed_s: float = 0.0) -> np.ndarray:
-        """(nq,) joint positions of the plan elapsed_s after its first knot (state (q, v))."""
-        xs, _ = _interpolate(self.plan, np.array([elapsed_s, elapsed_s]))
-        return xs[0, :xs.shape[1] // 2]
-
     def position_error(self, x: np.ndarray, elapsed_s: float = 0.0) -> float:
         """Largest joint-position difference (rad) between x and the plan elapsed_s after its
         first knot: how far the robot is from where this plan has it (state (q, v))."""
-        q = self.position(elapsed_s)
-        return float(np.max(np.abs(np.asarray(x, dtype=float)[:q.size] - q)))
+        xs, _ = _interpolate(self.plan, np.array([elapsed_s, elapsed_s]))
+        nq = xs.shape[1] // 2
+        return float(np.max(np.abs(np.asarray(x, dtype=float)[:nq] - xs[0, :nq])))
 
 
 def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -163,10 +163,10 @@ class MotionSegmenter:
 
     def __init__(self, *, velocity_threshold: float, still_time: float,
                  max_gap: float | None = None) -> None:
-        for name, value in (('velocity_threshold', velocity_threshold),
-                            ('still_time', still_time), ('max_gap', max_gap)):
-            if value is None and name == 'max_gap':
-                continue
+        checked = [('velocity_threshold', velocity_threshold), ('still_time', still_time)]
+        if max_gap is not None:
+            checked.append(('max_gap', max_gap))
+        for name, value in checked:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidOptionsError(f'{name} must be a positive number, got {value!r}')
         self.velocity_threshold = float(velocity_threshold)

@@ -49,6 +49,7 @@ def _base_type(annotation: str) -> str:
         raise TypeError(f'MO-IRL option type {annotation!r} has no ROS parameter type')
     return names[0]
 
+
 #: The latest weights are state: a late joiner needs them.
 WEIGHTS_QOS = LATCHED
 

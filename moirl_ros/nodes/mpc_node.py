@@ -336,30 +336,27 @@ class MpcNode(Node):
         the task if the arm is not where the latest plan has it."""
         before, self._stale_since = self._stale_since, None
         gap = self._x_time() - before
-        if last is None or self._plan_time is None:
+        if last is None or self._plan_time is None or self._task_start is None:
             # A new scene or a restart came first: the task starts from this state anyway.
             self.get_logger().info(f'joint states arrive again after {gap:.3f} s without; the '
                                    'task starts from the latest')
             return
         # Against where the plan had the arm at the last state before the gap: a robot held
         # by its driver through the gap (a stalled simulation) is still about there.
-        planned = last.position(max(before - self._plan_time, 0.0))
-        q = self._x[:planned.size]
-        moved = float(np.max(np.abs(q - planned)))
+        moved = last.position_error(self._x, max(before - self._plan_time, 0.0))
         # Early in a task the plan is still near the start, so a robot restarted there is
         # within the threshold (0.02-0.13 rad 0.05-0.25 s in), while the task's time went on
         # without it: the rushed rest touched the pillar (up to 189 sim ticks). An arm at rest
         # at the task's start is such a robot. (A stall before the motion began leaves it
         # there too: a restart then loses nothing. A stalled simulation keeps its speed.)
-        start = self._task_start if self._task_start is not None else planned
-        back = float(np.max(np.abs(q - start)))
-        speed = float(np.max(np.abs(self._x[planned.size:])))
+        nq = self._task_start.size
+        back = float(np.max(np.abs(self._x[:nq] - self._task_start)))
+        speed = float(np.max(np.abs(self._x[nq:])))
         why = None
         if self._jump_rad and moved > self._jump_rad:
             why = (f'the arm {moved:.2f} rad from the plan (more than restart_after_jump_rad '
                    f'{self._jump_rad:g})')
-        elif (self._jump_rad and self._task_start is not None and back <= AT_START_RAD
-              and speed <= AT_REST_RAD_S):
+        elif self._jump_rad and back <= AT_START_RAD and speed <= AT_REST_RAD_S:
             why = (f'the arm at rest at the task\'s start ({back:.4f} rad from it, '
                    f'{moved:.3f} rad from the plan)')
         if why is not None:

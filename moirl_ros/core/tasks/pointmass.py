@@ -24,7 +24,7 @@ from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import Task, expert_weights_by_name
 from moirl_ros.robots.geometry import (finite_vector, load_scene_file, positive_number,
-                                      scene_name)
+                                       scene_name)
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
