@@ -14,7 +14,7 @@ DISCOVERY_TIMEOUT_S = 15.0
 
 
 def wait_for(predicate: Callable[[], bool], *, timeout: float, what: str,
-              spin: Callable[[], None] | None = None) -> None:
+             spin: Callable[[], None] | None = None) -> None:
     """Poll ``predicate`` (spinning ``spin`` between polls) until true; fail naming ``what``."""
     deadline = time.monotonic() + timeout
     while not predicate():

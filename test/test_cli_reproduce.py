@@ -11,7 +11,7 @@ from sim_bridge.mujoco_sim import PATH_COLOURS
 LEARN_KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio',
               'feature_distance', 'goal_distance', 'collisions',
               'generalization_success_rate', 'weights',
-        'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation'}
+              'guided_cost_ratio', 'guided_collisions', 'joint_limit_violation'}
 
 
 def test_reproduce_pm1_writes_the_report(tmp_path, capsys):

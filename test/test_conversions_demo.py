@@ -208,8 +208,8 @@ def test_weights_with_a_bad_duration_raise(duration):
 
 def test_joint_state_arrays_ignores_joints_that_are_not_the_robots():
     # A gripper beside the arm, its finger not even measured (NaN): the arm's state is read.
-    msg = JointState(name=NAMES[:3] + ['finger'] + NAMES[3:], position=[*range(3), math.nan,
-                                                                       *range(3, 7)],
+    msg = JointState(name=NAMES[:3] + ['finger'] + NAMES[3:],
+                     position=[*range(3), math.nan, *range(3, 7)],
                      velocity=[0.5] * 8)
     q, v, _ = conversions.joint_state_arrays(msg, joint_names=NAMES)
     np.testing.assert_array_equal(q, np.arange(7.0))

@@ -45,9 +45,11 @@ class FeatureMap(Protocol):
     dt: float
     horizon: int
 
-    def features(self, traj: Trajectory) -> np.ndarray: ...
+    def features(self, traj: Trajectory) -> np.ndarray:
+        ...
 
-    def truncated_features(self, traj: Trajectory, starts: Sequence[int]) -> np.ndarray: ...
+    def truncated_features(self, traj: Trajectory, starts: Sequence[int]) -> np.ndarray:
+        ...
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
