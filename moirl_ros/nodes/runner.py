@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import faulthandler
 import signal
 import sys
 import threading
@@ -20,18 +21,34 @@ from rclpy.signals import SignalHandlerOptions
 from moirl_ros.core.errors import MoirlError
 from moirl_ros.msg_utils import rcl_error_line
 
+#: How long (s) destroying the node and shutting rclpy down may take before the process is
+#: ended anyway. Fast DDS can deadlock when a participant is destroyed while its discovery
+#: callbacks run (seen once: an mpc_node refusing its parameters 0.1 s after it started, in
+#: a domain with other nodes, hung for minutes in DomainParticipant::set_listener with its
+#: discovery thread waiting on a lock; eProsima/Fast-DDS#6513 is the busy wait).
+TEARDOWN_TIMEOUT_S = 10.0
 
-def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
+
+def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
              argv: list[str] | None = None, *,
-             make_spin_executor: Callable[[], Executor] | None = None) -> int:
+             make_spin_executor: Callable[[], Executor] | None = None,
+             teardown_timeout_s: float = TEARDOWN_TIMEOUT_S) -> int:
     """Run a node until Ctrl-C or an external shutdown.
 
+    The node is destroyed before rclpy shuts down, also when its ``__init__`` fails (on
+    parameters it refuses; then by rclpy's ``Node.destroy_node`` only): left to the garbage
+    collector, its DDS participant would be torn down at interpreter exit, after the
+    context. Once spinning ends, Ctrl-C and
+    SIGTERM have their default effect again, and a teardown that takes longer than
+    ``teardown_timeout_s`` ends the process (status 1, every thread's traceback on stderr).
+
     Args:
-        make_node: builds the node (after rclpy.init).
+        node_class: the node (constructed without arguments, after rclpy.init).
         parser: the node's --help parser; it sees the arguments that are not ROS's.
         argv: the command line, default sys.argv.
         make_spin_executor: builds the executor that spins the node (e.g. make_executor);
             default a SingleThreadedExecutor.
+        teardown_timeout_s: the longest the teardown may take (s).
 
     Returns:
         0, or 2 when the node rejected its parameters (the message names them).
@@ -44,10 +61,13 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
     except RCLInvalidROSArgsError as exc:     # e.g. --params-file of a missing file
         print(f'{parser.prog}: invalid ROS arguments: {rcl_error_line(exc)}', file=sys.stderr)
         return 2
-    node = None
+    # Made in two steps so that a node whose __init__ raises can still be destroyed.
+    node = node_class.__new__(node_class)
+    built = False
     status = 0
     try:
-        node = make_node()
+        node.__init__()
+        built = True
         warn_unknown_parameters(node)
         spin_until_signalled(
             node, executor=None if make_spin_executor is None else make_spin_executor())
@@ -59,10 +79,29 @@ def run_node(make_node: Callable[[], Node], parser: argparse.ArgumentParser,
         print(f'{parser.prog}: invalid parameters: {message}', file=sys.stderr)
         status = 2
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)
+        # A C-level watchdog: a deadlocked teardown may hold the GIL.
+        faulthandler.dump_traceback_later(teardown_timeout_s, exit=True)
+        try:
+            if built:
+                node.destroy_node()
+            else:
+                destroy_half_built(node)
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return status
+
+
+def destroy_half_built(node: Node) -> None:
+    """Free what rclpy made for a node whose ``__init__`` raised: rclpy's own teardown
+    only, since the node's override may need what its ``__init__`` did not make. If
+    rclpy's ``Node.__init__`` itself failed (an invalid node name) there is nothing."""
+    try:
+        Node.destroy_node(node)
+    except AttributeError:
+        pass
 
 
 def unknown_parameters(node: Node) -> list[str]:

@@ -1,0 +1,90 @@
+"""The nodes' shared main() (moirl_ros.nodes.runner), each case a real rclpy process.
+
+A node that refuses its parameters in ``__init__`` is destroyed before rclpy shuts down (it
+used to be left to interpreter exit, after the context: once such an mpc_node hung there for
+minutes, deadlocked in Fast DDS's participant teardown). A teardown that hangs ends at the
+deadline, and SIGTERM ends it at once.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+from ros_helpers import DISCOVERY_TIMEOUT_S
+
+SCRIPT = textwrap.dedent('''
+    import argparse, sys, time
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from moirl_ros.core.errors import MoirlError
+    from moirl_ros.nodes.runner import run_node
+
+    CASE, TIMEOUT = sys.argv[1], float(sys.argv[2])
+
+    class Probe(Node):
+        def __init__(self):
+            super().__init__('runner_probe')
+            self.create_publisher(String, 'runner_probe', 1)
+            if CASE == 'refuses':
+                raise MoirlError('parameter x must be > 0, got -1')
+            print('spinning', flush=True)
+
+        def destroy_node(self):
+            print('destroy_node', flush=True)
+            if CASE == 'hangs':
+                time.sleep(60)
+            super().destroy_node()
+
+        def destroy_publisher(self, publisher):
+            # Node.destroy_node frees each publisher: the half-built node's is freed too.
+            print(f'publisher destroyed with rclpy.ok() {rclpy.ok()}', flush=True)
+            return super().destroy_publisher(publisher)
+
+    sys.exit(run_node(Probe, argparse.ArgumentParser(prog='runner_probe'), ['runner_probe'],
+                      teardown_timeout_s=TIMEOUT))
+''')
+
+
+def start(case: str, teardown_timeout_s: float) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-c', SCRIPT, case, str(teardown_timeout_s)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_line(proc: subprocess.Popen, text: str) -> None:
+    line = proc.stdout.readline()
+    assert text in line, (line, proc.stderr.read() if proc.poll() is not None else '')
+
+
+def test_a_node_refusing_its_parameters_is_destroyed_before_rclpy_shuts_down():
+    out, err = start('refuses', 10.0).communicate(timeout=DISCOVERY_TIMEOUT_S + 30)
+    assert 'runner_probe: invalid parameters: parameter x must be > 0, got -1' in err, err
+    # rclpy's teardown (its own publisher, /parameter_events, then the probe's), not the
+    # override, which may need what a failed __init__ did not make.
+    assert out.splitlines() == ['publisher destroyed with rclpy.ok() True'] * 2, (out, err)
+
+
+def test_a_teardown_that_hangs_ends_at_the_deadline():
+    proc = start('hangs', 1.0)
+    wait_line(proc, 'spinning')
+    proc.send_signal(signal.SIGINT)
+    wait_line(proc, 'destroy_node')
+    t0 = time.monotonic()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err
+    assert 'Timeout (0:00:01)!' in err and 'destroy_node' in err, err
+    assert time.monotonic() - t0 < 10
+
+
+def test_sigterm_ends_a_teardown_that_hangs():
+    proc = start('hangs', 60.0)
+    wait_line(proc, 'spinning')
+    proc.send_signal(signal.SIGINT)      # the first stops spinning (our handler)
+    wait_line(proc, 'destroy_node')
+    proc.send_signal(signal.SIGTERM)     # the next has its default effect
+    proc.communicate(timeout=10)
+    assert proc.returncode == -signal.SIGTERM
