@@ -27,6 +27,10 @@ from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motio
                             running_loop)
 
 STALL_S = 0.5
+#: How late (s) a command may reach the test's probe after mpc_node sent it. On a loaded
+#: 2-core machine one command sent by the last tick before the watchdog stopped the commands
+#: arrived more than 0.05 s later (one failed run of make test); 0.15 s allows for that.
+DELIVERY_SLACK_S = 0.15
 #: How long no command must have come after sim_node stopped before the test sends the jumped
 #: state (s): the watchdog ends the commands max_tick_gap_s (0.1 s) after the last state, so
 #: later ones answer the jumped state, and the node's latest plan is then older than 0.1 s.
@@ -77,42 +81,74 @@ def assert_no_collision(loop, start: float, reached: float) -> None:
     assert 'penetrates' not in loop.sim_log.read_text(errors='replace'), loop.logs()
 
 
+def logged_between(log: str, text: str, since: float, until: float) -> list[str]:
+    """The lines of a node's log that hold ``text`` and whose ROS stamp (wall clock, s since
+    the epoch) is in [since, until]."""
+    lines = []
+    for line in log.splitlines():
+        if text in line:
+            stamp = float(line.split('] [', 1)[1].split(']', 1)[0])
+            if since <= stamp <= until:
+                lines.append(line)
+    return lines
+
+
 @pytest.mark.parametrize('stalled', ['mpc', 'sim'])
 def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled):
     """mpc_node stalls (no ticks), or sim_node does (no states, as a simulation that falls
     behind): the task clock, the arrival time of the states, waits either way; and without
-    fresh states mpc_node stops commanding."""
-    window = []
+    fresh states mpc_node stops commanding.
+
+    Only the lines logged about the test's stall are checked: on a loaded machine the nodes
+    stall for 0.1 s now and then by themselves, and the clock rightly waits for those too.
+    """
+    window = []   # monotonic start and end of the stall
+    wall = []     # the same on the wall clock, which stamps the node's log
 
     def stall(loop):
         process = loop.mpc if stalled == 'mpc' else loop.sim
-        time.sleep(0.03)  # a few ticks into the task
+        # A few ticks into the task: three commands of it (a fixed sleep on a loaded machine
+        # stopped the node before its first step, so the task's clock had not begun).
+        seen = len(loop.probe.commands)
+        loop.wait(lambda: len(loop.probe.commands) >= seen + 3, 'three commands of the task',
+                  timeout=5.0)
         process.send_signal(signal.SIGSTOP)
         window.append(time.monotonic())
+        wall.append(time.time())
         try:
             while time.monotonic() < window[0] + STALL_S:
                 loop.probe.spin()  # commands are stamped as they arrive, during the stall
         finally:
             window.append(time.monotonic())
+            wall.append(time.time())
             process.send_signal(signal.SIGCONT)
 
     loop, start, reached = reach(tmp_path, after_start=stall, timeout=REACH_TIMEOUT_S + STALL_S)
     assert_no_collision(loop, start, reached)
     log = loop.mpc_log.read_text(errors='replace')
-    waited = [line for line in log.splitlines() if 'the task clock waited' in line]
+    # The node logs the wait when it ticks again on fresh states, just after the stall.
+    waited = logged_between(log, 'the task clock waited', wall[0], wall[1] + 1.0)
     assert len(waited) == 1, log
     assert float(waited[0].split('waited ')[1].split(' s')[0]) > STALL_S - 0.15, waited
+    stale = logged_between(log, 's old (more than max_tick_gap_s 0.1 s): no plan and no '
+                           'command', wall[0], wall[1] + 1.0)
+    if stalled == 'mpc':
+        # The states came on through the node's own stall, queued: not a gap in them (it was
+        # taken for one, and under load the arm was then 0.24 rad off: the task restarted).
+        assert stale == [], log
     if stalled == 'sim':
-        # The watchdog: from max_tick_gap_s (0.1 s) into the gap, no command (a tick's was
-        # 10 ms apart) until a state comes again; and afterwards commands resume.
+        # The watchdog: from max_tick_gap_s (0.1 s) into the gap, no command until a state
+        # comes again; and afterwards commands resume. The probe stamps a command when it
+        # receives it (Float64MultiArray has no header), so the window leaves
+        # DELIVERY_SLACK_S for the last tick's command; without the watchdog the window
+        # holds ~25 (a tick every 10 ms).
         t0, t1 = window
-        during = [t for t, _ in loop.probe.commands if t0 + 0.15 < t < t1]
+        during = [t for t, _ in loop.probe.commands if t0 + 0.1 + DELIVERY_SLACK_S < t < t1]
         assert during == [], f'{len(during)} commands on states older than 0.1 s'
         assert any(t > t1 for t, _ in loop.probe.commands)
-        stale = [line for line in log.splitlines() if 's old (more than max_tick_gap_s 0.1 s): '
-                 'no plan and no command' in line]
         assert len(stale) == 1, log          # said once per gap, not once a tick
-        assert 'joint states arrive again after' in log, log
+        assert logged_between(log, 'joint states arrive again after', wall[0],
+                              wall[1] + 1.0), log
 
 
 def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
