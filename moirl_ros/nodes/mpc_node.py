@@ -163,6 +163,7 @@ class MpcNode(Node):
         self._stale_since: float | None = None  # arrival of the state the watchdog found old
         self._stale_said = -math.inf             # when it last said so
         self._last_tick_s: float | None = None  # node-clock time of the previous tick
+        self._deferred = False   # the previous tick, late, left an old state for this one
         self._task_start: np.ndarray | None = None  # (nq,) where the running task started
         self._solve_ms: list[float] = []
         self._ticks = 0
@@ -380,11 +381,14 @@ class MpcNode(Node):
         age = now_s - self._x_time()
         late = self._last_tick_s is not None and now_s - self._last_tick_s > self._max_tick_gap
         self._last_tick_s = now_s
-        if self._max_tick_gap and age > self._max_tick_gap and late:
+        if self._max_tick_gap and age > self._max_tick_gap and late and not self._deferred:
             # This node stalled, not the states: they wait in the subscription's queue, and
-            # the executor may run this tick first. Judge their age on the next tick. (Before
-            # this, a loaded machine turned a 0.5 s stall of this node into a robot restart.)
+            # the executor may run this tick first (it takes the queue before it waits
+            # again). Judge their age on the next tick, late or not. (Before this, a loaded
+            # machine turned a 0.5 s stall of this node into a robot restart.)
+            self._deferred = True
             return
+        self._deferred = False
         if self._max_tick_gap and age > self._max_tick_gap:
             # A watchdog: torques planned from a stale state are open loop for a robot that
             # may still move; without commands the driver's own timeout holds it (sim_node).
