@@ -297,6 +297,11 @@ def _wait_for_resume(node: Node) -> bool:
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
+    if resumed:
+        # Said also for the caller: a response can be lost (the caller's reader not matched
+        # yet) when the request was taken.
+        print(f'moirl replay: resumed ({service.srv_name} called)', file=sys.stderr,
+              flush=True)
     return bool(resumed)
 
 

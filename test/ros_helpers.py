@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 
 DISCOVERY_TIMEOUT_S = 15.0
 
@@ -55,3 +56,29 @@ def process(argv: Sequence[str], *, log_path: str | os.PathLike | None = None,
 def python_module(module: str, *args: str) -> list[str]:
     """argv running ``python -m module args`` with this test's interpreter."""
     return [sys.executable, '-m', module, *args]
+
+
+def resume_replay(client, log_path: str | os.PathLike, *, spin: Callable[[], None]) -> None:
+    """Call a paused ``moirl replay``'s ~/resume (std_srvs/Trigger ``client``, its server
+    discovered) and wait until the replay has resumed: its response, or its log saying so.
+
+    A response can be lost while the request was taken: the server's response writer had
+    not matched the client's reader yet (seen twice in ~5 full test runs, the replay played
+    on). A request still unanswered and unlogged after 2 s is sent again.
+    """
+    from std_srvs.srv import Trigger
+
+    def resumed() -> bool:
+        return 'moirl replay: resumed' in Path(log_path).read_text(errors='replace')
+
+    deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
+    while True:
+        future = client.call_async(Trigger.Request())
+        try:
+            wait_for(lambda: future.done() or resumed(), timeout=2.0, spin=spin,
+                     what='the replay to resume')
+            return
+        except TimeoutError:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'timed out after {DISCOVERY_TIMEOUT_S:.1f} s waiting for '
+                                   f'the replay to resume\n{Path(log_path).read_text()}')

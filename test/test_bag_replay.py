@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from moirl_msgs.msg import Demonstration
 from moirl_ros import bags
 from moirl_ros.msg_utils import message_to_dict
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, resume_replay, wait_for
 from support import bag_messages as m
 
 JS_TOPIC = '/replay/joint_states'
@@ -88,9 +88,7 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
         wait_for(lambda: replay.poll() is None and resume.service_is_ready()
                  and all(s.get_publisher_count() > 0 for s in subscriptions),
                  timeout=DISCOVERY_TIMEOUT_S, what='the replay to be discovered', spin=node.spin)
-        started = resume.call_async(Trigger.Request())
-        wait_for(started.done, timeout=DISCOVERY_TIMEOUT_S, what='the replay to start',
-                 spin=node.spin)
+        resume_replay(resume, log, spin=node.spin)
 
         def received() -> bool:
             assert replay.poll() in (None, 0), log.read_text()
@@ -172,15 +170,14 @@ def test_replay_with_clock_drives_a_use_sim_time_node(tmp_path, node):  # noqa: 
             wait_for(lambda: replay.poll() is None and resume.service_is_ready()
                      and sub.get_publisher_count() > 0,
                      timeout=DISCOVERY_TIMEOUT_S, what='the replay and its /clock', spin=spin)
-            started = resume.call_async(Trigger.Request())
-            wait_for(started.done, timeout=DISCOVERY_TIMEOUT_S, what='the replay to start',
-                     spin=spin)
+            resume_replay(resume, log, spin=spin)
             wait_for(lambda: replay.poll() is not None, spin=spin,
                      timeout=recorded_s(stream) / 5 + 10, what='the replay to end')
     finally:
         executor.shutdown(timeout_sec=0)
         sim_node.destroy_node()
     assert replay.returncode == 0, log.read_text()
+    assert 'moirl replay: resumed (/moirl_replay/resume called)' in log.read_text()
     bag_s = (np.array(clocks) - stream[0][0]) / 1e9
     # 5 s of bag at rate 5 = 1 s of wall at 50 Hz: about 50 clocks, 0.1 s of bag apart.
     print(f'{len(clocks)} clocks over {bag_s[0]:.3f}..{bag_s[-1]:.3f} s of bag time')

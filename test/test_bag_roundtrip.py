@@ -24,7 +24,7 @@ from moirl_ros.core.tasks import get_task
 from moirl_ros.msg_utils import message_to_dict
 from moirl_ros.nodes.qos import STATUS_QOS
 from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, resume_replay, wait_for
 
 BIN = os.path.dirname(sys.executable)
 IRL_NODE = os.path.join(BIN, 'irl_node')
@@ -135,9 +135,7 @@ def test_replayed_demonstration_arrives_exactly_and_online_learning_matches_offl
                           and probe.resume.service_is_ready()),
                  timeout=DISCOVERY_TIMEOUT_S + 15, what='irl_node and the replay to match',
                  spin=probe.spin)
-        started = probe.resume.call_async(Trigger.Request())
-        wait_for(started.done, timeout=DISCOVERY_TIMEOUT_S, what='the replay to start',
-                 spin=probe.spin)
+        resume_replay(probe.resume, logs['replay'], spin=probe.spin)
         wait_for(lambda: alive(*procs) is None and probe.status and probe.status[-1].finished,
                  timeout=LEARN_TIMEOUT_S, what='irl_node to finish learning', spin=probe.spin)
         wait_for(lambda: alive(*procs) is None and learn.poll() == 0,
