@@ -284,8 +284,9 @@ def _wait_for_resume(node: Node) -> bool:
         response.success, response.message = True, 'replaying'
         return response
 
-    service = node.create_service(Trigger, '~/resume', resume)
-    print(f'moirl replay: paused; call {service.srv_name} (std_srvs/srv/Trigger) to start',
+    node.create_service(Trigger, '~/resume', resume)
+    name = node.resolve_service_name('~/resume')     # /moirl_replay/resume unless remapped
+    print(f'moirl replay: paused; call {name} (std_srvs/srv/Trigger) to start',
           file=sys.stderr, flush=True)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -300,8 +301,7 @@ def _wait_for_resume(node: Node) -> bool:
     if resumed:
         # Said also for the caller: a response can be lost (the caller's reader not matched
         # yet) when the request was taken.
-        print(f'moirl replay: resumed ({service.srv_name} called)', file=sys.stderr,
-              flush=True)
+        print(f'moirl replay: resumed ({name} called)', file=sys.stderr, flush=True)
     return bool(resumed)
 
 
