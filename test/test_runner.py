@@ -3,7 +3,7 @@
 A node that refuses its parameters in ``__init__`` is destroyed before rclpy shuts down (it
 used to be left to interpreter exit, after the context: once such an mpc_node hung there for
 minutes, deadlocked in Fast DDS's participant teardown). A teardown that hangs ends at the
-deadline, and SIGTERM ends it at once.
+deadline, and SIGTERM ends it at once; a second SIGINT does not cut a teardown short.
 """
 
 from __future__ import annotations
@@ -32,6 +32,9 @@ SCRIPT = textwrap.dedent('''
             self.create_publisher(String, 'runner_probe', 1)
             if CASE == 'refuses':
                 raise MoirlError('parameter x must be > 0, got -1')
+            if CASE == 'slow':
+                print('constructing', flush=True)
+                time.sleep(1.0)
             print('spinning', flush=True)
 
         def destroy_node(self):
@@ -80,11 +83,23 @@ def test_a_teardown_that_hangs_ends_at_the_deadline():
     assert time.monotonic() - t0 < 10
 
 
-def test_sigterm_ends_a_teardown_that_hangs():
+def test_a_second_sigint_is_ignored_and_sigterm_ends_a_teardown_that_hangs():
     proc = start('hangs', 60.0)
     wait_line(proc, 'spinning')
     proc.send_signal(signal.SIGINT)      # the first stops spinning (our handler)
     wait_line(proc, 'destroy_node')
-    proc.send_signal(signal.SIGTERM)     # the next has its default effect
+    proc.send_signal(signal.SIGINT)      # ignored: ros2 launch sends one after the terminal's
+    time.sleep(0.5)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)     # launch's next step has its default effect
     proc.communicate(timeout=10)
     assert proc.returncode == -signal.SIGTERM
+
+
+def test_ctrl_c_while_the_node_is_built_stops_it_once_built_and_destroys_all_of_it():
+    proc = start('slow', 10.0)
+    wait_line(proc, 'constructing')
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert out.splitlines()[:2] == ['spinning', 'destroy_node'], (out, err)

@@ -38,9 +38,10 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
     The node is destroyed before rclpy shuts down, also when its ``__init__`` fails (on
     parameters it refuses; then by rclpy's ``Node.destroy_node`` only): left to the garbage
     collector, its DDS participant would be torn down at interpreter exit, after the
-    context. Once spinning ends, Ctrl-C and
-    SIGTERM have their default effect again, and a teardown that takes longer than
-    ``teardown_timeout_s`` ends the process (status 1, every thread's traceback on stderr).
+    context. A signal during the construction stops the node once it is built. Once
+    spinning ends, a further Ctrl-C is ignored and SIGTERM has its default effect again, and
+    a teardown that takes longer than ``teardown_timeout_s`` ends the process (status 1,
+    every thread's traceback on stderr).
 
     Args:
         node_class: the node (constructed without arguments, after rclpy.init).
@@ -56,11 +57,14 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
     argv = sys.argv if argv is None else argv
     try:
         parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-        # Our own SIGINT/SIGTERM handling (spin_until_signalled), not rclpy's.
+        # Our own SIGINT/SIGTERM handling (stop_on_signals), not rclpy's.
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RCLInvalidROSArgsError as exc:     # e.g. --params-file of a missing file
         print(f'{parser.prog}: invalid ROS arguments: {rcl_error_line(exc)}', file=sys.stderr)
         return 2
+    # From here a signal only sets this: one during the node's construction stops it as it
+    # starts spinning, and the whole node is destroyed.
+    stop = stop_on_signals()
     # Made in two steps so that a node whose __init__ raises can still be destroyed.
     node = node_class.__new__(node_class)
     built = False
@@ -70,7 +74,7 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
         built = True
         warn_unknown_parameters(node)
         spin_until_signalled(
-            node, executor=None if make_spin_executor is None else make_spin_executor())
+            node, stop, executor=None if make_spin_executor is None else make_spin_executor())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (MoirlError, ParameterException, InvalidTopicNameException,
@@ -79,8 +83,11 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
         print(f'{parser.prog}: invalid parameters: {message}', file=sys.stderr)
         status = 2
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_DFL)
+        # A second SIGINT is usual (ros2 launch sends one after the terminal's) and must not
+        # cut the teardown short (irl_node lets its iteration in flight finish); a SIGTERM
+        # (launch's next step) ends it.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         # A C-level watchdog: a deadlocked teardown may hold the GIL.
         faulthandler.dump_traceback_later(teardown_timeout_s, exit=True)
         try:
@@ -122,8 +129,18 @@ def warn_unknown_parameters(node: Node) -> None:
             f'parameter {name} is not a parameter of {node.get_name()}: ignored{hint}')
 
 
-def spin_until_signalled(node: Node, *, executor: Executor | None = None) -> None:
-    """Spin ``node`` until SIGINT or SIGTERM.
+def stop_on_signals() -> threading.Event:
+    """From now on SIGINT and SIGTERM only set the returned event (see
+    spin_until_signalled for why)."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def spin_until_signalled(node: Node, stop: threading.Event, *,
+                         executor: Executor | None = None) -> None:
+    """Spin ``node`` until ``stop`` is set (by SIGINT or SIGTERM: stop_on_signals).
 
     rclpy's own handlers raise KeyboardInterrupt wherever Python happens to be; inside a
     message conversion of rclpy that surfaces as a RuntimeError, and Ctrl-C then exits 1
@@ -134,13 +151,11 @@ def spin_until_signalled(node: Node, *, executor: Executor | None = None) -> Non
 
     Args:
         node: the node.
+        stop: the event of stop_on_signals.
         executor: what spins it; default a SingleThreadedExecutor. Not make_executor() for
             the MPC: with the events executor its 100 Hz timer fell to ~30 Hz behind the
             250 Hz joint-state callbacks and the arm went unstable (measured, make demo).
     """
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     if executor is None:
         executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
