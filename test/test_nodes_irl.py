@@ -304,8 +304,11 @@ def test_demonstration_yields_weights_and_the_feature_distance_falls(irl, learne
     assert np.isfinite(m2).all()
     # The relative cost gap (the convergence test) is in each status, as the log says it.
     assert all(np.isfinite(s.cost_gap) for s in status)
-    assert any(f'iteration {status[-1].iteration}: ' in line
-               and f'cost gap={status[-1].cost_gap:.3g}' in line for line in log_lines(irl.log))
+    # The node publishes the status, then logs it: the line may come a moment later.
+    wait_for(lambda: any(f'iteration {status[-1].iteration}: ' in line
+                         and f'cost gap={status[-1].cost_gap:.3g}' in line
+                         for line in log_lines(irl.log)),
+             timeout=5.0, what="the last iteration's log line with its cost gap")
     first, best, last = m2[0], m2.min(), m2[-1]
     print(f'{len(status)} iterations; m2 first {first:.4g}, best {best:.4g}, last {last:.4g}')
     assert best < first and last < first

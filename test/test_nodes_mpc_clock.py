@@ -128,13 +128,20 @@ def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled)
     log = loop.mpc_log.read_text(errors='replace')
     # The node logs the wait when it ticks again on fresh states, just after the stall.
     waited = logged_between(log, 'the task clock waited', wall[0], wall[1] + 1.0)
-    assert len(waited) == 1, log
-    assert float(waited[0].split('waited ')[1].split(' s')[0]) > STALL_S - 0.15, waited
+    restarted = logged_between(log, 'the task restarts from there', wall[0], wall[1] + 1.0)
     stale = logged_between(log, 's old (more than max_tick_gap_s 0.1 s): no plan and no '
                            'command', wall[0], wall[1] + 1.0)
+    if stalled == 'mpc' and restarted:
+        # The arm ran on under the last command and was more than restart_after_jump_rad
+        # from the plan (0.24 rad once under load; 0.10 rad on a quiet machine): the task
+        # restarts from there, which is as safe.
+        assert len(restarted) == 1 and 'this node did not tick for' in restarted[0], log
+    else:
+        assert len(waited) == 1, log
+        assert float(waited[0].split('waited ')[1].split(' s')[0]) > STALL_S - 0.15, waited
     if stalled == 'mpc':
-        # The states came on through the node's own stall, queued: not a gap in them (it was
-        # taken for one, and under load the arm was then 0.24 rad off: the task restarted).
+        # The states came on through the node's own stall, queued: not a gap in them (every
+        # such stall used to warn that they had stopped).
         assert stale == [], log
     if stalled == 'sim':
         # The watchdog: from max_tick_gap_s (0.1 s) into the gap, no command until a state

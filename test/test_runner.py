@@ -20,6 +20,7 @@ SCRIPT = textwrap.dedent('''
     import argparse, sys, time
     import rclpy
     from rclpy.node import Node
+    from rclpy.parameter import Parameter
     from std_msgs.msg import String
     from moirl_ros.core.errors import MoirlError
     from moirl_ros.nodes.runner import run_node
@@ -27,8 +28,16 @@ SCRIPT = textwrap.dedent('''
     CASE, TIMEOUT = sys.argv[1], float(sys.argv[2])
 
     class Probe(Node):
+        instance = None
+
+        def __new__(cls):
+            cls.instance = super().__new__(cls)
+            return cls.instance
+
         def __init__(self):
-            super().__init__('runner_probe')
+            overrides = ([Parameter('use_sim_time', Parameter.Type.INTEGER, 5)]
+                         if CASE == 'bad_time' else [])   # fails inside rclpy's Node.__init__
+            super().__init__('runner_probe', parameter_overrides=overrides)
             self.create_publisher(String, 'runner_probe', 1)
             if CASE == 'refuses':
                 raise MoirlError('parameter x must be > 0, got -1')
@@ -48,8 +57,10 @@ SCRIPT = textwrap.dedent('''
             print(f'publisher destroyed with rclpy.ok() {rclpy.ok()}', flush=True)
             return super().destroy_publisher(publisher)
 
-    sys.exit(run_node(Probe, argparse.ArgumentParser(prog='runner_probe'), ['runner_probe'],
-                      teardown_timeout_s=TIMEOUT))
+    status = run_node(Probe, argparse.ArgumentParser(prog='runner_probe'), ['runner_probe'],
+                      teardown_timeout_s=TIMEOUT)
+    print(f'rcl node pointer after the teardown {Probe.instance.handle.pointer}', flush=True)
+    sys.exit(status)
 ''')
 
 
@@ -68,7 +79,16 @@ def test_a_node_refusing_its_parameters_is_destroyed_before_rclpy_shuts_down():
     assert 'runner_probe: invalid parameters: parameter x must be > 0, got -1' in err, err
     # rclpy's teardown (its own publisher, /parameter_events, then the probe's), not the
     # override, which may need what a failed __init__ did not make.
-    assert out.splitlines() == ['publisher destroyed with rclpy.ok() True'] * 2, (out, err)
+    assert out.splitlines() == ['publisher destroyed with rclpy.ok() True'] * 2 + [
+        'rcl node pointer after the teardown 0'], (out, err)
+
+
+def test_a_node_failing_inside_rclpys_node_init_has_its_rcl_node_destroyed():
+    proc = start('bad_time', 10.0)
+    out, err = proc.communicate(timeout=DISCOVERY_TIMEOUT_S + 30)
+    assert proc.returncode == 2, err
+    assert 'runner_probe: invalid parameters:' in err and 'use_sim_time' in err, err
+    assert out.splitlines()[-1] == 'rcl node pointer after the teardown 0', (out, err)
 
 
 def test_a_teardown_that_hangs_ends_at_the_deadline():
@@ -103,3 +123,15 @@ def test_ctrl_c_while_the_node_is_built_stops_it_once_built_and_destroys_all_of_
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert out.splitlines()[:2] == ['spinning', 'destroy_node'], (out, err)
+
+
+def test_a_second_ctrl_c_while_the_node_is_built_ends_it_at_once():
+    proc = start('slow', 10.0)
+    wait_line(proc, 'constructing')
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert 'spinning' not in out and 'destroy_node' not in out, (out, err)
+    assert out.splitlines()[-1] == 'rcl node pointer after the teardown 0', (out, err)

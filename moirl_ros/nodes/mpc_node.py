@@ -164,6 +164,7 @@ class MpcNode(Node):
         self._stale_said = -math.inf             # when it last said so
         self._last_tick_s: float | None = None  # node-clock time of the previous tick
         self._deferred = False   # the previous tick, late, left an old state for this one
+        self._own_stall = False  # the open gap (_stale_since) is this node's: states queued
         self._task_start: np.ndarray | None = None  # (nq,) where the running task started
         self._solve_ms: list[float] = []
         self._ticks = 0
@@ -334,14 +335,17 @@ class MpcNode(Node):
             self._publish_torque(last.torque(self._x, elapsed))
 
     def _on_states_resumed(self, last) -> None:
-        """The first joint state after the watchdog found the latest one too old: restart
-        the task if the arm is not where the latest plan has it."""
+        """The first joint state after a gap (the watchdog found the latest one too old, or
+        this node did not tick for longer than max_tick_gap_s): restart the task if the arm
+        is not where the latest plan has it."""
         before, self._stale_since = self._stale_since, None
         gap = self._x_time() - before
+        what = (f'this node did not tick for {gap:.3f} s' if self._own_stall
+                else f'joint states arrive again after {gap:.3f} s without')
+        self._own_stall = False
         if last is None or self._plan_time is None or self._task_start is None:
             # A new scene or a restart came first: the task starts from this state anyway.
-            self.get_logger().info(f'joint states arrive again after {gap:.3f} s without; the '
-                                   'task starts from the latest')
+            self.get_logger().info(f'{what}; the task starts from the latest')
             return
         # Against where the plan had the arm at the last state before the gap: a robot held
         # by its driver through the gap (a stalled simulation) is still about there.
@@ -366,13 +370,11 @@ class MpcNode(Node):
             # rushed motion through the boxes the whole task goes round (seen: 10 mm deep).
             self._controller.restart()
             self._task_restarted()
-            self.get_logger().warning(f'joint states arrive again after {gap:.3f} s without, '
-                                      f'{why}: the task restarts from there')
+            self.get_logger().warning(f'{what}, {why}: the task restarts from there')
         else:
-            self.get_logger().info(f'joint states arrive again after {gap:.3f} s without, the '
-                                   f'arm {moved:.3f} rad from the plan ({back:.3f} rad and '
-                                   f'{speed:.3f} rad/s from rest at the task\'s start): '
-                                   'planning from there')
+            self.get_logger().info(f'{what}, the arm {moved:.3f} rad from the plan ({back:.3f} '
+                                   f'rad and {speed:.3f} rad/s from rest at the task\'s '
+                                   'start): planning from there')
 
     def _on_tick(self) -> None:
         if self._controller is None or self._x is None or self._weights is None:
@@ -382,11 +384,16 @@ class MpcNode(Node):
         late = self._last_tick_s is not None and now_s - self._last_tick_s > self._max_tick_gap
         self._last_tick_s = now_s
         if self._max_tick_gap and age > self._max_tick_gap and late and not self._deferred:
-            # This node stalled, not the states: they wait in the subscription's queue, and
-            # the executor may run this tick first (it takes the queue before it waits
-            # again). Judge their age on the next tick, late or not. (Before this, a loaded
-            # machine turned a 0.5 s stall of this node into a robot restart.)
+            # This node stalled: the states may have come on, waiting in the subscription's
+            # queue, which the executor takes after this tick (before it waits again). So no
+            # warning that they stopped (before, every stall of this node said so). The arm
+            # is still checked against the plan when the next state is taken, as after a gap
+            # in the states: the robot may have moved, or restarted, meanwhile.
             self._deferred = True
+            if self._stale_since is None:
+                self._stale_since = self._x_time()
+                self._stale_said = -math.inf
+                self._own_stall = True
             return
         self._deferred = False
         if self._max_tick_gap and age > self._max_tick_gap:
@@ -397,6 +404,7 @@ class MpcNode(Node):
             if self._stale_since is None:
                 self._stale_since = self._x_time()
                 self._stale_said = -math.inf
+            self._own_stall = False  # the next tick still had no new state: they stopped
             if self._clock_s() - self._stale_said >= 10.0:
                 self._stale_said = self._clock_s()
                 self.get_logger().warning(

@@ -38,7 +38,8 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
     The node is destroyed before rclpy shuts down, also when its ``__init__`` fails (on
     parameters it refuses; then by rclpy's ``Node.destroy_node`` only): left to the garbage
     collector, its DDS participant would be torn down at interpreter exit, after the
-    context. A signal during the construction stops the node once it is built. Once
+    context. A signal during the construction stops the node once it is built (a second
+    one at once). Once
     spinning ends, a further Ctrl-C is ignored and SIGTERM has its default effect again, and
     a teardown that takes longer than ``teardown_timeout_s`` ends the process (status 1,
     every thread's traceback on stderr).
@@ -55,6 +56,9 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
         0, or 2 when the node rejected its parameters (the message names them).
     """
     argv = sys.argv if argv is None else argv
+    # From here a signal only sets this: one during rclpy.init or the node's construction
+    # stops the node as it starts spinning, and the whole node is destroyed.
+    stop = stop_on_signals()
     try:
         parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
         # Our own SIGINT/SIGTERM handling (stop_on_signals), not rclpy's.
@@ -62,9 +66,6 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
     except RCLInvalidROSArgsError as exc:     # e.g. --params-file of a missing file
         print(f'{parser.prog}: invalid ROS arguments: {rcl_error_line(exc)}', file=sys.stderr)
         return 2
-    # From here a signal only sets this: one during the node's construction stops it as it
-    # starts spinning, and the whole node is destroyed.
-    stop = stop_on_signals()
     # Made in two steps so that a node whose __init__ raises can still be destroyed.
     node = node_class.__new__(node_class)
     built = False
@@ -89,7 +90,11 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         # A C-level watchdog: a deadlocked teardown may hold the GIL.
-        faulthandler.dump_traceback_later(teardown_timeout_s, exit=True)
+        try:
+            faulthandler.dump_traceback_later(teardown_timeout_s, exit=True,
+                                              file=sys.__stderr__)
+        except (AttributeError, RuntimeError, ValueError):   # no stderr to write to
+            pass
         try:
             if built:
                 node.destroy_node()
@@ -103,12 +108,18 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
 
 def destroy_half_built(node: Node) -> None:
     """Free what rclpy made for a node whose ``__init__`` raised: rclpy's own teardown
-    only, since the node's override may need what its ``__init__`` did not make. If
-    rclpy's ``Node.__init__`` itself failed (an invalid node name) there is nothing."""
+    only, since the node's override may need what its ``__init__`` did not make.
+
+    If rclpy's ``Node.__init__`` itself failed part way (``use_sim_time:=5`` fails in its
+    TimeSource, before the attributes ``Node.destroy_node`` needs), the rcl node is freed
+    directly; before its creation (an invalid node name) there is nothing.
+    """
     try:
         Node.destroy_node(node)
     except AttributeError:
-        pass
+        handle = getattr(node, '_Node__node', None)   # rclpy's rcl node, name-mangled
+        if handle is not None:
+            handle.destroy_when_not_in_use()
 
 
 def unknown_parameters(node: Node) -> list[str]:
@@ -130,11 +141,18 @@ def warn_unknown_parameters(node: Node) -> None:
 
 
 def stop_on_signals() -> threading.Event:
-    """From now on SIGINT and SIGTERM only set the returned event (see
-    spin_until_signalled for why)."""
+    """From now on SIGINT and SIGTERM set the returned event (see spin_until_signalled
+    for why); a second one raises KeyboardInterrupt, so a node stuck before it spins (a
+    slow construction) still ends on Ctrl-C."""
     stop = threading.Event()
+
+    def handler(*_) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, handler)
     return stop
 
 
