@@ -15,8 +15,8 @@ mpc_node:
     hold_terminal_cost: true
     rate_hz: 100.0             # one plan per tick; a torque command per tick and per joint state
     max_tick_gap_s: 0.1        # the task clock's largest step per tick: a stall waits (0 = off)
-    # After such a gap, a joint this far (rad) from the plan, or the arm at rest at the task's
-    # start, restarts the task (0 = never).
+    # After such a gap (in the joint states, or in this node's ticks), a joint this far (rad)
+    # from the plan, or the arm at rest at the task's start, restarts the task (0 = never).
     restart_after_jump_rad: 0.2
     sqp_iterations: 1          # per plan (1 = real-time iteration, warm-started)
     # YAML {feature name: weight}; '' waits for /moirl/weights.

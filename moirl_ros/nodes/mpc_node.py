@@ -77,7 +77,8 @@ PARAMETERS = {
                             'starts from: no command on an older one. 0 = no limit, else at '
                             'least two tick periods'),
     'restart_after_jump_rad': (0.2, 'when the joint states come again after more than '
-                                    'max_tick_gap_s without, and a joint is farther than this '
+                                    'max_tick_gap_s without (or this node did not tick for '
+                                    'that long), and a joint is farther than this '
                                     'from the latest plan, or the arm is at rest at the task\'s '
                                     'start (a restarted robot, one moved by hand), the task '
                                     'restarts from there; 0 = never'),
