@@ -113,7 +113,7 @@ setup(
          sorted(os.path.relpath(f, HERE)
                 for f in glob.glob(os.path.join(HERE, 'config', '*.yaml')))),
     ],
-    package_data={'moirl_ros': ['robots/*.yaml', 'msg/*.msg']},
+    package_data={'moirl_ros': ['robots/*.yaml', 'msg/*.msg', 'dds/*.xml']},
     ext_modules=native_extensions(),
     cmdclass=native_cmdclass(),
     install_requires=['setuptools'],

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pathlib
 import random
 import socket
-from typing import Iterator
+from typing import Iterator, Mapping
 
 from domain_coordinator.impl import PORT_BASE
 
@@ -85,3 +86,35 @@ def use_local_domain() -> int:
     ``ROS_DOMAIN_ID`` when the user set it: the reservation ends with the process. Returns the
     domain id."""
     return _HELD.enter_context(local_domain(os.environ.get('ROS_DOMAIN_ID')))
+
+
+#: Fast DDS on loopback over UDP only (see the file's comment for why).
+UDP_LOOPBACK_PROFILE = pathlib.Path(__file__).resolve().parent / 'dds' / 'udp_loopback.xml'
+_FAST_DDS_RMWS = ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
+_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def udp_loopback_environment(environ: Mapping[str, str]) -> dict[str, str]:
+    """The variables that put Fast DDS on loopback over UDP only (UDP_LOOPBACK_PROFILE), or {}
+    when ``environ`` chose otherwise: another RMW, a Fast DDS profile of its own, or a
+    discovery range other than LOCALHOST (unset counts as LOCALHOST, as local_domain does).
+
+    Under LOCALHOST rmw_fastrtps sets its own transports, shared memory among them, so the
+    profile needs SYSTEM_DEFAULT; its whitelist keeps DDS on 127.0.0.1 all the same.
+    """
+    if environ.get('RMW_IMPLEMENTATION', '') not in _FAST_DDS_RMWS:
+        return {}
+    if any(environ.get(name) for name in _PROFILE_VARIABLES):
+        return {}
+    if environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') != 'LOCALHOST':
+        return {}
+    return {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+            'FASTRTPS_DEFAULT_PROFILES_FILE': str(UDP_LOOPBACK_PROFILE)}
+
+
+def use_udp_loopback() -> bool:
+    """Apply udp_loopback_environment to this process (and so its children), before rclpy
+    starts. Returns whether it did."""
+    changes = udp_loopback_environment(os.environ)
+    os.environ.update(changes)
+    return bool(changes)

@@ -27,7 +27,7 @@ import numpy as np
 
 from moirl_ros.argtypes import positive_float
 from moirl_ros.output import write_json
-from moirl_ros.ros_domain import use_local_domain
+from moirl_ros.ros_domain import UDP_LOOPBACK_PROFILE, use_local_domain, use_udp_loopback
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent
@@ -460,14 +460,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-bag', action='store_true', help='do not record the experiment')
     parser.add_argument('--mpc-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='a parameter of both mpc_nodes, e.g. knots:=40 (repeatable)')
+    parser.add_argument('--dds-shared-memory', action='store_true',
+                        help="keep rmw_fastrtps' own LOCALHOST transports, shared memory among "
+                        'them (by default the demo runs Fast DDS on loopback over UDP only: '
+                        'with shared memory a torque command blocked an mpc_node for 0.33 s '
+                        'in 6 of 31 runs)')
     args = parser.parse_args(argv)
     bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]
     if bad:
         parser.error(f'--mpc-param takes NAME:=VALUE, got {bad}')
+    # Before any DDS participant, this process's too (the observer); children inherit it.
+    udp = not args.dds_shared_memory and use_udp_loopback()
     # A domain no other run on this machine holds (make test's, a benchmark's), unless the
     # user chose one.
     domain = use_local_domain()
-    print(f'ROS_DOMAIN_ID={domain}', flush=True)
+    print(f'ROS_DOMAIN_ID={domain}' + (' (Fast DDS on loopback over UDP only: '
+                                       f'{UDP_LOOPBACK_PROFILE.name})' if udp else ''),
+          flush=True)
     try:
         summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,
                       execute_s=args.execute_s, record_bag=not args.no_bag,

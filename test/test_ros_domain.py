@@ -2,6 +2,8 @@
 
 import contextlib
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -30,3 +32,53 @@ def test_a_given_domain_is_used_as_it_is():
     with ros_domain.local_domain('7') as domain:
         assert domain == 7 and os.environ['ROS_DOMAIN_ID'] == '7'
     assert os.environ['ROS_DOMAIN_ID'] == own
+
+
+UDP = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+       'FASTRTPS_DEFAULT_PROFILES_FILE': str(ros_domain.UDP_LOOPBACK_PROFILE)}
+
+
+@pytest.mark.parametrize('environ, expected', [
+    ({}, UDP),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}, UDP),
+    ({'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'}, UDP),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, {}),         # the user's choice
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, {}),  # a profile of their own
+    ({'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, {}),
+    ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, {}),        # not Fast DDS
+])
+def test_udp_loopback_applies_only_where_the_user_left_fast_dds_on_this_host(environ,
+                                                                             expected):
+    assert ros_domain.udp_loopback_environment(environ) == expected
+
+
+PEER = '''
+import sys, time
+import rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('udp_' + sys.argv[1])
+got = []
+if sys.argv[1] == 'pub':
+    pub = node.create_publisher(String, 'udp_loopback_probe', 10)
+else:
+    node.create_subscription(String, 'udp_loopback_probe', got.append, 10)
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline and not got:
+    if sys.argv[1] == 'pub':
+        pub.publish(String(data='hello'))
+    rclpy.spin_once(node, timeout_sec=0.05)
+shm = {line.split()[-1] for line in open('/proc/self/maps') if '/dev/shm/fastrtps' in line}
+print(f'{sys.argv[1]} received={bool(got)} shm={sorted(shm)}', flush=True)
+'''
+
+
+def test_the_udp_loopback_profile_discovers_and_delivers_without_shared_memory():
+    env = {**os.environ, **UDP}
+    pub = subprocess.Popen([sys.executable, '-c', PEER, 'pub'], env=env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    sub = subprocess.run([sys.executable, '-c', PEER, 'sub'], env=env, text=True,
+                         capture_output=True, timeout=60)
+    pub.kill()
+    _, pub_err = pub.communicate(timeout=30)
+    assert sub.stdout.strip() == 'sub received=True shm=[]', (sub.stdout, sub.stderr, pub_err)
