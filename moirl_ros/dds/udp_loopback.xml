@@ -2,7 +2,7 @@
 <!-- Fast DDS on the loopback interface over UDP only, without the shared-memory transport.
 
      With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps uses shared memory, and there a
-     torque command's publish() blocked mpc_node for 310-334 ms in 6 of 31 `moirl demo` runs
+     torque command's publish() blocked mpc_node for 238-335 ms in 6 of 31 `moirl demo` runs
      (eProsima/Fast-DDS#6535: the shared-memory port health check waits 333 ms); with this
      profile none in 24 (the longest publish 32 ms). Use it with
      ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (else rmw_fastrtps sets its own transports)
