@@ -91,20 +91,30 @@ def use_local_domain() -> int:
 #: Fast DDS on loopback over UDP only (see the file's comment for why).
 UDP_LOOPBACK_PROFILE = pathlib.Path(__file__).resolve().parent / 'dds' / 'udp_loopback.xml'
 _FAST_DDS_RMWS = ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
-_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+#: Variables by which the user configures DDS: the profile would override (or drop) them.
+_USER_DDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                       'FASTDDS_BUILTIN_TRANSPORTS', 'ROS_STATIC_PEERS')
+#: The profile file Fast DDS loads from the working directory by itself.
+_CWD_PROFILES = ('DEFAULT_FASTRTPS_PROFILES.xml', 'DEFAULT_FASTDDS_PROFILES.xml')
 
 
-def udp_loopback_environment(environ: Mapping[str, str]) -> dict[str, str]:
+def udp_loopback_environment(environ: Mapping[str, str], *,
+                             cwd: pathlib.Path | None = None) -> dict[str, str]:
     """The variables that put Fast DDS on loopback over UDP only (UDP_LOOPBACK_PROFILE), or {}
-    when ``environ`` chose otherwise: another RMW, a Fast DDS profile of its own, or a
-    discovery range other than LOCALHOST (unset counts as LOCALHOST, as local_domain does).
+    when the user configured DDS: another RMW, a Fast DDS profile (in ``environ`` or a default
+    one in ``cwd``, default the working directory), builtin transports, static peers (under
+    SYSTEM_DEFAULT rmw_fastrtps would drop them), or a discovery range other than LOCALHOST
+    (unset counts as LOCALHOST, as local_domain does).
 
     Under LOCALHOST rmw_fastrtps sets its own transports, shared memory among them, so the
     profile needs SYSTEM_DEFAULT; its whitelist keeps DDS on 127.0.0.1 all the same.
     """
     if environ.get('RMW_IMPLEMENTATION', '') not in _FAST_DDS_RMWS:
         return {}
-    if any(environ.get(name) for name in _PROFILE_VARIABLES):
+    if any(environ.get(name) for name in _USER_DDS_VARIABLES):
+        return {}
+    if any((pathlib.Path.cwd() if cwd is None else cwd).joinpath(f).exists()
+           for f in _CWD_PROFILES):
         return {}
     if environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') != 'LOCALHOST':
         return {}

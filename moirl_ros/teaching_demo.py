@@ -463,8 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--dds-shared-memory', action='store_true',
                         help="keep rmw_fastrtps' own LOCALHOST transports, shared memory among "
                         'them (by default the demo runs Fast DDS on loopback over UDP only: '
-                        'with shared memory a torque command blocked an mpc_node for 0.33 s '
-                        'in 6 of 31 runs)')
+                        'with shared memory a torque command blocked an mpc_node for '
+                        '0.24-0.34 s in 6 of 31 runs); the user\'s own DDS settings (RMW, '
+                        'profile, transports, static peers, range) are kept either way')
     args = parser.parse_args(argv)
     bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]
     if bad:

@@ -46,10 +46,18 @@ UDP = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
     ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, {}),  # a profile of their own
     ({'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, {}),
     ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, {}),        # not Fast DDS
+    ({'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}, {}),               # the profile would override it
+    ({'ROS_STATIC_PEERS': '192.0.2.2'}, {}),                   # SYSTEM_DEFAULT would drop it
 ])
 def test_udp_loopback_applies_only_where_the_user_left_fast_dds_on_this_host(environ,
-                                                                             expected):
-    assert ros_domain.udp_loopback_environment(environ) == expected
+                                                                             expected,
+                                                                             tmp_path):
+    assert ros_domain.udp_loopback_environment(environ, cwd=tmp_path) == expected
+
+
+def test_a_default_profile_in_the_working_directory_is_the_users_choice(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<profiles/>')
+    assert ros_domain.udp_loopback_environment({}, cwd=tmp_path) == {}
 
 
 PEER = '''

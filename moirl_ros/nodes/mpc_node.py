@@ -166,6 +166,7 @@ class MpcNode(Node):
         self._last_tick_s: float | None = None  # node-clock time of the previous tick
         self._deferred = False   # the previous tick, late, left an old state for this one
         self._own_stall = False  # the open gap (_stale_since) is this node's: states queued
+        self._tick_x_time: float | None = None  # arrival of the state the last tick saw
         self._task_start: np.ndarray | None = None  # (nq,) where the running task started
         self._solve_ms: list[float] = []
         self._ticks = 0
@@ -384,6 +385,16 @@ class MpcNode(Node):
         age = now_s - self._x_time()
         late = self._last_tick_s is not None and now_s - self._last_tick_s > self._max_tick_gap
         self._last_tick_s = now_s
+        if (self._max_tick_gap and late and age <= self._max_tick_gap
+                and self._stale_since is None and self._tick_x_time is not None
+                and self._x_time() - self._tick_x_time > self._max_tick_gap):
+            # This node stalled inside a tick (a publish blocked 0.3 s on shared memory), and
+            # a state taken right after came in fresh: no gap was open, yet the arm may be
+            # far from the plan. The same check as after a gap, from the last tick's state.
+            self._stale_since = self._tick_x_time
+            self._own_stall = True
+            self._on_states_resumed(self._controller.last)
+        self._tick_x_time = self._x_time()
         if self._max_tick_gap and age > self._max_tick_gap and late and not self._deferred:
             # This node stalled: the states may have come on, waiting in the subscription's
             # queue, which the executor takes after this tick (before it waits again). So no
