@@ -113,8 +113,8 @@ def udp_loopback_environment(environ: Mapping[str, str], *,
         return {}
     if any(environ.get(name) for name in _USER_DDS_VARIABLES):
         return {}
-    if any((pathlib.Path.cwd() if cwd is None else cwd).joinpath(f).exists()
-           for f in _CWD_PROFILES):
+    cwd = pathlib.Path.cwd() if cwd is None else cwd
+    if any((cwd / name).exists() for name in _CWD_PROFILES):
         return {}
     if environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') != 'LOCALHOST':
         return {}

@@ -53,6 +53,12 @@ def process(argv: Sequence[str], *, log_path: str | os.PathLike | None = None,
             log.close()
 
 
+def log_stamp(line: str) -> float:
+    """The ROS stamp (wall clock, s since the epoch) of a node's log line,
+    ``[INFO] [<seconds>] [node]: ...``."""
+    return float(line.split('] [', 1)[1].split(']', 1)[0])
+
+
 def python_module(module: str, *args: str) -> list[str]:
     """argv running ``python -m module args`` with this test's interpreter."""
     return [sys.executable, '-m', module, *args]

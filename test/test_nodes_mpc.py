@@ -35,7 +35,7 @@ from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp, process, wait_for
 
 BIN = os.path.dirname(sys.executable)
 SIM_NODE = os.path.join(BIN, 'sim_node')
@@ -466,7 +466,7 @@ def test_a_late_node_with_learned_weights_waits_for_their_demonstration_then_pla
 
     def stamp(text: str) -> float:
         line = next(x for x in lines if text in x)
-        return float(line.split('[')[2].split(']')[0])   # [INFO] [<seconds>] [node]: ...
+        return log_stamp(line)
 
     # The scene and the weights came first (the arm's state streams all the time).
     ready = max(stamp("scene 'kuka'"), stamp('weights from'))

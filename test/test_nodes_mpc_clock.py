@@ -22,7 +22,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from moirl_ros.core.tasks import get_task
-from ros_helpers import DISCOVERY_TIMEOUT_S
+from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp
 from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motion, positions,
                             running_loop)
 
@@ -84,13 +84,8 @@ def assert_no_collision(loop, start: float, reached: float) -> None:
 def logged_between(log: str, text: str, since: float, until: float) -> list[str]:
     """The lines of a node's log that hold ``text`` and whose ROS stamp (wall clock, s since
     the epoch) is in [since, until]."""
-    lines = []
-    for line in log.splitlines():
-        if text in line:
-            stamp = float(line.split('] [', 1)[1].split(']', 1)[0])
-            if since <= stamp <= until:
-                lines.append(line)
-    return lines
+    return [line for line in log.splitlines()
+            if text in line and since <= log_stamp(line) <= until]
 
 
 @pytest.mark.parametrize('stalled', ['mpc', 'sim'])

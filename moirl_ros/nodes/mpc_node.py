@@ -336,6 +336,14 @@ class MpcNode(Node):
                 return
             self._publish_torque(last.torque(self._x, elapsed))
 
+    def _open_gap(self, since: float, *, own: bool) -> None:
+        """Open a gap, unless one is open: ``since`` is the arrival of the last state before
+        it; ``own`` says this node's ticks stalled, not (yet known to be) the states."""
+        if self._stale_since is None:
+            self._stale_since = since
+            self._stale_said = -math.inf
+            self._own_stall = own
+
     def _on_states_resumed(self, last) -> None:
         """The first joint state after a gap (the watchdog found the latest one too old, or
         this node did not tick for longer than max_tick_gap_s): restart the task if the arm
@@ -391,8 +399,7 @@ class MpcNode(Node):
             # This node stalled inside a tick (a publish blocked 0.3 s on shared memory), and
             # a state taken right after came in fresh: no gap was open, yet the arm may be
             # far from the plan. The same check as after a gap, from the last tick's state.
-            self._stale_since = self._tick_x_time
-            self._own_stall = True
+            self._open_gap(self._tick_x_time, own=True)
             self._on_states_resumed(self._controller.last)
         self._tick_x_time = self._x_time()
         if self._max_tick_gap and age > self._max_tick_gap and late and not self._deferred:
@@ -402,10 +409,7 @@ class MpcNode(Node):
             # is still checked against the plan when the next state is taken, as after a gap
             # in the states: the robot may have moved, or restarted, meanwhile.
             self._deferred = True
-            if self._stale_since is None:
-                self._stale_since = self._x_time()
-                self._stale_said = -math.inf
-                self._own_stall = True
+            self._open_gap(self._x_time(), own=True)
             return
         self._deferred = False
         if self._max_tick_gap and age > self._max_tick_gap:
@@ -413,9 +417,7 @@ class MpcNode(Node):
             # may still move; without commands the driver's own timeout holds it (sim_node).
             # Said once per gap, then every 10 s while it lasts (a robot restarting takes
             # seconds), and the end of the gap is logged.
-            if self._stale_since is None:
-                self._stale_since = self._x_time()
-                self._stale_said = -math.inf
+            self._open_gap(self._x_time(), own=False)
             self._own_stall = False  # the next tick still had no new state: they stopped
             if self._clock_s() - self._stale_said >= 10.0:
                 self._stale_said = self._clock_s()

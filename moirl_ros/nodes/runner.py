@@ -39,10 +39,9 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
     parameters it refuses; then by rclpy's ``Node.destroy_node`` only): left to the garbage
     collector, its DDS participant would be torn down at interpreter exit, after the
     context. A signal during the construction stops the node once it is built (a second
-    one at once). Once
-    spinning ends, a further Ctrl-C is ignored and SIGTERM has its default effect again, and
-    a teardown that takes longer than ``teardown_timeout_s`` ends the process (status 1,
-    every thread's traceback on stderr).
+    one at once). Once spinning ends, a further Ctrl-C is ignored and SIGTERM has its default
+    effect again, and a teardown that takes longer than ``teardown_timeout_s`` ends the
+    process (status 1, every thread's traceback on stderr).
 
     Args:
         node_class: the node (constructed without arguments, after rclpy.init).
