@@ -4,11 +4,16 @@
 Per task and algorithm (each repeat one ``api.learn`` call, learning loop timed only): wall
 time min / median over repeats, iterations, OC solves, samples, cost ratio
 w*.Phi / w*.Phi* (cold rollout from the demonstration's start), goal distance, collisions.
-Then, per task, whether MO-IRL is faster than both baselines (by the minimum and by the
-median), whether its cost ratio is no worse than either (issue 4's speed section), which
-algorithms learned a cost whose rollout reaches the goal without collision, and each one's
-time to a usable cost: the learning time until the first iteration whose weights succeed
-(bench_kuka_learn.ok: no collision, goal reached, ratio < 1.1, within the joint limits).
+Then, per task (issue 4's speed section), whether MO-IRL is faster than both baselines to
+a usable cost, whether it returns sooner than both whatever its cost (by the minimum and by
+the median), whether its cost ratio is no worse than either, and which algorithms learned a
+cost whose rollout reaches the goal without collision. Time to a usable cost
+(metrics.time_to_usable): the learning time until the end of the first iteration from which
+the weights stay usable, the returned ones included (cold rollout: no collision, goal
+reached, ratio < 1.1, within the joint limits), min / median over the repeats; a learner
+that never gets there is slower than one that does. Issue 4's "faster" is read as this: a
+learner that returns sooner with a cost that fails the task has not learned faster (PI2-IRL
+on the Kuka: one fit, about half MO-IRL's time, 35 colliding knots).
 
 With --experts N (Kuka tasks): success and cost-ratio range of each algorithm over N expert
 weightings (the built-in one and perturbed ones, as bench_kuka_learn.py), and for the
@@ -30,7 +35,7 @@ import dataclasses
 import numpy as np
 
 from moirl_ros import api
-from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.irl.metrics import evaluate, time_to_usable
 from moirl_ros.core.tasks import get_task
 from moirl_ros.reproduce import LABELS, samples_used
 from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's directory
@@ -38,20 +43,38 @@ from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's dire
 ALGORITHMS = ('mo', 'is', 'pi2')
 
 
-def time_to_usable(rep) -> tuple[float | None, int | None]:
-    """Learning time (s) of ``rep`` until the first iteration whose weights pass
-    bench_kuka_learn's ok() from a cold rollout (no collision, goal within the tolerance,
-    cost ratio < 1.1, within the joint limits), and that iteration; (None, None) if none does.
-    The time before the first iteration (initial solve or samples) counts."""
-    history = rep.result.history
-    elapsed = rep.wall_time_s - sum(r.wall_time_s for r in history)
-    for r in history:
-        elapsed += r.wall_time_s
-        ev = evaluate(rep.task, r.weights, rng=np.random.default_rng(0), n_rollouts=0,
-                      demo=rep.demonstration)
-        if ok(ev, rep.task.goal_tolerance):
-            return elapsed, r.iteration
-    return None, None
+def sooner(mo, other, key: str) -> bool:
+    """Whether MO-IRL's time ``key`` beats the other learner's; None is never."""
+    if mo[key] is None:
+        return False
+    return other[key] is None or mo[key] < other[key]
+
+
+def print_verdict(task: str, rows: dict) -> None:
+    """Issue 4's speed section for one task, from the rows of main()."""
+    mo, baselines = rows['mo'], ('is', 'pi2')
+
+    def yes(flag: bool) -> str:
+        return 'YES' if flag else 'NO'
+
+    usable = {k: all(sooner(mo, rows[a], f'usable_{k}') for a in baselines)
+              for k in ('min', 'median')}
+    returns = {k: all(mo[k] < rows[a][k] for a in baselines) for k in ('min', 'median')}
+    no_worse = all(mo['ratio'] <= rows[a]['ratio'] for a in baselines)
+    reached = [LABELS[a] for a in ALGORITHMS if rows[a]['success']]
+    times = '; '.join(
+        f'{LABELS[a]} ' + ('never' if rows[a]['usable_it'] is None else
+                           f'{rows[a]["usable_min"]:.3f} / {rows[a]["usable_median"]:.3f} s '
+                           f'(iteration {rows[a]["usable_it"]} of {rows[a]["it"]})')
+        for a in ALGORITHMS)
+    print(f'{task:6s} MO-IRL faster than IS-IRL and PI2-IRL to a usable cost: by min '
+          f'{yes(usable["min"])}, by median {yes(usable["median"])};  cost ratio no worse '
+          f'than either: {yes(no_worse)}')
+    print(f'{"":6s} time to a usable cost (to the first iteration from which the weights '
+          f'stay usable, ratio < 1.1; min / median): {times}')
+    print(f'{"":6s} returns sooner than both, whatever its cost: by min {yes(returns["min"])}, '
+          f'by median {yes(returns["median"])};  learned a cost that reaches the goal without '
+          f'collision: {", ".join(reached) or "none"}')
 
 
 def main(argv=None) -> int:
@@ -66,41 +89,32 @@ def main(argv=None) -> int:
     for task in args.tasks:
         rows = {}
         for algo in ALGORITHMS:
-            walls = []
+            walls, usable = [], []
             for _ in range(args.repeats):
                 rep = api.learn(task, seed=args.seed, algorithm=algo, n_rollouts=0)
                 walls.append(rep.wall_time_s)
+                # The iteration is the same in every repeat (seeded); its time is not.
+                usable_s, usable_it = time_to_usable(
+                    rep.task, rep.result, demo=rep.demonstration, wall_time_s=rep.wall_time_s)
+                usable.append(usable_s)
             ev = rep.evaluation       # deterministic under the seed: the last repeat's
-            usable_s, usable_it = time_to_usable(rep)
             rows[algo] = dict(min=min(walls), median=statistics.median(walls),
                               it=rep.result.iterations, oc=rep.result.oc_solves,
                               samples=samples_used(rep.result), ratio=ev.cost_ratio,
                               goal=ev.goal_distance, coll=ev.collisions,
-                              success=ev.rollout.success, usable_s=usable_s,
-                              usable_it=usable_it)
+                              success=ev.rollout.success, usable_it=usable_it,
+                              usable_min=None if usable_it is None else min(usable),
+                              usable_median=(None if usable_it is None
+                                             else statistics.median(usable)))
             r = rows[algo]
             print(f'{task:6s} {LABELS[algo]:8s} wall min {r["min"]:7.3f} s  median '
                   f'{r["median"]:7.3f} s  it {r["it"]:3d}  oc {r["oc"]:3d}  samples '
                   f'{r["samples"]:3d}  cost ratio {r["ratio"]:9.4f}  goal {r["goal"]:.3f} m  '
                   f'collisions {r["coll"]}', flush=True)
-        mo = rows['mo']
-        faster_min = all(mo['min'] < rows[a]['min'] for a in ('is', 'pi2'))
-        faster_med = all(mo['median'] < rows[a]['median'] for a in ('is', 'pi2'))
-        no_worse = all(mo['ratio'] <= rows[a]['ratio'] for a in ('is', 'pi2'))
-        reached = [LABELS[a] for a in ALGORITHMS if rows[a]['success']]
-        usable = '; '.join(
-            f'{LABELS[a]} ' + ('never' if rows[a]['usable_s'] is None else
-                               f'{rows[a]["usable_s"]:.3f} s (iteration {rows[a]["usable_it"]} '
-                               f'of {rows[a]["it"]})') for a in ALGORITHMS)
-        verdicts.append((task, faster_min, faster_med, no_worse, reached, usable))
+        verdicts.append((task, rows))
     print()
-    for task, fmin, fmed, no_worse, reached, usable in verdicts:
-        print(f'{task:6s} MO-IRL faster than IS-IRL and PI2-IRL: by min {"YES" if fmin else "NO"}'
-              f', by median {"YES" if fmed else "NO"};  cost ratio no worse than either: '
-              f'{"YES" if no_worse else "NO"};  learned a cost that reaches the goal without '
-              f'collision: {", ".join(reached) or "none"}')
-        print(f'{"":6s} time to a usable cost (the first iteration whose weights succeed, ratio '
-              f'< 1.1; last repeat): {usable}')
+    for task, rows in verdicts:
+        print_verdict(task, rows)
     kuka_tasks = [t for t in args.tasks if t.startswith('kuka')]
     if args.experts and kuka_tasks:
         robustness(kuka_tasks, args.experts, args.seed)
@@ -131,7 +145,7 @@ def robustness(tasks, n_experts: int, seed: int) -> None:
                                               options=options or task.irl_options())
                 ev = evaluate(task, result.weights, rng=np.random.default_rng(seed),
                               n_rollouts=0, demo=demo)
-                n_ok += ok(ev, task.goal_tolerance)
+                n_ok += ok(ev)
                 ratios.append(ev.cost_ratio)
             print(f'  {name:12} {LABELS[algo]:8} control {label:15} success {n_ok}/'
                   f'{len(experts)}  cost ratio {min(ratios):.3f}-{max(ratios):.3f}  median '

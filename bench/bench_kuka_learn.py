@@ -50,7 +50,7 @@ import numpy as np
 import pinocchio  # noqa: F401  (before mim_solvers)
 
 from moirl_ros.core.irl.identifiability import transfer_weights
-from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.kuka import JOINT_LIMIT_SCALE, KukaTask, builtin_scene
@@ -84,10 +84,10 @@ def perturbed_task(name: str, rng: np.random.Generator, *,
                     joint_limits=joint_limits)
 
 
-def ok(ev, tol: float) -> bool:
-    """Success: no collision, goal within tol, cost ratio < 1.1, within the joint limits."""
-    return (ev.collisions == 0 and ev.goal_distance < tol and ev.cost_ratio < 1.1
-            and ev.limit_violation == 0)
+def ok(ev) -> bool:
+    """Success: no collision, goal within the task's tolerance, cost ratio < 1.1, within the
+    joint limits (metrics.usable)."""
+    return usable(ev.rollout, ev.cost_ratio)
 
 
 def local_optima_row(task, demo) -> tuple[str, object]:
@@ -113,7 +113,7 @@ def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float
     for t, d in zip(tasks, demos):
         res, wall, _, _ = learn_timed(t, d, options)
         ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=d)
-        n_ok += ok(ev, t.goal_tolerance)
+        n_ok += ok(ev)
         ratios.append(ev.cost_ratio)
         walls.append(wall)
         violations.append(ev.limit_violation)

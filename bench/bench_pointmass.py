@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from moirl_ros.core.irl.metrics import evaluate
+from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
 from moirl_ros.core.tasks.pointmass import PointMassTask, builtin_scene
 
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
                     res, wall = learn_once(t, d, opts)
                     ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0,
                                   demo=d)
-                    ok += ev.collisions == 0 and ev.goal_distance < 0.5 and ev.cost_ratio < 1.1
+                    ok += usable(ev.rollout, ev.cost_ratio)   # goal_tolerance 0.5 m
                     ratios.append(ev.cost_ratio)
                     walls.append(wall)
                 print(f'{name:4} {vname:30} {ok:4d}/{len(tasks):<3d} '

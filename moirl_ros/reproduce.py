@@ -18,7 +18,7 @@ import numpy as np
 from moirl_ros import api
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, RenderError
-from moirl_ros.core.irl.metrics import evaluate, feature_distance
+from moirl_ros.core.irl.metrics import evaluate, feature_distance, time_to_usable
 from moirl_ros.core.tasks import ARM_TASKS
 from moirl_ros.output import write_json
 
@@ -131,6 +131,8 @@ def _entry(report, task, algorithm: str) -> dict:
         paper_reached_target=(None if task.name not in PAPER_COST
                               else (task.name, algorithm) not in PAPER_MISSED),
         paper_wall_time_s=PAPER_TIME.get(task.name, {}).get(algorithm))
+    data['usable_time_s'], data['usable_iteration'] = time_to_usable(
+        task, report.result, demo=report.demonstration, wall_time_s=report.wall_time_s)
     return data
 
 
@@ -223,7 +225,9 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
             say(f'[{name}] {LABELS.get(algo, algo):8s} {e["iterations"]:3d} it  '
                 f'{e["wall_time_s"]:7.2f} s  samples {e["samples"]:3d}  cost ratio '
                 f'{e["cost_ratio"]:9.4f}  goal {e["goal_distance"]:.3f} m  collisions '
-                f'{e["collisions"]}  {"reached" if e["reached_target"] else "MISSED"} target')
+                f'{e["collisions"]}  {"reached" if e["reached_target"] else "MISSED"} target'
+                '  usable ' + ('never' if e['usable_time_s'] is None else
+                               f'after {e["usable_time_s"]:.2f} s'))
         all_reports[name] = reports
         data['tasks'][name] = entry
         png = os.path.join(out_dir, f'iterations_{name}.png')
@@ -338,6 +342,19 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
         lines.append(f'| {name} | ' + ' | '.join(_f(entry[a]['wall_time_s'], '.2f')
                                                  for a in algs) + ' | ' + ' | '.join(
             _f(PAPER_TIME.get(name, {}).get(a), '.2f') for a in algs) + ' |')
+    lines += ['', '## Time to a usable cost (s)', '',
+              'The learning time until the end of the first iteration from which the '
+              "weights, solved cold from the demonstration's start, reach the goal without "
+              'collision, within the joint limits, at a cost ratio below 1.1, up to the '
+              'weights returned (in brackets: that iteration); never: the returned weights '
+              'do not. This is how "faster" is read here: a learner that returns sooner '
+              'with a cost that fails the task has not learned faster.', '',
+              '| task | ' + ' | '.join(lab) + ' |', '|---' * (len(algs) + 1) + '|']
+    for name, entry in tasks.items():
+        lines.append(f'| {name} | ' + ' | '.join(
+            'never' if entry[a]['usable_time_s'] is None
+            else f'{entry[a]["usable_time_s"]:.2f} ({entry[a]["usable_iteration"]})'
+            for a in algs) + ' |')
     lines += ['', '## Per run', '',
               'Cost ratio: the learned weights solved from standing still (the paper\'s '
               'measure, as above); from demo: the same weights warm-started from the '

@@ -29,8 +29,15 @@ def test_reproduce_pm1_writes_the_report(tmp_path, capsys):
         assert entry['samples'] >= 1 and entry['cost_ratio'] > 0
         assert len(entry['curves']['iteration']) >= 1
     assert runs['pi2']['samples'] == 20
+    # MO-IRL's cost is usable by its last iteration; PI2-IRL's one fit is not (ratio 1.37).
+    assert 0 < runs['mo']['usable_time_s'] <= runs['mo']['wall_time_s']
+    assert 1 <= runs['mo']['usable_iteration'] <= runs['mo']['iterations']
+    assert runs['pi2']['usable_time_s'] is None and runs['pi2']['usable_iteration'] is None
     md = (out / 'report.md').read_text()
     assert '| pm1 |' in md and '0.5085' in md and 'paper PI2-IRL' in md
+    usable = md.split('## Time to a usable cost (s)')[1].split('## Per run')[0]
+    assert f'| pm1 | {runs["mo"]["usable_time_s"]:.2f} ({runs["mo"]["usable_iteration"]}) |' \
+        in usable and usable.rstrip().endswith('| never |')
     assert 'joint limits' not in md.split('## Cost under')[0]     # no Kuka task ran
     png = out / 'iterations_pm1.png'
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -10,7 +10,7 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsErro
                                    InvalidWeightsError, LearningFinishedError,
                                    SolverDivergedError)
 from moirl_ros.core.irl import MoIrl, MoIrlOptions, moirl
-from moirl_ros.core.irl.metrics import cost_ratio, evaluate
+from moirl_ros.core.irl.metrics import cost_ratio, evaluate, time_to_usable
 from moirl_ros.core.irl.moirl import (box_vertex_step, lbfgsb_step, step_objective,
                                       subset_starts, subset_weights)
 from moirl_ros.core.tasks import get_task
@@ -86,6 +86,28 @@ def test_pm1_learned_to_target(task, demo, learned):
     assert set(learned.weights_by_name()) == set(task.make_ocp().feature_names)
     assert max(learned.normalized_weights().values()) == 1.0
     assert len(learned.samples[0]) == learned.iterations + 1      # tau_0 and one per step
+
+
+def test_time_to_usable_needs_weights_that_stay_usable_up_to_the_returned_ones(
+        task, demo, learned):
+    """Usable weights (w*) and unusable ones (xreg alone: the point mass stays at its start)
+    in a made-up history: the learner has learned from the first iteration of the usable
+    run that ends with the returned weights, and never if the returned weights fail."""
+    good = np.asarray(task.expert_weights, dtype=float)
+    bad = np.zeros_like(good)
+    bad[task.make_ocp().feature_names.index('running/xreg')] = 1.0
+
+    def result(*weights):
+        history = tuple(dataclasses.replace(learned.history[0], iteration=i + 1, weights=w,
+                                            wall_time_s=1.0) for i, w in enumerate(weights))
+        return dataclasses.replace(learned, weights=weights[-1], history=history,
+                                   wall_time_s=0.5 + len(weights))
+
+    # 0.5 s before the first iteration, 1 s each: usable from iteration 3, after 3.5 s.
+    assert time_to_usable(task, result(good, bad, good, good), demo=demo) == (3.5, 3)
+    assert time_to_usable(task, result(good, good, bad), demo=demo) == (None, None)
+    assert time_to_usable(task, result(good), demo=demo, wall_time_s=2.0) == (2.0, 1)
+    assert time_to_usable(task, learned, demo=demo)[1] == learned.iterations
 
 
 def test_learner_inputs_hold_only_the_demonstration(task, demo, learned):

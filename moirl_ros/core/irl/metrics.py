@@ -17,6 +17,10 @@ from moirl_ros.core.errors import InvalidWeightsError, MoirlError
 ROLLOUT_TOL = 1e-6
 ROLLOUT_MAX_ITER = 300
 
+#: A learned cost is usable when its cold rollout succeeds (Task.success) at a cost ratio
+#: below this (the success measure of ../shared/FINDINGS.md and the bench scripts).
+USABLE_COST_RATIO = 1.1
+
 
 def cost_ratio(features, expert_weights, traj: Trajectory, demo: Trajectory) -> float:
     """w* . Phi(traj) / w* . Phi(demo): how much worse traj is under the expert's cost."""
@@ -122,3 +126,63 @@ def evaluate(task, weights, *, rng: np.random.Generator, n_rollouts: int = 8,
         guided_cost_ratio=cost_ratio(ocp, task.expert_weights, guided.trajectory, demo),
         guided=guided,
         generalization=others, generalization_success_rate=rate)
+
+
+def usable(main: Rollout, ratio: float, *, max_cost_ratio: float = USABLE_COST_RATIO) -> bool:
+    """Whether learned weights do the task: their cold rollout ``main`` from the
+    demonstration's start succeeds (goal reached, no collision, within the joint limits) and
+    costs less than ``max_cost_ratio`` times the demonstration under w* (``ratio``)."""
+    return main.success and ratio < max_cost_ratio
+
+
+def time_to_usable(task, result, *, demo: Trajectory, wall_time_s: float | None = None,
+                   max_cost_ratio: float = USABLE_COST_RATIO) -> tuple[float | None, int | None]:
+    """How long a learner took to learn a usable cost (see :func:`usable`).
+
+    The learner has learned at the end of the first iteration from which its weights stay
+    usable, the weights it returns included: a learner that returns sooner with a cost that
+    fails the task has not learned faster (issue 4: PI2-IRL's one fit on the Kuka), nor has
+    one that passed through usable weights and left them (IS-IRL on PM2). Weights are
+    scored by their cold rollout from the demonstration's start, from the last iteration
+    back.
+
+    Args:
+        task: the Task the learner learned (its expert weights score the rollouts).
+        result: the learner's IrlResult; its history's per-iteration wall times.
+        demo: the demonstration it learned from.
+        wall_time_s: the whole learning time (default result.wall_time_s); what it has
+            beyond the iterations' sum (the initial solve or samples) counts as before the
+            first iteration.
+        max_cost_ratio: as in :func:`usable`.
+
+    Returns:
+        (s, iteration): the learning time until the end of that iteration and its number
+        (0 for a learner that returned before any iteration), or (None, None) if the
+        returned weights are not usable.
+    """
+    if task.expert_weights is None:
+        raise MoirlError(f'task {task.name} has no expert weights to score against')
+    ocp = task.make_ocp(horizon=demo.horizon)
+    scored: dict[bytes, bool] = {}
+
+    def is_usable(weights) -> bool:
+        key = np.asarray(weights, dtype=float).tobytes()
+        if key not in scored:
+            main = rollout(task, ocp, weights, demo.xs[0])
+            ratio = cost_ratio(ocp, task.expert_weights, main.trajectory, demo)
+            scored[key] = usable(main, ratio, max_cost_ratio=max_cost_ratio)
+        return scored[key]
+
+    history = result.history
+    if not is_usable(result.weights):
+        return None, None
+    first = len(history)
+    while first > 0 and is_usable(history[first - 1].weights):
+        first -= 1
+    total = result.wall_time_s if wall_time_s is None else wall_time_s
+    if first == len(history):
+        # Returned weights that no iteration ended with: usable once the learner returned.
+        return total, history[-1].iteration if history else 0
+    before = total - sum(r.wall_time_s for r in history)
+    elapsed = before + sum(r.wall_time_s for r in history[:first + 1])
+    return elapsed, history[first].iteration
