@@ -21,6 +21,7 @@ Usage: python bench/bench_bags.py [--repeats 3] [--minutes 10] [--replay-seconds
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import re
 import shutil
 import statistics
@@ -28,7 +29,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 

@@ -27,18 +27,17 @@ Usage: python bench/bench_baselines.py [--repeats 3] [--tasks pm1 kuka] [--seed 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 
-import dataclasses
-
+from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's directory
 import numpy as np
 
 from moirl_ros import api
 from moirl_ros.core.irl.metrics import evaluate, time_to_usable
 from moirl_ros.core.tasks import get_task
 from moirl_ros.reproduce import LABELS, samples_used
-from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's directory
 
 ALGORITHMS = ('mo', 'is', 'pi2')
 

@@ -26,9 +26,9 @@ import argparse
 import pathlib
 import sys
 
+from bench_mpc import closed_loop, executed_trajectory
 import numpy as np
 
-from bench_mpc import closed_loop, executed_trajectory
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning_state import LearningState

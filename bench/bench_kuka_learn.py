@@ -46,14 +46,13 @@ import sys
 import time
 
 import numpy as np
-
 import pinocchio  # noqa: F401  (before mim_solvers)
 
 from moirl_ros.core.irl.identifiability import transfer_weights
 from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
-from moirl_ros.core.tasks.kuka import JOINT_LIMIT_SCALE, KukaTask, builtin_scene
+from moirl_ros.core.tasks.kuka import builtin_scene, JOINT_LIMIT_SCALE, KukaTask
 
 VARIANTS = ('default', 'paper')
 

@@ -25,8 +25,8 @@ import time
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
 from moirl_ros.ros_domain import use_local_domain
-from moirl_ros.teaching_demo import (BAG_TOPICS, ROOT, Observer, Processes, executed_motion,
-                                     mpc_rate_hz)
+from moirl_ros.teaching_demo import (BAG_TOPICS, executed_motion, mpc_rate_hz, Observer, Processes,
+                                     ROOT)
 
 
 def main(argv=None) -> int:

@@ -27,7 +27,7 @@ import time
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
 from moirl_ros.ros_domain import use_local_domain
-from moirl_ros.teaching_demo import ROOT, Observer, Processes, executed_motion
+from moirl_ros.teaching_demo import executed_motion, Observer, Processes, ROOT
 
 #: After the node logs the start of the task: a few ticks into the motion.
 STALL_AFTER_S = 0.03

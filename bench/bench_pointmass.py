@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 from moirl_ros.core.irl.metrics import evaluate, usable
-from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
-from moirl_ros.core.tasks.pointmass import PointMassTask, builtin_scene
+from moirl_ros.core.irl.moirl import moirl, MoIrlOptions
+from moirl_ros.core.tasks.pointmass import builtin_scene, PointMassTask
 
 ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
 

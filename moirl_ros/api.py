@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import warnings
 from typing import Callable
+import warnings
 
 import numpy as np
 
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    InvalidSceneError, MoirlError)
-from moirl_ros.core.irl.metrics import Evaluation, evaluate
-from moirl_ros.core.irl.isirl import IsIrlOptions, isirl
-from moirl_ros.core.irl.moirl import MoIrlOptions, moirl
-from moirl_ros.core.irl.pi2 import Pi2IrlOptions, pi2irl
+from moirl_ros.core.irl.isirl import isirl, IsIrlOptions
+from moirl_ros.core.irl.metrics import evaluate, Evaluation
+from moirl_ros.core.irl.moirl import moirl, MoIrlOptions
+from moirl_ros.core.irl.pi2 import pi2irl, Pi2IrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.tasks import ARM_TASKS, get_task
 

@@ -14,12 +14,12 @@ rclpy is imported only by the commands that need it, so ``bag info`` works witho
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import importlib
 import sys
 import time
+from typing import Any, TYPE_CHECKING
 import warnings
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
 
 from moirl_ros import bags
 from moirl_ros.argtypes import nonnegative_float, positive_float, positive_int

@@ -16,19 +16,19 @@ closed whose files are damaged is an error (:class:`~moirl_ros.core.errors.BagCo
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator, Sequence
 import contextlib
 import dataclasses
 import functools
 import os
+from pathlib import Path
 import shutil
 import sqlite3
 import struct
 import tempfile
 import time
+from typing import Any, Literal, TYPE_CHECKING
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from rosbags.interfaces import (
@@ -45,18 +45,18 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.metadata import ReaderMetadata, dump_qos_v9, parse_qos
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos, ReaderMetadata
 from rosbags.rosbag2.reader import DirectoryReader
-from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_mcap import decompress as mcap_decompress
+from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.serde import SerdeError
 from rosbags.typesys import (
-    Stores,
-    TypesysError,
     get_types_from_idl,
     get_types_from_msg,
     get_typestore,
+    Stores,
+    TypesysError,
 )
 import yaml
 

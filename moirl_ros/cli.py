@@ -13,8 +13,7 @@ import sys
 from moirl_ros.argtypes import nonnegative_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
-from moirl_ros.output import (IMAGE_SUFFIXES, check_output_file, dumps_json, write_json,
-                              writing)
+from moirl_ros.output import check_output_file, dumps_json, IMAGE_SUFFIXES, write_json, writing
 
 
 def _fmt_record(r) -> str:

@@ -6,8 +6,8 @@ Each section converts one message family; functions raise the package's errors
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
 
@@ -240,7 +240,7 @@ def scenes_equal(a, b, *, atol: float = 1e-12) -> bool:
 # names; arrays may be numpy arrays, nested Time/Duration objects have sec and nanosec).
 # =============================================================================================
 
-from typing import NamedTuple  # noqa: E402
+from typing import NamedTuple  # noqa: E402, I100  (this section's own imports)
 
 from moirl_ros.core.demo import DT_RTOL, MIN_KNOTS, Trajectory  # noqa: E402
 from moirl_ros.core.errors import (InvalidDemonstrationError,  # noqa: E402

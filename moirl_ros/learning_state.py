@@ -12,12 +12,12 @@ one. Layout of ``state_dir``::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import json
 import os
 import pathlib
 import re
 import tempfile
-from collections.abc import Sequence
 
 from moirl_ros.core.errors import MoirlError
 

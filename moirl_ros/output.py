@@ -7,12 +7,12 @@ run, so the paths are checked first. JSON has no NaN or infinity (Python writes 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 import contextlib
 import json
 import math
 import os
 from pathlib import Path
-from collections.abc import Iterator
 from typing import Any
 
 from moirl_ros.core.errors import InvalidOptionsError, OutputWriteError

@@ -20,11 +20,11 @@ choose another backend.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import ctypes.util
+from dataclasses import dataclass
 import math
 import os
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 if 'MUJOCO_GL' not in os.environ:
     # MuJoCo reads MUJOCO_GL once, when its GL module is imported: decide before that.
@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 
 from moirl_ros.core.errors import (  # noqa: E402
     InvalidCommandError, InvalidOptionsError, InvalidSceneError, RenderError)
-from moirl_ros.robots import RobotModel, Scene, load_robot  # noqa: E402
+from moirl_ros.robots import load_robot, RobotModel, Scene  # noqa: E402
 
 #: Prefix of the obstacle geoms written by moirl_ros.robots.add_scene.
 OBSTACLE_PREFIX = 'obstacle_'

@@ -21,9 +21,8 @@ A box may also be written ``pose: {position: [...], quaternion: [...]}``.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
-
+import os
 
 from moirl_ros.conversions import SceneSpec
 from moirl_ros.core.errors import InvalidSceneError

@@ -55,7 +55,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from moirl_msgs.msg import Scene as SceneMsg
-from moirl_ros.conversions import SceneSpec, scene_to_msg, task_from_scene_msg
+from moirl_ros.conversions import scene_to_msg, SceneSpec, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
 from moirl_ros.nodes.qos import LATCHED

@@ -2,26 +2,26 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 import statistics
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import serialize_message
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, resume_replay, wait_for
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from support import bag_messages as m
+import yaml
 
 from moirl_msgs.msg import Demonstration
 from moirl_ros import bags
 from moirl_ros.msg_utils import message_to_dict
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, resume_replay, wait_for
-from support import bag_messages as m
 
 JS_TOPIC = '/replay/joint_states'
 DEMO_TOPIC = '/replay/demonstration'

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import re
 import shutil
 import signal
@@ -12,18 +13,19 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import wait_for
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import parse_qos
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from support import bag_messages as m
+import yaml
 
 from moirl_msgs.msg import Demonstration
 from moirl_ros import bag_commands, bags, cli
@@ -36,8 +38,6 @@ from moirl_ros.core.errors import (
     BagTopicError,
 )
 from moirl_ros.msg_utils import message_to_dict
-from ros_helpers import wait_for
-from support import bag_messages as m
 
 HERE = Path(__file__).resolve().parent
 STREAM = 40  # joint states per demonstration in these tests

@@ -9,7 +9,7 @@ import yaml
 
 from moirl_ros import cli
 from moirl_ros.core.errors import InvalidSceneError
-from moirl_ros.core.tasks.pointmass import PointMassScene, builtin_scene
+from moirl_ros.core.tasks.pointmass import builtin_scene, PointMassScene
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',

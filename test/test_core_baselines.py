@@ -6,9 +6,9 @@ import pytest
 
 from moirl_ros import api
 from moirl_ros.core.errors import InvalidOptionsError
-from moirl_ros.core.irl import IrlResult, IsIrlOptions, Pi2IrlOptions, isirl, pi2irl
+from moirl_ros.core.irl import IrlResult, isirl, IsIrlOptions, pi2irl, Pi2IrlOptions
 from moirl_ros.core.irl.metrics import cost_ratio
-from moirl_ros.core.irl.sampling import (RolloutNoise, integrate_controls, noisy_rollouts,
+from moirl_ros.core.irl.sampling import (integrate_controls, noisy_rollouts, RolloutNoise,
                                          stomp_covariance)
 from moirl_ros.core.tasks import get_task
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from moirl_ros.core.demo import Trajectory, resample, validate_trajectory, velocity_from_positions
+from moirl_ros.core.demo import resample, Trajectory, validate_trajectory, velocity_from_positions
 from moirl_ros.core.errors import InvalidDemonstrationError, MoirlError
 
 

@@ -2,13 +2,12 @@
 features one demonstration cannot identify."""
 
 import numpy as np
-import pytest
-
 import pinocchio  # noqa: F401  (before mim_solvers)
+import pytest
 
 from moirl_ros import api
 from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError
-from moirl_ros.core.irl import MoIrl, MoIrlOptions, moirl
+from moirl_ros.core.irl import MoIrl, moirl, MoIrlOptions
 from moirl_ros.core.irl.identifiability import (feature_families, feature_family,
                                                 fill_unidentified, transfer_weights)
 from moirl_ros.core.irl.metrics import evaluate

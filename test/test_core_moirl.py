@@ -9,7 +9,7 @@ from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    InvalidWeightsError, LearningFinishedError,
                                    SolverDivergedError)
-from moirl_ros.core.irl import MoIrl, MoIrlOptions, moirl
+from moirl_ros.core.irl import MoIrl, moirl, MoIrlOptions
 from moirl_ros.core.irl.metrics import cost_ratio, evaluate, time_to_usable
 from moirl_ros.core.irl.moirl import (box_vertex_step, lbfgsb_step, step_objective,
                                       subset_starts, subset_weights)

@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 
 from moirl_ros.core import residuals
-from moirl_ros.core.residuals import (ResidualModelCapsuleBoxPy, capsule_box_residual,
-                                      native_available, segment_box_distance)
+from moirl_ros.core.residuals import (capsule_box_residual, native_available,
+                                      ResidualModelCapsuleBoxPy, segment_box_distance)
 from moirl_ros.robots import Box, load_robot
 
 needs_native = pytest.mark.skipif(not native_available(),

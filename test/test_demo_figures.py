@@ -3,8 +3,8 @@ figure and the MuJoCo scene render with its legend; its warning about a collidin
 demonstration."""
 
 import numpy as np
-import pytest
 from PIL import Image
+import pytest
 
 from moirl_msgs.msg import IrlStatus
 from moirl_ros import plots, teaching_demo

@@ -4,17 +4,17 @@ import json
 import os
 import sys
 
-import pytest
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Pose
+import pytest
+import rclpy
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from shape_msgs.msg import SolidPrimitive
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
 from moirl_ros.msg_utils import message_to_dict
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

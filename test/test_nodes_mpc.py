@@ -12,30 +12,29 @@ import contextlib
 import dataclasses
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp, process, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import JointTrajectory
-
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.weights import save_weights_file
-from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp, process, wait_for
 
 BIN = os.path.dirname(sys.executable)
 SIM_NODE = os.path.join(BIN, 'sim_node')

@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 import pytest
+from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp
 from sensor_msgs.msg import JointState
+from test_nodes_mpc import (GOAL_TOLERANCE_M, motion, positions, REACH_TIMEOUT_S, running_loop,
+                            SCENE_FILE)
 
 from moirl_ros.core.tasks import get_task
-from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp
-from test_nodes_mpc import (GOAL_TOLERANCE_M, REACH_TIMEOUT_S, SCENE_FILE, motion, positions,
-                            running_loop)
 
 STALL_S = 0.5
 #: How late (s) a command may reach the test's probe after mpc_node sent it. On a loaded

@@ -8,21 +8,21 @@ import subprocess
 import sys
 import time
 
+from geometry_msgs.msg import Pose
 import numpy as np
 import pinocchio as pin
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from scipy.interpolate import CubicSpline
-from geometry_msgs.msg import Pose
 from sensor_msgs.msg import JointState
 from shape_msgs.msg import SolidPrimitive
 from std_srvs.srv import Trigger
 
 from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros.robots import load_robot
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 RATE_HZ = 250.0
 DT = 0.01

@@ -11,12 +11,12 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import scene_from_msg, scenes_equal
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import load_scene
 

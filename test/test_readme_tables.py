@@ -10,20 +10,19 @@ their defaults (rcl_interfaces ListParameters / GetParameters), their topics and
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 import os
+from pathlib import Path
 import re
 import sys
-from contextlib import ExitStack
-from pathlib import Path
 
 import pytest
-import rclpy
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+import rclpy
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 
 README = Path(__file__).resolve().parent.parent / 'README.md'

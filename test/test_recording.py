@@ -7,9 +7,8 @@ import pytest
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    RecordingInterruptedError)
-from moirl_ros.core.recording import (MotionSegmenter, SampleBuffer, knot_times,
-                                      samples_to_trajectory, validate_samples,
-                                      zoh_interval_means)
+from moirl_ros.core.recording import (knot_times, MotionSegmenter, SampleBuffer,
+                                      samples_to_trajectory, validate_samples, zoh_interval_means)
 from moirl_ros.robots import load_robot
 
 RATE_HZ = 250.0

@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 from moirl_ros.core.errors import InvalidSceneError, UnknownRobotError
-from moirl_ros.robots import Box, Scene, add_scene, known_robots, load_robot
+from moirl_ros.robots import add_scene, Box, known_robots, load_robot, Scene
 from moirl_ros.robots import iiwa14
 
 TOL = 1e-10

@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from pathlib import Path
 import re
 import sqlite3
 import struct
@@ -44,14 +45,15 @@ import subprocess
 import sys
 import textwrap
 import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability
 from rosbags.typesys import get_types_from_msg
 from sensor_msgs.msg import JointState
+from support import bag_messages as m
+from support import ros2_bag_record as rec
+import yaml
 
 from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import bag_commands, bags, conversions
@@ -61,8 +63,6 @@ from moirl_ros.core.errors import (BagMessageTypeError, InvalidDemonstrationErro
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.msg_utils import message_to_dict
-from support import bag_messages as m
-from support import ros2_bag_record as rec
 
 MOIRL = os.path.join(os.path.dirname(sys.executable), 'moirl')
 STREAM = 40  # joint states per demonstration

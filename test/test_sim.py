@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from moirl_ros.conversions import SceneSpec, scene_from_msg, scene_to_msg, scenes_equal
+from moirl_ros.conversions import scene_from_msg, scene_to_msg, scenes_equal, SceneSpec
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.robots import Box, Scene
 from sim_bridge.mujoco_sim import MujocoSim

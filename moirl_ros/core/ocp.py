@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 import pinocchio  # noqa: F401  (must be imported before mim_solvers: boost libraries)
-import crocoddyl
+import crocoddyl  # noqa: I100  (kept after pinocchio, above)
 import mim_solvers
 
 from moirl_ros.core.demo import Trajectory, validate_trajectory

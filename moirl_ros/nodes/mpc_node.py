@@ -25,10 +25,10 @@ import statistics
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -38,7 +38,7 @@ from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError, MoirlError
-from moirl_ros.core.mpc import ModelPredictiveController, check_plannable
+from moirl_ros.core.mpc import check_plannable, ModelPredictiveController
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,

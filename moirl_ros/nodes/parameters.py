@@ -9,8 +9,8 @@ as the default's type, and any other mismatch is an InvalidOptionsError naming t
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
+import math
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidTopicNameException

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 import re
 import time
-from collections.abc import Callable
 
 
 class RejectionLog:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import difflib
 import faulthandler
 import signal
 import sys
 import threading
-from collections.abc import Callable
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError

@@ -12,8 +12,8 @@ Nothing here downloads anything.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from xml.sax.saxutils import quoteattr
 
 import numpy as np

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
+import functools
 from typing import Callable
 
 import numpy as np
@@ -11,7 +11,7 @@ import pinocchio as pin
 
 from moirl_ros.core.errors import UnknownRobotError
 from moirl_ros.robots import iiwa14
-from moirl_ros.robots.geometry import Capsule, Scene, add_scene
+from moirl_ros.robots.geometry import add_scene, Capsule, Scene
 
 #: Default capsule radius for example-robot-data arms (their meshes are not used), m.
 DEFAULT_CAPSULE_RADIUS = 0.05

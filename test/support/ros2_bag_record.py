@@ -34,22 +34,22 @@ and for serialising types rclpy does not have; the bag container is written here
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 import dataclasses
 import json
 import os
+from pathlib import Path
 import re
 import sqlite3
 import struct
 import sys
-import zlib
-from collections.abc import Iterable, Sequence
-from pathlib import Path
 from typing import Any
+import zlib
 
 import numpy as np
 from rclpy.serialization import serialize_message
 from rosbags.interfaces import Nodetype
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
 ROS_DISTRO = 'jazzy'
 METADATA_VERSION = 9

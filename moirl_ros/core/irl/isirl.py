@@ -35,8 +35,8 @@ from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.metrics import feature_distance
 from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
-from moirl_ros.core.irl.sampling import (SampleFitOptions, fixed_mask, maxent_fit,
-                                         noisy_rollouts, sample_diffs, spread_units)
+from moirl_ros.core.irl.sampling import (fixed_mask, maxent_fit, noisy_rollouts, sample_diffs,
+                                         SampleFitOptions, spread_units)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

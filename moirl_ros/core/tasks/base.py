@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import abc
-import math
 from collections.abc import Mapping, Sequence
+import math
 
 import numpy as np
 

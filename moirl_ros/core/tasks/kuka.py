@@ -17,15 +17,14 @@ behind it, so that the arm must thread its wrist through the opening.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
 
-import numpy as np
-
-import pinocchio as pin
 import crocoddyl
+import numpy as np
+import pinocchio as pin
 
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import MAX_KNOTS, Trajectory, validate_trajectory
@@ -33,8 +32,8 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsErro
                                    InvalidSceneError, UnknownRobotError)
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.core.ocp import Feature, FeatureOCP, Penalty
-from moirl_ros.core.tasks.base import Task, expert_weights_by_name
-from moirl_ros.robots import Box, RobotModel, load_robot
+from moirl_ros.core.tasks.base import expert_weights_by_name, Task
+from moirl_ros.robots import Box, load_robot, RobotModel
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
                                        positive_number, scene_name)
 

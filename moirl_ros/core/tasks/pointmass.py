@@ -14,15 +14,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
-
-import pinocchio as pin
 import crocoddyl
+import numpy as np
+import pinocchio as pin
 
 from moirl_ros.core.demo import MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
-from moirl_ros.core.tasks.base import Task, expert_weights_by_name
+from moirl_ros.core.tasks.base import expert_weights_by_name, Task
 from moirl_ros.robots.geometry import (finite_vector, load_scene_file, positive_number,
                                        scene_name)
 
