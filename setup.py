@@ -77,6 +77,7 @@ def native_cmdclass():
     from setuptools.command.build_ext import build_ext
 
     class BuildExt(build_ext):
+
         def finalize_options(self):
             super().finalize_options()
             # Two translation units of heavy templates: compile them side by side unless

@@ -97,14 +97,14 @@ def main(argv=None) -> int:
                     rep.task, rep.result, demo=rep.demonstration, wall_time_s=rep.wall_time_s)
                 usable.append(usable_s)
             ev = rep.evaluation       # deterministic under the seed: the last repeat's
-            rows[algo] = dict(min=min(walls), median=statistics.median(walls),
-                              it=rep.result.iterations, oc=rep.result.oc_solves,
-                              samples=samples_used(rep.result), ratio=ev.cost_ratio,
-                              goal=ev.goal_distance, coll=ev.collisions,
-                              success=ev.rollout.success, usable_it=usable_it,
-                              usable_min=None if usable_it is None else min(usable),
-                              usable_median=(None if usable_it is None
-                                             else statistics.median(usable)))
+            rows[algo] = {'min': min(walls), 'median': statistics.median(walls),
+                          'it': rep.result.iterations, 'oc': rep.result.oc_solves,
+                          'samples': samples_used(rep.result), 'ratio': ev.cost_ratio,
+                          'goal': ev.goal_distance, 'coll': ev.collisions,
+                          'success': ev.rollout.success, 'usable_it': usable_it,
+                          'usable_min': None if usable_it is None else min(usable),
+                          'usable_median': (None if usable_it is None
+                                            else statistics.median(usable))}
             r = rows[algo]
             print(f'{task:6s} {LABELS[algo]:8s} wall min {r["min"]:7.3f} s  median '
                   f'{r["median"]:7.3f} s  it {r["it"]:3d}  oc {r["oc"]:3d}  samples '

@@ -51,7 +51,8 @@ def bench(task_name: str, backend: str, repeats: int, seed: int = 0) -> dict:
         sol_w = ocp.solve(w, tol=TOL * w.max(), max_iter=MAX_ITER)  # warm: last solution
         warm.append(time.perf_counter() - t0)
         it_warm.append(sol_w.iterations)
-    return dict(cold=cold, warm=warm, it_cold=it_cold, it_warm=it_warm, goal=goal, coll=coll)
+    return {'cold': cold, 'warm': warm, 'it_cold': it_cold, 'it_warm': it_warm, 'goal': goal,
+            'coll': coll}
 
 
 def main(argv=None) -> int:

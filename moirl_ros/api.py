@@ -179,7 +179,7 @@ def _check_scene_of_demonstrations(task, messages, scene_file) -> None:
             raise InvalidSceneError(
                 f'--scene {scene_file}: scene {task.scene.name!r} has robot '
                 f'{expected.robot_name!r}, but demonstration {message.id!r} was recorded on '
-                f'{recorded.robot_name!r}; its joints would be read as the other robot\'s')
+                f"{recorded.robot_name!r}; its joints would be read as the other robot's")
         same = conversions.scenes_equal(
             dataclasses.replace(recorded, start=expected.start,
                                 joint_names=expected.joint_names), expected, atol=1e-6)

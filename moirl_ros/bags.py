@@ -388,7 +388,7 @@ class BagWriter:
         self._closed = False
 
     # -- lifecycle
-    def open(self) -> BagWriter:
+    def open(self) -> BagWriter:  # noqa: A003  (public API)
         """Create the bag directory and its storage file and a provisional metadata.yaml.
 
         Raises:
@@ -604,7 +604,7 @@ class DemonstrationBag:
                        'demonstration': demonstration_topic}
         self.count = 0
 
-    def open(self) -> DemonstrationBag:
+    def open(self) -> DemonstrationBag:  # noqa: A003  (public API)
         """Create the bag with its three topics.
 
         Raises:
@@ -1404,7 +1404,7 @@ class BagInfo:
     ros_distro: str | None
     notes: tuple[str, ...]
 
-    def format(self) -> str:
+    def format(self) -> str:  # noqa: A003  (public API)
         """Human-readable summary, like ``ros2 bag info``."""
         def stamp(ns: int | None) -> str:
             if ns is None:
@@ -1559,7 +1559,7 @@ class ReplayStats:
     late_max_s: float
     interrupted: bool
 
-    def format(self) -> str:
+    def format(self) -> str:  # noqa: A003  (public API)
         """One line."""
         return (f'sent {self.sent}/{self.expected} messages in {self.wall_s:.3f} s'
                 f' ({self.loops} loop{"s" if self.loops != 1 else ""}); lateness median '

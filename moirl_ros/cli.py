@@ -110,7 +110,7 @@ def _learn(args) -> dict:
         duration = getattr(report.task, 'duration_s', None)
         print(f'note: the demonstration itself ends {data["demonstration_goal_distance"]:.3f} m '
               f'from the goal (tolerance {tolerance:g} m)'
-              + (f'; is the goal reachable in the task\'s {duration:.3g} s?'
+              + (f"; is the goal reachable in the task's {duration:.3g} s?"
                  if duration is not None else ''))
     learned = data['normalized_weights']
     expert = report.task.expert_weights
@@ -166,14 +166,14 @@ def add_learn(subparsers) -> None:
     p.add_argument('--demo-topic', default='/moirl/demonstration',
                    help='Demonstration topic in the bag (default /moirl/demonstration)')
     p.add_argument('--min-knots', type=nonnegative_int, default=DEFAULT_MIN_KNOTS,
-                   help='with --bag: skip a demonstration with fewer knots, as irl_node\'s '
+                   help="with --bag: skip a demonstration with fewer knots, as irl_node's "
                    f'min_knots (default {DEFAULT_MIN_KNOTS})')
     p.add_argument('--max-knots', type=nonnegative_int, default=MAX_KNOTS,
-                   help='with --bag: skip a demonstration with more knots, as irl_node\'s '
+                   help="with --bag: skip a demonstration with more knots, as irl_node's "
                    f'max_knots (default {MAX_KNOTS})')
     p.add_argument('--json', metavar='FILE', help='write the figures as JSON (- for stdout; '
                    'the report then goes to stderr)')
-    p.add_argument('--png', metavar='FILE', help='write a figure like the paper\'s Fig. 1')
+    p.add_argument('--png', metavar='FILE', help="write a figure like the paper's Fig. 1")
     p.add_argument('--seed', type=nonnegative_int, default=0, help='random seed (default 0)')
     p.add_argument('--algorithm',
                    help='learner: mo (MO-IRL, default), is (IS-IRL) or pi2 (PI2-IRL)')

@@ -174,7 +174,7 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
             traj = reports[name].evaluation.rollout.trajectory
         paths[LABELS.get(name, 'demonstration')] = task.ee_positions(traj)
     plots.render_task_paths(path, task, demo.xs[-1, :task.nq], paths,
-                            title=f"{task.name}: end-effector paths of the rollouts from the "
+                            title=f'{task.name}: end-effector paths of the rollouts from the '
                                   "demonstration's start")
     return ', '.join(f'{label} {c}' for label, c in zip(paths, PATH_COLOUR_NAMES))
 
@@ -356,7 +356,7 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
             else f'{entry[a]["usable_time_s"]:.2f} ({entry[a]["usable_iteration"]})'
             for a in algs) + ' |')
     lines += ['', '## Per run', '',
-              'Cost ratio: the learned weights solved from standing still (the paper\'s '
+              "Cost ratio: the learned weights solved from standing still (the paper's "
               'measure, as above); from demo: the same weights warm-started from the '
               'demonstration, as mpc_node plans. They differ where the cold solve finds '
               'another local optimum than the demonstration (README: local optima and joint '

@@ -88,7 +88,7 @@ class Processes:
                          if text in line), None)
             if line is not None:
                 raise DemoError(f'while waiting for {what}, {name} logged: {line} (so the take '
-                                f'will not be learned from; see {path}. Check the demo\'s '
+                                f"will not be learned from; see {path}. Check the demo's "
                                 '--mpc-param values; with none, a busy machine may have '
                                 'slowed the expert: run the demo again)')
 
@@ -464,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="keep rmw_fastrtps' own LOCALHOST transports, shared memory among "
                         'them (by default the demo runs Fast DDS on loopback over UDP only: '
                         'with shared memory a torque command blocked an mpc_node for '
-                        '0.24-0.34 s in 6 of 31 runs); the user\'s own DDS settings (RMW, '
+                        "0.24-0.34 s in 6 of 31 runs); the user's own DDS settings (RMW, "
                         'profile, transports, static peers, range) are kept either way')
     args = parser.parse_args(argv)
     bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]

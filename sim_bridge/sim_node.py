@@ -79,8 +79,8 @@ STREAM = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
 
 #: name -> (default, description); the single source of the parameter table (and --help).
 PARAMETERS: dict[str, tuple[object, str]] = {
-    'scene_file': ('config/kuka.yaml', "scene YAML (sim_bridge/scene.py layout: goal, boxes, "
-                                       "start), relative to the cwd or share/moirl_ros/; the "
+    'scene_file': ('config/kuka.yaml', 'scene YAML (sim_bridge/scene.py layout: goal, boxes, '
+                                       'start), relative to the cwd or share/moirl_ros/; the '
                                        "default is the Kuka task; '' = the robot alone"),
     'start_configuration': (None, 'start joint positions (rad), overrides the scene start; '
                                   'unset = the scene start'),
@@ -165,7 +165,7 @@ class SimNode(Node):
             raise InvalidOptionsError(str(exc)) from exc
         if tuple(self._sim.joint_names) != tuple(scene.joint_names):
             raise InvalidOptionsError(f'scene joint names {scene.joint_names} differ from the '
-                                      f'robot\'s {self._sim.joint_names}')
+                                      f"robot's {self._sim.joint_names}")
         lockstep_period = self._positive('lockstep_period')
         try:
             self._lockstep_steps = self._sim.steps_per_period(lockstep_period)
@@ -337,7 +337,7 @@ def _parser() -> argparse.ArgumentParser:
              for name, (default, text) in PARAMETERS.items()]
     return argparse.ArgumentParser(
         prog='sim_node', formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='MuJoCo simulation of the torque-controlled iiwa14 with the scene\'s '
+        description="MuJoCo simulation of the torque-controlled iiwa14 with the scene's "
                     f'boxes and goal. Subscribes {COMMAND_TOPIC} (Float64MultiArray), '
                     f'publishes {JOINT_STATES_TOPIC} and {SCENE_TOPIC} (transient_local).',
         epilog='ROS parameters (--ros-args -p name:=value or --params-file FILE, see '

@@ -61,6 +61,7 @@ def record(path, task) -> Demonstration:
 
 
 class Probe:
+
     def __init__(self) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -166,7 +167,7 @@ def test_replayed_demonstration_arrives_exactly_and_online_learning_matches_offl
     np.testing.assert_array_equal(final.values, online['values'])
     offline_w = np.array([offline['weights'][n] for n in names])
     online_w = np.array(online['values'])
-    print(f"online: {probe.status[-1].iteration} iterations ({probe.status[-1].message}); "
+    print(f'online: {probe.status[-1].iteration} iterations ({probe.status[-1].message}); '
           f"offline: {offline['iterations']} iterations ({offline['message']}); "
           f'largest relative difference '
           f'{np.max(np.abs(online_w - offline_w) / np.maximum(np.abs(offline_w), 1e-300)):.2g}')

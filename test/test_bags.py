@@ -619,7 +619,7 @@ def test_record_refuses_an_invalid_topic_name_before_creating_the_bag(tmp_path, 
         out = tmp_path / 'never'
         assert cli.main(['record', str(out), '--topics', name]) == 2
         err = capsys.readouterr().err
-        assert f"--topics: {name!r} is not a valid topic name" in err
+        assert f'--topics: {name!r} is not a valid topic name' in err
         assert ', at /' not in err and '.c:' not in err, err   # not rcl's source location
         assert not out.exists()
     assert bag_commands._full_topic_name('chatter') == '/chatter'   # as the graph lists it

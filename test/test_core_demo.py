@@ -31,10 +31,10 @@ def test_valid_trajectory_passes():
 @pytest.mark.parametrize('mutate, kwargs, words', [
     (lambda xs, us: xs.__setitem__((3, 1), np.nan), {}, 'NaN or infinite'),
     (lambda xs, us: us.__setitem__((2, 0), np.inf), {}, 'us holds'),
-    (None, dict(nx=6), 'state dimension is 4'),
-    (None, dict(nu=3), 'control dimension is 2'),
-    (None, dict(dt=0.01), 'dt is 0.05'),
-    (None, dict(horizon=20), 'T=10'),
+    (None, {'nx': 6}, 'state dimension is 4'),
+    (None, {'nu': 3}, 'control dimension is 2'),
+    (None, {'dt': 0.01}, 'dt is 0.05'),
+    (None, {'horizon': 20}, 'T=10'),
 ])
 def test_bad_demonstrations_raise_naming_the_problem(mutate, kwargs, words):
     traj = make()

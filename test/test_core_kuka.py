@@ -208,7 +208,7 @@ def _scene_dict(**changes):
 
 def test_obstacle_inside_the_base_is_rejected():
     boxes = list(kuka.SCENES['kuka']['boxes'])
-    boxes[2] = dict(name='crate', position=[0.05, 0.0, 0.1], size=[0.1, 0.1, 0.1])
+    boxes[2] = {'name': 'crate', 'position': [0.05, 0.0, 0.1], 'size': [0.1, 0.1, 0.1]}
     with pytest.raises(InvalidSceneError, match="obstacle 'crate'.*inside the robot base"):
         get_task('kuka', scene=_scene_dict(boxes=boxes))
 

@@ -58,13 +58,13 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
          "sim_node: invalid ROS arguments: Failed to parse ROS arguments: Couldn't parse "
          'params file'),
         (['demo_recorder', '--ros-args', '-p', 'joint_states_topic:=/1bad'],
-         "demo_recorder: invalid parameters: parameter joint_states_topic must be a topic "
+         'demo_recorder: invalid parameters: parameter joint_states_topic must be a topic '
          "name, got '/1bad': topic name token must not start with a number"),
         (['irl_node', '--ros-args', '-p', 'demonstration_topic:=bad topic'],
-         "irl_node: invalid parameters: parameter demonstration_topic must be a topic name, "
+         'irl_node: invalid parameters: parameter demonstration_topic must be a topic name, '
          "got 'bad topic': topic name must not contain characters other than"),
         (['mpc_node', '--ros-args', '-p', 'command_topic:=a b'],
-         "mpc_node: invalid parameters: parameter command_topic must be a topic name, got "
+         'mpc_node: invalid parameters: parameter command_topic must be a topic name, got '
          "'a b'"),
         (['sim_node', '--ros-args', '-p', 'lockstep_period:=-1.0'],
          'sim_node: invalid parameters: parameter lockstep_period must be a positive number, '

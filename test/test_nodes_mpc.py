@@ -501,7 +501,7 @@ def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected
                                                  joint_names=names[::-1], demo_id='demo-order')
     probe.demo_pub.publish(reordered)
     loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-order': joints "
-                                       f"{names[::-1]} are not in the order of its scene"),
+                                       f'{names[::-1]} are not in the order of its scene'),
               'the demonstration in another joint order to be rejected',
               timeout=DISCOVERY_TIMEOUT_S)
     # An encoder glitch (joint 1 at 5 rad from knot 50): irl_node would not learn from it.
@@ -519,7 +519,7 @@ def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected
     probe.demo_pub.publish(conversions.demonstration_to_msg(
         demo, scene_msg=other_msg, joint_names=names, demo_id='demo-elsewhere'))
     loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-elsewhere'"),
-              'the other scene\'s demonstration to arrive', timeout=DISCOVERY_TIMEOUT_S)
+              "the other scene's demonstration to arrive", timeout=DISCOVERY_TIMEOUT_S)
     restart()
     loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-elsewhere' is of another scene: "
                                        'planning from standing still'),
@@ -527,7 +527,7 @@ def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected
     probe.demo_pub.publish(conversions.demonstration_to_msg(
         demo, scene_msg=probe.scene, joint_names=names, demo_id='demo-here'))
     loop.wait(lambda: loop.mpc_log_has("demonstration 'demo-here'"),
-              'the scene\'s demonstration to arrive', timeout=DISCOVERY_TIMEOUT_S)
+              "the scene's demonstration to arrive", timeout=DISCOVERY_TIMEOUT_S)
     restart()
     loop.wait(lambda: loop.mpc_log_has("task planned from demonstration 'demo-here'"),
               'a plan from the demonstration', timeout=DISCOVERY_TIMEOUT_S)

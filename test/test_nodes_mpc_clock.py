@@ -233,8 +233,8 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
     u0 = np.array(plan.points[0].effort)
     off = np.abs(after[0] - u0).max()
     stale = max((np.abs(c).max() for c in before), default=0.0)
-    print(f'after the jump: {len(before)} command(s) before the first plan\'s (up to '
-          f'{stale:.1f} Nm), the first {off:.2f} Nm off that plan\'s first-knot torque '
+    print(f"after the jump: {len(before)} command(s) before the first plan's (up to "
+          f"{stale:.1f} Nm), the first {off:.2f} Nm off that plan's first-knot torque "
           f'(up to {np.abs(u0).max():.1f} Nm)')
     # The arm came back at the start: the task restarted from there, so the plan spans the
     # whole task again, not the receding 0.5 s of the hold (a rushed motion that went 10 mm
@@ -245,5 +245,5 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
     assert off < TORQUE_TOLERANCE_NM, (
         f'{len(before)} torque command(s) reached the arm after the jump before the first '
         f'plan from its new state, up to {stale:.1f} Nm; the first {off:.1f} Nm off the '
-        f'plan\'s first-knot torque: {np.round(after[0], 1).tolist()} instead of '
+        f"plan's first-knot torque: {np.round(after[0], 1).tolist()} instead of "
         f'{np.round(u0, 1).tolist()}\n{loop.logs()}')

@@ -221,7 +221,7 @@ def running(tmp_path_factory):
                 for name in NODES:
                     live = graph.endpoints(name)
                     for column, (names, conditional) in documented_endpoints(
-                            rows.get(name, {c: '' for c in COLUMNS})).items():
+                            rows.get(name, dict.fromkeys(COLUMNS, ''))).items():
                         if not (names - conditional) <= live[column]:
                             return False
                 return True

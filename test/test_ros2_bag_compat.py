@@ -410,7 +410,7 @@ def test_moirl_learn_bag_skips_a_demonstration_irl_node_would_reject(tmp_path,
     proc = subprocess.run([MOIRL, 'learn', '--bag', str(only_bad), '--rollouts', '0'],
                           capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert ("none of the 1 demonstration(s) on /moirl/demonstration could be learned from; "
+    assert ('none of the 1 demonstration(s) on /moirl/demonstration could be learned from; '
             "the first, 'slip': it has 5 knots; at least 10 are needed" in proc.stderr), (
         proc.stderr)
     # Scored against a scene file: its own scene gives a ratio; another scene is refused
@@ -462,7 +462,7 @@ def test_demonstration_learner_rejects_knot_counts_out_of_its_limits(kuka_demons
 def expected_metadata_yaml(storage: str) -> str:
     """metadata.yaml of a 2-message /joint_states bag, as Jazzy's ros2 bag record writes it."""
     file = f'js_0{SUFFIX[storage]}'
-    return f'''rosbag2_bagfile_information:
+    return f"""rosbag2_bagfile_information:
   version: 9
   storage_identifier: {storage}
   duration:
@@ -506,7 +506,7 @@ def expected_metadata_yaml(storage: str) -> str:
       message_count: 2
   custom_data:
     operator: lab-3
-  ros_distro: jazzy'''
+  ros_distro: jazzy"""
 
 
 def storage_metadata(path: Path, storage: str) -> list[str]:

@@ -60,7 +60,7 @@ def test_a_default_profile_in_the_working_directory_is_the_users_choice(tmp_path
     assert ros_domain.udp_loopback_environment({}, cwd=tmp_path) == {}
 
 
-PEER = '''
+PEER = """
 import sys, time
 import rclpy
 from std_msgs.msg import String
@@ -78,7 +78,7 @@ while time.monotonic() < deadline and not got:
     rclpy.spin_once(node, timeout_sec=0.05)
 shm = {line.split()[-1] for line in open('/proc/self/maps') if '/dev/shm/fastrtps' in line}
 print(f'{sys.argv[1]} received={bool(got)} shm={sorted(shm)}', flush=True)
-'''
+"""
 
 
 def test_the_udp_loopback_profile_discovers_and_delivers_without_shared_memory():

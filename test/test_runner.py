@@ -16,7 +16,7 @@ import time
 
 from ros_helpers import DISCOVERY_TIMEOUT_S
 
-SCRIPT = textwrap.dedent('''
+SCRIPT = textwrap.dedent("""
     import argparse, sys, time
     import rclpy
     from rclpy.node import Node
@@ -61,7 +61,7 @@ SCRIPT = textwrap.dedent('''
                       teardown_timeout_s=TIMEOUT)
     print(f'rcl node pointer after the teardown {Probe.instance.handle.pointer}', flush=True)
     sys.exit(status)
-''')
+""")
 
 
 def start(case: str, teardown_timeout_s: float) -> subprocess.Popen:

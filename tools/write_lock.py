@@ -8,7 +8,7 @@ import sys
 
 HEADER = ('# The one pinned dependency set of moirl_ros: the full resolution of '
           'requirements.in\n'
-          "# on Python 3.11 (pip install --dry-run --ignore-installed --report; see "
+          '# on Python 3.11 (pip install --dry-run --ignore-installed --report; see '
           "'make lock').\n")
 
 

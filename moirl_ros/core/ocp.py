@@ -29,7 +29,7 @@ TERMINAL = 'terminal'
 
 #: Why feature names differ between two problems of one robot: their boxes (one obstacle
 #: feature per link and box, named by the box).
-_SCENE_HINT = ('; the obstacle features are named by the scene\'s boxes: weights and '
+_SCENE_HINT = ("; the obstacle features are named by the scene's boxes: weights and "
                'demonstrations of a scene with other boxes do not fit this problem')
 
 

@@ -48,7 +48,7 @@ PARAMETERS = {
                      "'service': record between ~/start and ~/stop"),
     'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic to record'),
     'dt': (0.01, 'time step (s) of the demonstration: the optimal control time step'),
-    'robot_name': ('iiwa14', "robot for joint names and RNEA when the Scene names none"),
+    'robot_name': ('iiwa14', 'robot for joint names and RNEA when the Scene names none'),
     'velocity_threshold': (0.05, 'auto mode: joint speed (rad/s) above which the arm moves'),
     'still_time': (0.25, 'auto mode: time (s) below the threshold that ends a motion'),
     'min_samples': (10, 'fewest JointState samples a demonstration may have (>= 4)'),
@@ -178,7 +178,7 @@ class DemoRecorder(Node):
             if names_then != names:
                 self.get_logger().error(
                     f'demonstration rejected ({how}): recorded for joints {list(names_then)}, '
-                    f'but the scene\'s robot has {list(names)}')
+                    f"but the scene's robot has {list(names)}")
                 continue
             self._finish(samples, how)
 
@@ -211,7 +211,7 @@ class DemoRecorder(Node):
             self._rejections.reject(str(exc))
             if self._backwards >= CLOCK_RESTART_SAMPLES:
                 self.get_logger().warning(
-                    f'{self._backwards} samples in a row went back in time: the source\'s '
+                    f"{self._backwards} samples in a row went back in time: the source's "
                     'clock restarted; discarding any recording in progress')
                 self._last_stamp = None
                 self._backwards = 0

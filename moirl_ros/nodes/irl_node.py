@@ -154,11 +154,11 @@ class IrlNode(Node):
         self._worker = threading.Thread(target=self._work, name='moirl-worker', daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f"task {self._task_name!r}: learning from demonstrations on "
+            f'task {self._task_name!r}: learning from demonstrations on '
             f"{p['demonstration_topic']}; weights on /moirl/weights, progress on "
             '/moirl/irl_status; '
             + (f'state kept in {self._state.root}' if self._state is not None
-               else "no state_dir: nothing is kept across a restart"))
+               else 'no state_dir: nothing is kept across a restart'))
 
     def _create_publishers(self) -> None:
         self._weights_pub = self.create_publisher(CostWeights, '/moirl/weights', WEIGHTS_QOS)

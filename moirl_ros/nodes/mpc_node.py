@@ -79,7 +79,7 @@ PARAMETERS = {
     'restart_after_jump_rad': (0.2, 'when the joint states come again after more than '
                                     'max_tick_gap_s without (or this node did not tick for '
                                     'that long), and a joint is farther than this '
-                                    'from the latest plan, or the arm is at rest at the task\'s '
+                                    "from the latest plan, or the arm is at rest at the task's "
                                     'start (a restarted robot, one moved by hand), the task '
                                     'restarts from there; 0 = never'),
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
@@ -269,7 +269,7 @@ class MpcNode(Node):
         if not self._duration and msg.duration_s > 0:
             # Plan over the time the weights were learned for (see moirl_ros.core.mpc).
             if msg.duration_s != self._controller.duration_s:
-                self.get_logger().info(f'task duration {msg.duration_s:g} s, the weights\' '
+                self.get_logger().info(f"task duration {msg.duration_s:g} s, the weights' "
                                        f'(was {self._controller.duration_s:g} s)')
             self._controller.duration_s = msg.duration_s
             self._controller.min_horizon_s = min(self._min_horizon, msg.duration_s)
@@ -373,7 +373,7 @@ class MpcNode(Node):
             why = (f'the arm {moved:.2f} rad from the plan (more than restart_after_jump_rad '
                    f'{self._jump_rad:g})')
         elif self._jump_rad and back <= AT_START_RAD and speed <= AT_REST_RAD_S:
-            why = (f'the arm at rest at the task\'s start ({back:.4f} rad from it, '
+            why = (f"the arm at rest at the task's start ({back:.4f} rad from it, "
                    f'{moved:.3f} rad from the plan)')
         if why is not None:
             # Going on would plan the rest of the task (or the short hold) from elsewhere: a
@@ -383,7 +383,7 @@ class MpcNode(Node):
             self.get_logger().warning(f'{what}, {why}: the task restarts from there')
         else:
             self.get_logger().info(f'{what}, the arm {moved:.3f} rad from the plan ({back:.3f} '
-                                   f'rad and {speed:.3f} rad/s from rest at the task\'s '
+                                   f"rad and {speed:.3f} rad/s from rest at the task's "
                                    'start): planning from there')
 
     def _on_tick(self) -> None:

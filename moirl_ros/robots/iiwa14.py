@@ -62,8 +62,8 @@ _Z = (0.0, 0.0, 1.0)
 _Y = (0.0, 1.0, 0.0)
 
 #: Fixed base link (the pedestal flange up to joint 1): mass, COM, inertia, capsule.
-BASE_INERTIAL = dict(mass=5.0, com=(-0.1, 0.0, 0.07), inertia=(0.05, 0.06, 0.03))
-BASE_CAPSULE = dict(radius=0.11, length=0.1575)
+BASE_INERTIAL = {'mass': 5.0, 'com': (-0.1, 0.0, 0.07), 'inertia': (0.05, 0.06, 0.03)}
+BASE_CAPSULE = {'radius': 0.11, 'length': 0.1575}
 
 # Offsets: iiwa14 R820 datasheet (0.1575, 0.2025, 0.2045, 0.2155, 0.1845, 0.2155, 0.081, and
 # the 0.045 m flange). Limits: datasheet. Masses and inertias: rounded values of the same

@@ -166,8 +166,8 @@ class MoIrlOptions:
     @classmethod
     def paper(cls, **changes) -> 'MoIrlOptions':
         """The paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits."""
-        base = dict(window=1, shrink_floor=0.0, skip_m1_if_ascent=False, m2_initial='inf',
-                    normalize_merits=False, relative_m1=False)
+        base = {'window': 1, 'shrink_floor': 0.0, 'skip_m1_if_ascent': False, 'm2_initial': 'inf',
+                'normalize_merits': False, 'relative_m1': False}
         return cls(**{**base, **changes})
 
     ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
@@ -176,9 +176,9 @@ class MoIrlOptions:
         """These options without one part (the paper's Fig. 3): 'full' (unchanged),
         'no_subsampling' (N = 1), 'no_regularization' (lambda = beta = 0),
         'no_step_acceptance' (alpha = 1 always), 'none' (all three removed)."""
-        parts = {'full': {}, 'no_subsampling': dict(n_subsets=1),
-                 'no_regularization': dict(l1=0.0, l2=0.0),
-                 'no_step_acceptance': dict(step_acceptance=False)}
+        parts = {'full': {}, 'no_subsampling': {'n_subsets': 1},
+                 'no_regularization': {'l1': 0.0, 'l2': 0.0},
+                 'no_step_acceptance': {'step_acceptance': False}}
         parts['none'] = {k: v for p in list(parts.values()) for k, v in p.items()}
         if name not in parts:
             raise InvalidOptionsError(f'unknown ablation {name!r}; known {self.ABLATIONS}')
@@ -253,7 +253,7 @@ def lbfgsb_step(w: np.ndarray, diffs: np.ndarray, mask: np.ndarray, theta: np.nd
         return value, np.concatenate([g + l1, -g + l1])
 
     res = minimize(fun, np.zeros(2 * n), jac=True, method='L-BFGS-B', bounds=bounds,
-                   options=dict(maxiter=max_iter, gtol=gtol))
+                   options={'maxiter': max_iter, 'gtol': gtol})
     return res.x[:n] - res.x[n:]
 
 
@@ -408,10 +408,10 @@ class MoIrl:
         """
         if tuple(features.feature_names) != self.feature_names:
             if set(features.feature_names) == set(self.feature_names):
-                raise InvalidWeightsError('the feature map has the learner\'s features in '
+                raise InvalidWeightsError("the feature map has the learner's features in "
                                           'another order')
             raise InvalidWeightsError(
-                'its features are not the learner\'s: '
+                "its features are not the learner's: "
                 f'{name_difference(features.feature_names, self.feature_names)}; the obstacle '
                 "features are named by the scene's boxes: one learner learns over scenes with "
                 'the same boxes (irl_node: ~/reset, or one node per scene)')

@@ -272,7 +272,7 @@ def maxent_fit(diffs: np.ndarray, *, w0: np.ndarray, units: np.ndarray, theta=No
         return value, grad + l1 + l2 * v
 
     res = minimize(fun, v0, jac=True, method='L-BFGS-B', bounds=bounds,
-                   options=dict(maxiter=max_iter, gtol=gtol))
+                   options={'maxiter': max_iter, 'gtol': gtol})
     v = res.x
     if not np.isfinite(v).all():
         raise MoirlError('MaxEnt fit produced non-finite weights')

@@ -554,22 +554,22 @@ SCENES = {
     # The end effector swings from front right to front left (joint 1 turns ~1.3 rad); the
     # direct arc runs through a pillar, a beam overhead limits going over it, a block and a
     # shelf sit near the goal.
-    'kuka': dict(
-        name='kuka', start=_START, goal=[0.45, 0.35, 0.45], margin=0.05,
-        boxes=[dict(name='pillar', position=[0.55, 0.0, 0.25], size=[0.12, 0.12, 0.5]),
-               dict(name='beam', position=[0.45, 0.0, 0.85], size=[0.3, 0.4, 0.06]),
-               dict(name='block', position=[0.75, 0.25, 0.35], size=[0.15, 0.15, 0.3]),
-               dict(name='shelf', position=[0.45, 0.4, 0.25], size=[0.2, 0.2, 0.1])],
-        expert_weights=EXPERT),
+    'kuka': {
+        'name': 'kuka', 'start': _START, 'goal': [0.45, 0.35, 0.45], 'margin': 0.05,
+        'boxes': [{'name': 'pillar', 'position': [0.55, 0.0, 0.25], 'size': [0.12, 0.12, 0.5]},
+                  {'name': 'beam', 'position': [0.45, 0.0, 0.85], 'size': [0.3, 0.4, 0.06]},
+                  {'name': 'block', 'position': [0.75, 0.25, 0.35], 'size': [0.15, 0.15, 0.3]},
+                  {'name': 'shelf', 'position': [0.45, 0.4, 0.25], 'size': [0.2, 0.2, 0.1]}],
+        'expert_weights': EXPERT},
     # A wall in the plane y = 0 with a slot (sill below, lintel above, a post outside) and a
     # box behind it: the goal moved so the wrist must thread through the slot.
-    'kuka_changed': dict(
-        name='kuka_changed', start=_START, goal=[0.5, 0.3, 0.5], margin=0.05,
-        boxes=[dict(name='sill', position=[0.55, 0.0, 0.175], size=[0.6, 0.06, 0.35]),
-               dict(name='lintel', position=[0.6, 0.0, 0.8], size=[0.5, 0.06, 0.2]),
-               dict(name='post', position=[0.85, 0.0, 0.5], size=[0.1, 0.06, 0.7]),
-               dict(name='back', position=[0.75, 0.45, 0.5], size=[0.1, 0.2, 0.4])],
-        expert_weights=EXPERT),
+    'kuka_changed': {
+        'name': 'kuka_changed', 'start': _START, 'goal': [0.5, 0.3, 0.5], 'margin': 0.05,
+        'boxes': [{'name': 'sill', 'position': [0.55, 0.0, 0.175], 'size': [0.6, 0.06, 0.35]},
+                  {'name': 'lintel', 'position': [0.6, 0.0, 0.8], 'size': [0.5, 0.06, 0.2]},
+                  {'name': 'post', 'position': [0.85, 0.0, 0.5], 'size': [0.1, 0.06, 0.7]},
+                  {'name': 'back', 'position': [0.75, 0.45, 0.5], 'size': [0.1, 0.2, 0.4]}],
+        'expert_weights': EXPERT},
 }
 
 

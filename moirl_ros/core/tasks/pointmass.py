@@ -189,17 +189,17 @@ _EXPERT = _weights(goal=0.05, xreg=0.01, ureg=0.02, obstacle=40.0,
 SCENES = {
     # FINDINGS: a centre exactly on the start-goal line is symmetric (every solve goes
     # straight through); (5, 4.8) breaks the symmetry.
-    'pm1': dict(name='pm1', start=[0.0, 5.0], goal=[10.0, 5.0], duration=1.5, dt=0.05,
-                obstacles=[dict(centre=[5.0, 4.8], radius=1.0, margin=0.5)],
-                expert_weights=_EXPERT),
-    'pm2': dict(name='pm2', start=[0.0, 5.0], goal=[10.0, 5.0], duration=2.5, dt=0.05,
-                obstacles=[dict(centre=c, radius=1.0, margin=0.5) for c in
-                           ([2.5, 4.4], [5.0, 6.6], [5.0, 3.1], [7.5, 5.4])],
-                expert_weights=_EXPERT),
-    'pm3': dict(name='pm3', start=[0.0, 5.0], goal=[10.0, 5.0], duration=2.5, dt=0.05,
-                obstacles=[dict(centre=c, radius=0.9, margin=0.5) for c in
-                           ([2.6, 5.3], [4.6, 7.3], [5.1, 3.6], [7.4, 5.9], [7.8, 2.6])],
-                expert_weights=_EXPERT),
+    'pm1': {'name': 'pm1', 'start': [0.0, 5.0], 'goal': [10.0, 5.0], 'duration': 1.5, 'dt': 0.05,
+            'obstacles': [{'centre': [5.0, 4.8], 'radius': 1.0, 'margin': 0.5}],
+            'expert_weights': _EXPERT},
+    'pm2': {'name': 'pm2', 'start': [0.0, 5.0], 'goal': [10.0, 5.0], 'duration': 2.5, 'dt': 0.05,
+            'obstacles': [{'centre': c, 'radius': 1.0, 'margin': 0.5} for c in
+                          ([2.5, 4.4], [5.0, 6.6], [5.0, 3.1], [7.5, 5.4])],
+            'expert_weights': _EXPERT},
+    'pm3': {'name': 'pm3', 'start': [0.0, 5.0], 'goal': [10.0, 5.0], 'duration': 2.5, 'dt': 0.05,
+            'obstacles': [{'centre': c, 'radius': 0.9, 'margin': 0.5} for c in
+                          ([2.6, 5.3], [4.6, 7.3], [5.1, 3.6], [7.4, 5.9], [7.8, 2.6])],
+            'expert_weights': _EXPERT},
 }
 
 
