@@ -17,7 +17,7 @@ NODES = {
 
 
 def _cmeel_prefix():
-    """The cmeel prefix of the pip-installed Pinocchio/Crocoddyl stack, or None.
+    """Return the cmeel prefix of the pip-installed Pinocchio/Crocoddyl stack, or None.
 
     Searched on sys.path: under colcon sys.prefix is install/<pkg>, not the venv.
     """

@@ -41,7 +41,7 @@ TOPIC = '/joint_states'
 
 
 def joint_states(n: int, start_ns: int) -> list[tuple[int, bytes]]:
-    """n raw JointState messages at 250 Hz, each with its own values."""
+    """Return n raw JointState messages at 250 Hz, each with its own values."""
     store = bags.make_typestore()
     types = store.types
     header, stamp = types['std_msgs/msg/Header'], types['builtin_interfaces/msg/Time']
@@ -132,8 +132,10 @@ REPLAY_STATS = re.compile(r'sent (\d+)/(\d+) messages in ([\d.]+) s.*?median ([\
 
 
 def bench_replay_alone(path: Path, replay_seconds: float, rate: float) -> bool:
-    """The replay process with nobody subscribed: can the sender itself keep the schedule?
-    False if the replay printed no statistics (it failed)."""
+    """Check that the sender itself keeps the schedule: the replay with nobody subscribed.
+
+    False if the replay printed no statistics (it failed).
+    """
     with bags.open_bag(path) as reader:
         start = max(0.0, reader.duration_s - replay_seconds)
     argv = [sys.executable, '-m', 'moirl_ros.cli', 'replay', str(path), '--rate',
@@ -154,8 +156,10 @@ def bench_replay_alone(path: Path, replay_seconds: float, rate: float) -> bool:
 
 
 def bench_replay(path: Path, replay_seconds: float, rate: float) -> bool:
-    """moirl replay in a subprocess, received here: nothing dropped, timing kept. False if
-    the replay failed or a message was dropped."""
+    """Run moirl replay in a subprocess, received here: nothing dropped, timing kept.
+
+    False if the replay failed or a message was dropped.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, QoSReliabilityPolicy

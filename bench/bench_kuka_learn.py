@@ -58,8 +58,11 @@ VARIANTS = ('default', 'paper')
 
 
 def learn_timed(task, demo, options) -> tuple:
-    """One learning run on a fresh neutral OCP; (result, wall s, demo-to-first-accepted s,
-    process CPU s: less sensitive than wall time to other processes on the machine)."""
+    """Run one learning run on a fresh neutral OCP.
+
+    Returns (result, wall s, demo-to-first-accepted s, process CPU s: less sensitive than
+    wall time to other processes on the machine).
+    """
     ocp = task.make_ocp()
     learner = MoIrl(ocp.feature_names, options=options, rng=np.random.default_rng(0))
     c0 = time.process_time()
@@ -75,7 +78,7 @@ def learn_timed(task, demo, options) -> tuple:
 
 def perturbed_task(name: str, rng: np.random.Generator, *,
                    joint_limits: float | None = JOINT_LIMIT_SCALE) -> KukaTask:
-    """The scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
+    """Return the scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
     scene = builtin_scene(name)
     ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
           for k, v in scene.expert_weights.items()}
@@ -84,8 +87,11 @@ def perturbed_task(name: str, rng: np.random.Generator, *,
 
 
 def ok(ev) -> bool:
-    """Success: no collision, goal within the task's tolerance, cost ratio < 1.1, within the
-    joint limits (metrics.usable)."""
+    """Return success (metrics.usable).
+
+    Success: no collision, goal within the task's tolerance, cost ratio < 1.1, within the
+    joint limits.
+    """
     return usable(ev.rollout, ev.cost_ratio)
 
 
@@ -106,8 +112,11 @@ def local_optima_row(task, demo) -> tuple[str, object]:
 
 
 def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float]]:
-    """MO-IRL with options on each (task, demonstration): successes, median cost ratio,
-    median wall time (s) and each cold rollout's distance outside the joint limits (rad)."""
+    """Run MO-IRL with options on each (task, demonstration).
+
+    Returns successes, median cost ratio, median wall time (s) and each cold rollout's
+    distance outside the joint limits (rad).
+    """
     n_ok, ratios, walls, violations = 0, [], [], []
     for t, d in zip(tasks, demos):
         res, wall, _, _ = learn_timed(t, d, options)
@@ -120,7 +129,7 @@ def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float
 
 
 def preset_ablation_table(names, n_experts: int, seed: int) -> None:
-    """The task preset against itself with one choice changed (kuka.DEFAULT_IRL_OPTIONS)."""
+    """Print the task preset against itself with one choice changed (kuka.DEFAULT_IRL_OPTIONS)."""
     print(f'\npreset with one choice changed, over {n_experts} expert weightings')
     for name in names:
         rng = np.random.default_rng(seed + 1)
@@ -140,7 +149,7 @@ def preset_ablation_table(names, n_experts: int, seed: int) -> None:
 
 
 def joint_limit_scale(text: str) -> str:
-    """argparse type of --joint-limit-scales: 'none' or a positive finite number."""
+    """Parse --joint-limit-scales (argparse type): 'none' or a positive finite number."""
     if text == 'none':
         return text
     try:

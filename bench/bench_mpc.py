@@ -87,7 +87,7 @@ def closed_loop(task, *, horizon: int, rate: float, seconds: float, sqp_iteratio
 
 
 def executed_trajectory(samples, dt: float) -> Trajectory:
-    """The closed-loop motion on the task's knots (zero-order hold of the torques)."""
+    """Return the closed-loop motion on the task's knots (zero-order hold of the torques)."""
     t = np.array([s[0] for s in samples])
     knots = np.arange(0.0, t[-1], dt)
     idx = np.searchsorted(t, knots, side='right') - 1

@@ -29,7 +29,10 @@ ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance'
 
 
 def variants(task: PointMassTask) -> dict[str, MoIrlOptions]:
-    """The task's own options (what ``moirl learn`` runs) and the paper's, with ablations."""
+    """Return the task's own options and the paper's, with ablations.
+
+    The task's own options are what ``moirl learn`` runs.
+    """
     out = {}
     for base_name in ('default', 'paper'):
         base = task.irl_options(base_name)
@@ -46,7 +49,7 @@ def learn_once(task, demo, options):
 
 
 def perturbed_task(name: str, rng: np.random.Generator) -> PointMassTask:
-    """The scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
+    """Return the scene with each expert weight scaled by a log-uniform factor in [1/3, 3]."""
     scene = builtin_scene(name)
     ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
           for k, v in scene.expert_weights.items()}

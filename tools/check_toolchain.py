@@ -1,5 +1,7 @@
-"""Check what the setup needs before it creates anything: Python 3.11 with headers, a C++
-compiler (the compiled capsule-box residual) and CMake (the interface package).
+"""Check what the setup needs before it creates anything.
+
+Needed: Python 3.11 with headers, a C++ compiler (the compiled capsule-box residual) and
+CMake (the interface package).
 
 Usage: python3 tools/check_toolchain.py CXX
 """
