@@ -159,7 +159,7 @@ class MujocoSim:
         return None if self.scene.goal is None else np.asarray(self.scene.goal, dtype=float)
 
     def steps_per_period(self, period: float) -> int:
-        """Number of physics steps in one control period.
+        """Return the number of physics steps in one control period.
 
         Args:
             period: control period (s); must be a whole multiple of :attr:`timestep`.
@@ -261,7 +261,7 @@ class MujocoSim:
 
     # ------------------------------------------------------------------ observation
     def state(self) -> SimState:
-        """The current state (copies).
+        """Return the current state, as copies.
 
         Returns:
             A :class:`SimState`; ``ee_position`` is the flange position at the current ``q``.
@@ -306,7 +306,7 @@ class MujocoSim:
         return out
 
     def in_collision(self) -> bool:
-        """True when any robot geom penetrates an obstacle box (see :meth:`contacts`)."""
+        """Return True when any robot geom penetrates an obstacle box (see :meth:`contacts`)."""
         return bool(self.contacts())
 
     def max_penetration(self) -> float:

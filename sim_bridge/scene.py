@@ -89,7 +89,7 @@ def load_scene(path: str | os.PathLike) -> tuple[SceneSpec, list[str]]:
 
 
 def default_scene(robot_name: str = 'iiwa14') -> SceneSpec:
-    """The robot alone at its home configuration: no boxes, no goal."""
+    """Return the robot alone at its home configuration: no boxes, no goal."""
     robot = load_robot(robot_name)
     return SceneSpec(name='empty', robot_name=robot.name, joint_names=robot.joint_names,
                      start=robot.q_home.copy())

@@ -345,7 +345,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _resolve(path: str) -> str:
-    """A relative scene file: as given if it exists (cwd), else in share/moirl_ros/."""
+    """Resolve a relative scene file: as given if it exists (cwd), else in share/moirl_ros/."""
     if not path or os.path.isabs(path) or os.path.exists(path):
         return path
     try:
@@ -357,8 +357,10 @@ def _resolve(path: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the node until Ctrl-C; returns the exit code (0 on a clean stop, 2 for bad
-    parameters, scene or robot)."""
+    """Run the node until Ctrl-C.
+
+    Returns the exit code (0 on a clean stop, 2 for bad parameters, scene or robot).
+    """
     # The events executor (half the CPU of the single-threaded one here, bench/bench_sim.py).
     return run_node(SimNode, _parser(), argv, make_spin_executor=make_executor)
 
