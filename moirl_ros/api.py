@@ -45,7 +45,7 @@ BASELINE_UPPER_BOUNDS = {'kuka': 1.0, 'kuka_changed': 1.0}
 
 
 def baseline_options(algorithm: str, task_name: str):
-    """Default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'.
+    """Return the default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'.
 
     Both baselines fix the control weight at w0 (path-integral IRL takes the control cost as
     known; it pins the scale of w). Under the Kuka's bound w <= 1 that caps every other
@@ -79,9 +79,11 @@ class LearnReport:
     wall_time_s: float
 
     def to_json(self) -> dict:
-        """The figures of the table, with the keys documented for ``--json``
-        (``robot``, ``joint_limit_violation`` and ``joint_limit_scale`` are None without a
-        robot)."""
+        """Return the figures of the table, with the keys documented for ``--json``.
+
+        ``robot``, ``joint_limit_violation`` and ``joint_limit_scale`` are None without a
+        robot.
+        """
         ev = self.evaluation
         robot = getattr(self.task, 'robot', None)
         return {
@@ -162,10 +164,12 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
 
 
 def _check_scene_of_demonstrations(task, messages, scene_file) -> None:
-    """Raise InvalidSceneError unless every demonstration was recorded in the scene of
-    ``task`` (its robot, goal and boxes; the start may differ): scored in another scene, the
+    """Raise InvalidSceneError unless every demonstration was recorded in the scene of ``task``.
+
+    The scene is its robot, goal and boxes; the start may differ. Scored in another scene, the
     cost ratio would compare the learned weights against the wrong expert, feature by
-    feature."""
+    feature.
+    """
     from moirl_ros import conversions
     from moirl_ros.robots.model import canonical_robot_name
     expected = conversions.scene_from_msg(conversions.scene_to_msg(task.scene))

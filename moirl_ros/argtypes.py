@@ -1,5 +1,8 @@
-"""argparse types of the ``moirl`` command's numbers: a bad value is refused by argparse
-(usage line, exit 2), naming the option, before any work starts."""
+"""argparse types of the ``moirl`` command's numbers.
+
+A bad value is refused by argparse (usage line, exit 2), naming the option, before any work
+starts.
+"""
 
 from __future__ import annotations
 
@@ -25,24 +28,24 @@ def _bounded(value, ok: bool, requirement: str):
 
 
 def nonnegative_int(text: str) -> int:
-    """An integer >= 0."""
+    """Parse an integer >= 0."""
     value = _parse(text, int, 'an integer')
     return _bounded(value, value >= 0, '>= 0')
 
 
 def positive_int(text: str) -> int:
-    """An integer >= 1."""
+    """Parse an integer >= 1."""
     value = _parse(text, int, 'an integer')
     return _bounded(value, value >= 1, '>= 1')
 
 
 def positive_float(text: str) -> float:
-    """A finite number > 0."""
+    """Parse a finite number > 0."""
     value = _parse(text, float, 'a number')
     return _bounded(value, value > 0, '> 0')
 
 
 def nonnegative_float(text: str) -> float:
-    """A finite number >= 0."""
+    """Parse a finite number >= 0."""
     value = _parse(text, float, 'a number')
     return _bounded(value, value >= 0, '>= 0')

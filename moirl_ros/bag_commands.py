@@ -106,7 +106,7 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------- replay
 def message_class(msgtype: str) -> type | None:
-    """The rclpy message class of 'pkg/msg/Name', or None when it is not installed."""
+    """Return the rclpy message class of 'pkg/msg/Name', or None when it is not installed."""
     parts = msgtype.split('/')
     if len(parts) == 2:
         parts = [parts[0], 'msg', parts[1]]
@@ -119,7 +119,7 @@ def message_class(msgtype: str) -> type | None:
 
 
 def publisher_qos(topic: bags.BagTopic) -> QoSProfile:
-    """The QoS a replay publishes ``topic`` with: what it was recorded with, or latched.
+    """Return the QoS a replay publishes ``topic`` with: what it was recorded with, or latched.
 
     Without a recorded profile it is RELIABLE + TRANSIENT_LOCAL, which every subscriber
     accepts (irl_node's latched demonstration subscription needs it).
@@ -242,8 +242,10 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
 
 
 def _clock_publisher(node: Node) -> Callable[[int], None]:
-    """A function that publishes a time (ns) on /clock, best effort with depth 1 like the
-    subscription use_sim_time makes."""
+    """Return a function that publishes a time (ns) on /clock.
+
+    It publishes best effort with depth 1, like the subscription use_sim_time makes.
+    """
     from builtin_interfaces.msg import Time
     from rclpy.qos import QoSProfile, QoSReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -258,9 +260,11 @@ def _clock_publisher(node: Node) -> Callable[[int], None]:
 
 
 def _unless_shut_down(call: Callable[..., Any], *args: Any) -> Any:
-    """call(*args) (a publisher's publish, its subscription count), or None if a signal has
-    just shut rclpy down (its handler invalidates the context between the replay's
-    should_stop() and this call)."""
+    """Return call(*args), or None if a signal has just shut rclpy down.
+
+    ``call`` is a publisher's publish or its subscription count; a signal's handler
+    invalidates the context between the replay's should_stop() and this call.
+    """
     import rclpy
 
     try:
@@ -306,9 +310,12 @@ def _wait_for_resume(node: Node) -> bool:
 
 
 def _note_unreceived(publishers: dict[str, Any], unmatched: dict[str, int]) -> None:
-    """Name each topic whose messages went out before any subscriber had matched: a replay
-    that starts at once beats DDS discovery (up to about a second), and they reached no one
-    (a latched topic's history reaches a subscriber that matches before the replay ends)."""
+    """Name each topic whose messages went out before any subscriber had matched.
+
+    A replay that starts at once beats DDS discovery (up to about a second), and they reached
+    no one (a latched topic's history reaches a subscriber that matches before the replay
+    ends).
+    """
     from rclpy.qos import QoSDurabilityPolicy
 
     for name, count in unmatched.items():
@@ -438,7 +445,7 @@ def _subscription_qos(infos: list[Any]) -> QoSProfile:
 
 
 def _to_bag_qos(profile: QoSProfile) -> bags.Qos:
-    """An rclpy QoS profile as stored in rosbag2 metadata (history, depth, policies)."""
+    """Return an rclpy QoS profile as stored in rosbag2 metadata (history, depth, policies)."""
     from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSReliabilityPolicy
 
     qos = bags.qos_profile(
@@ -484,7 +491,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def _full_topic_name(name: str) -> str:
-    """A --topics name as the graph lists it ('chatter' -> '/chatter').
+    """Return a --topics name as the graph lists it ('chatter' -> '/chatter').
 
     Raises:
         BagError: not a valid ROS topic name.

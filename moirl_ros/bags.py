@@ -125,7 +125,7 @@ def msg_definition_dirs(package: str = MOIRL_MSGS_PACKAGE) -> list[Path]:
 
 
 def find_msg_file(msgtype: str) -> Path | None:
-    """The ``.msg`` file of ``msgtype`` ('pkg/msg/Name') on the search path, or None."""
+    """Return the ``.msg`` file of ``msgtype`` ('pkg/msg/Name') on the search path, or None."""
     package, kind, name = _split_msgtype(msgtype)
     if kind != 'msg':
         return None
@@ -185,7 +185,7 @@ def _default_store() -> tuple[Typestore, dict[str, str]]:
 
 
 def make_typestore() -> Typestore:
-    """A rosbags typestore of ROS 2 Jazzy with the moirl_msgs types registered.
+    """Return a rosbags typestore of ROS 2 Jazzy with the moirl_msgs types registered.
 
     Shared and cached: extend a store of your own (:func:`register_types` on
     ``get_typestore(Stores.ROS2_JAZZY)``) rather than this one.
@@ -251,7 +251,9 @@ def _parse_msgdef(msgdef: MessageDefinition, msgtype: str) -> dict[str, Any]:
 
 
 def _reader_typestore(connections: Sequence[Connection]) -> tuple[Typestore, dict[str, str]]:
-    """A store that decodes ``connections``: the bag's own definitions first, then defaults.
+    """Return a store that decodes ``connections``.
+
+    It reads the bag's own definitions first, then defaults.
 
     Returns:
         The store and, per message type it cannot decode, why.
@@ -327,7 +329,9 @@ def _normalized(fielddef: Any) -> list:
 # ------------------------------------------------------------------------------- QoS helpers
 def qos_profile(*, reliable: bool = True, transient_local: bool = False,
                 depth: int = 10) -> Qos:
-    """A rosbags QoS profile (as stored in rosbag2 metadata) from the three settings that matter.
+    """Return a rosbags QoS profile from the three settings that matter.
+
+    The profile is as stored in rosbag2 metadata.
 
     Args:
         reliable: RELIABLE, else BEST_EFFORT.
@@ -862,7 +866,7 @@ _PARSE_ERRORS = (OverflowError, ValueError, IndexError, KeyError, EOFError, stru
 
 
 def _opened_reader(path: Path) -> Reader:
-    """An open :func:`_rosbags_reader` of ``path``; BagCorruptError if it cannot be opened."""
+    """Open a :func:`_rosbags_reader` of ``path``; BagCorruptError if it cannot be opened."""
     try:
         reader = _rosbags_reader(path)
         reader.open()
@@ -877,7 +881,7 @@ def _opened_reader(path: Path) -> Reader:
 
 
 def _rosbags_reader(path: Path) -> Reader:
-    """rosbags' Reader of a bag directory or storage file, with the storage readers below."""
+    """Make rosbags' Reader of a bag directory or storage file, with the storage readers below."""
     reader = Reader(path)
     if isinstance(reader.storage, DirectoryReader):
         reader.storage.STORAGE_PLUGINS = {**reader.storage.STORAGE_PLUGINS,
@@ -928,7 +932,10 @@ class _Sqlite3Reader(Sqlite3Reader):
                 raise ReaderError(f'Cannot open database {self.path}: {exc}') from None
 
     def _open_skipping_unknown_definitions(self) -> None:
-        """What rosbags' _open reads of a schema 4 storage, unknown encodings as no definition."""
+        """Read what rosbags' _open reads of a schema 4 storage.
+
+        Unknown encodings read as no definition.
+        """
         formats = {'ros2msg': MessageDefinitionFormat.MSG, 'ros2idl': MessageDefinitionFormat.IDL}
         uri = f'{Path(self.path).absolute().as_uri()}?immutable=1'
         with contextlib.closing(sqlite3.connect(uri, uri=True)) as db:
@@ -972,7 +979,7 @@ def _align_connections(reader: Reader) -> None:
 
 
 def _open_storage_file(path: Path) -> BagReader:
-    """A bare storage file, as ``ros2 bag`` also accepts."""
+    """Open a bare storage file, as ``ros2 bag`` also accepts."""
     storage = {'.mcap': 'mcap', '.db3': 'sqlite3'}.get(path.suffix)
     if storage is None:
         raise BagStorageError(f'{path}: unknown storage file type {path.suffix!r} '
@@ -992,7 +999,7 @@ def _open_storage_file(path: Path) -> BagReader:
 
 
 def _storage_ros_distro(file: Path, storage: str) -> str | None:
-    """The ROS distribution a storage file records without metadata.yaml, or None.
+    """Return the ROS distribution a storage file records without metadata.yaml, or None.
 
     sqlite3: the ``schema`` table (schema version >= 3); MCAP: ros_distro in the YAML of the
     ``rosbag2`` Metadata records (serialized_metadata: BagMetadata as YAML, the mapping
@@ -1048,7 +1055,7 @@ def _mcap_metadata_ros_distro(stream, offset: int) -> str | None:
 
 
 def _load_metadata(meta_path: Path) -> dict[str, Any]:
-    """The rosbag2_bagfile_information mapping, validated enough to name what is wrong."""
+    """Return the rosbag2_bagfile_information mapping, validated enough to name what is wrong."""
     bag = meta_path.parent
     if not meta_path.is_file():
         raise BagMetadataError(
@@ -1103,8 +1110,10 @@ def _has_mcap_footer(file: Path) -> bool:
 
 
 def _mcap_closed(stream, size: int) -> bool:
-    """Whether an MCAP file of ``size`` bytes ends with the closing magic (a writer that
-    died leaves none)."""
+    """Tell whether an MCAP file of ``size`` bytes ends with the closing magic.
+
+    A writer that died leaves none.
+    """
     stream.seek(max(0, size - len(_MCAP_MAGIC)))
     return size >= 2 * len(_MCAP_MAGIC) + 9 and stream.read() == _MCAP_MAGIC
 
@@ -1207,7 +1216,7 @@ def _open_recovered(path: Path, storage: str, files: list[Path],
 
 def _recovery_notes(reader: BagReader, checkpoint: dict[str, int] | None, when: str,
                     cuts: list[str]) -> list[str]:
-    """What a recovered bag holds and what was cut, one line each."""
+    """Return what a recovered bag holds and what was cut, one line each."""
     held = f'{reader.message_count} messages'
     after = 0
     demo_topics = [t.name for t in reader.topics.values() if t.msgtype == DEMONSTRATION_TYPE]
@@ -1344,7 +1353,7 @@ def _scan_record(op: int, data: bytes, pos: int, end: int, schemas: dict, channe
 
 
 def _mcap_string_map(data: bytes) -> dict[str, str]:
-    """The entries of an MCAP Map<string, string> (without its byte-length prefix).
+    """Return the entries of an MCAP Map<string, string> (without its byte-length prefix).
 
     Raises:
         struct.error, UnicodeDecodeError: the bytes are not such a map.
@@ -1369,7 +1378,7 @@ def _channel_qos(metadata: bytes) -> list[Qos]:
 
 
 def _rolled_back_copy(file: Path, tmp: Path) -> Path:
-    """A copy of an sqlite3 file whose hot journal (a write cut mid-way) is rolled back.
+    """Return a copy of an sqlite3 file whose hot journal (a write cut mid-way) is rolled back.
 
     The copy keeps the original untouched; sqlite rolls back on the first read.
     """
@@ -1480,7 +1489,7 @@ def _check_topic(reader: BagReader, topic: str, msgtype: str) -> None:
 
 
 def message_to_dict(message: Any) -> Any:
-    """A rosbags message object (or field value) as plain Python data, recursively.
+    """Return a rosbags message object (or field value) as plain Python data, recursively.
 
     The result compares with :func:`moirl_ros.msg_utils.message_to_dict` of the same rclpy
     message with ``==`` (floats exactly): dicts by field name, lists for arrays.
@@ -1665,7 +1674,7 @@ def _expected_count(reader: BagReader, topics: list[str] | None, origin: int) ->
 
 # ------------------------------------------------------------------------------- small helpers
 def _one_line(exc: BaseException | str) -> str:
-    """An exception's message on one line (rosbags and YAML messages may span several)."""
+    """Return an exception's message on one line (rosbags and YAML messages may span several)."""
     text = ' '.join(str(exc).split())
     return text or type(exc).__name__
 

@@ -102,7 +102,7 @@ def _rotation(w: float, x: float, y: float, z: float, *, what: str) -> np.ndarra
 
 
 def scene_to_msg(scene, *, stamp=None):
-    """A moirl_msgs/Scene of a scene.
+    """Return a moirl_msgs/Scene of a scene.
 
     Args:
         scene: a :class:`SceneSpec`, or any object with the same attributes (``boxes``,
@@ -149,7 +149,7 @@ def scene_to_msg(scene, *, stamp=None):
 
 
 def scene_from_msg(msg) -> SceneSpec:
-    """The :class:`SceneSpec` of a moirl_msgs/Scene, validated.
+    """Return the :class:`SceneSpec` of a moirl_msgs/Scene, validated.
 
     Args:
         msg: moirl_msgs.msg.Scene.
@@ -284,7 +284,7 @@ class JointStateArrays(NamedTuple):
 
 def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
                        require_effort: bool = False) -> JointStateArrays:
-    """Validated arrays of a sensor_msgs/JointState, reordered by joint name.
+    """Return validated arrays of a sensor_msgs/JointState, reordered by joint name.
 
     JointState allows empty velocity and effort arrays (not measured); any other length must
     equal the number of names.
@@ -351,7 +351,7 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
 
 def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: str,
                          stamp=None):
-    """A moirl_msgs/Demonstration of a trajectory.
+    """Return a moirl_msgs/Demonstration of a trajectory.
 
     Args:
         traj: Trajectory with xs (T+1, 2n) = [q, v] and us (T, n).
@@ -395,7 +395,7 @@ def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: s
 
 
 def demonstration_from_msg(msg) -> tuple[Trajectory, list[str], object]:
-    """The trajectory, joint names and scene of a moirl_msgs/Demonstration, validated.
+    """Return the trajectory, joint names and scene of a moirl_msgs/Demonstration, validated.
 
     Args:
         msg: moirl_msgs/Demonstration (or a rosbags object with the same fields).
@@ -497,7 +497,7 @@ def _check_weights_duration(duration_s: float) -> None:
 
 def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
                    duration_s: float = 0.0):
-    """A moirl_msgs/CostWeights, validated like :func:`weights_from_msg`.
+    """Return a moirl_msgs/CostWeights, validated like :func:`weights_from_msg`.
 
     Args:
         names: (m,) feature names ('running/<feature>' or 'terminal/<feature>').
@@ -524,7 +524,7 @@ def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
 
 
 def weights_from_msg(msg) -> dict[str, float]:
-    """The weights of a moirl_msgs/CostWeights by feature name, validated.
+    """Return the weights of a moirl_msgs/CostWeights by feature name, validated.
 
     Args:
         msg: moirl_msgs/CostWeights (or a rosbags object with the same fields).
@@ -548,7 +548,7 @@ def weights_from_msg(msg) -> dict[str, float]:
 
 
 def task_from_scene_msg(msg, *, task: str = 'kuka'):
-    """The core task of a moirl_msgs/Scene (the learner's view: no expert weights).
+    """Return the core task of a moirl_msgs/Scene (the learner's view: no expert weights).
 
     Args:
         msg: moirl_msgs/Scene (or a rosbags object with the same fields).

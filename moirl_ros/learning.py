@@ -151,7 +151,7 @@ class DemonstrationLearner:
 
 
 def _fingerprint(trajectory: Trajectory) -> str:
-    """A digest of a trajectory's numbers (states, controls, dt)."""
+    """Return a digest of a trajectory's numbers (states, controls, dt)."""
     digest = hashlib.sha256(np.ascontiguousarray(trajectory.xs).tobytes())
     digest.update(np.ascontiguousarray(trajectory.us).tobytes())
     digest.update(np.float64(trajectory.dt).tobytes())
@@ -159,7 +159,7 @@ def _fingerprint(trajectory: Trajectory) -> str:
 
 
 def _scene_key(scene) -> tuple:
-    """A hashable identity of a Scene message's content (rclpy or rosbags object)."""
+    """Return a hashable identity of a Scene message's content (rclpy or rosbags object)."""
     spec = conversions.scene_from_msg(scene)
     boxes = tuple((b.name, *b.position, *b.half_extents, *np.ravel(b.rotation))
                   for b in spec.boxes)

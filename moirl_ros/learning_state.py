@@ -89,7 +89,7 @@ class LearningState:
         atomic_write(self.weights_path, json.dumps(record, indent=1).encode())
 
     def load_weights(self) -> dict | None:
-        """The saved weights record, or None if there is none.
+        """Return the saved weights record, or None if there is none.
 
         Raises:
             StateError: the file exists but is not a valid weights record.
@@ -112,7 +112,7 @@ class LearningState:
         atomic_write(self.demo_dir / f'{index:04d}-{safe}.cdr', serialized)
 
     def load_demonstrations(self) -> list[bytes]:
-        """The saved demonstrations' CDR bytes, in the order they were received."""
+        """Return the saved demonstrations' CDR bytes, in the order they were received."""
         return [p.read_bytes() for p in sorted(self.demo_dir.glob('[0-9]*.cdr'))]
 
     def clear(self) -> None:

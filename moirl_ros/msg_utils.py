@@ -1,5 +1,7 @@
-"""Generic helpers on ROS messages (and rcl's errors) that need no rosidl_runtime_py (not
-on PyPI)."""
+"""Generic helpers on ROS messages (and rcl's errors) that need no rosidl_runtime_py.
+
+rosidl_runtime_py is not on PyPI.
+"""
 
 from __future__ import annotations
 
@@ -33,6 +35,8 @@ def message_to_dict(message: Any) -> Any:
 
 
 def rcl_error_line(exc: BaseException) -> str:
-    """An rcl error's message without its source location: rcl's messages run on with
-    ', at /path/file.c:LINE' and a backtrace of such lines."""
+    """Return an rcl error's message without its source location.
+
+    rcl's messages run on with ', at /path/file.c:LINE' and a backtrace of such lines.
+    """
     return str(exc).splitlines()[0].split(', at ')[0]

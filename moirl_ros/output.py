@@ -23,7 +23,9 @@ IMAGE_SUFFIXES = ('.png', '.pdf', '.svg', '.jpg', '.jpeg')
 
 def check_output_file(path: str | os.PathLike, *, what: str,
                       suffixes: tuple[str, ...] | None = None) -> Path:
-    """The path of a file to be written, checked: its directory exists, it is not a directory.
+    """Check the path of a file to be written: its directory exists, it is not a directory.
+
+    Returns the path.
 
     Args:
         path: the file.
@@ -50,7 +52,7 @@ def check_output_file(path: str | os.PathLike, *, what: str,
 
 
 def json_safe(value: Any) -> Any:
-    """value with every non-finite float replaced by None, recursively (dicts, lists)."""
+    """Return value with every non-finite float replaced by None, recursively (dicts, lists)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -67,8 +69,10 @@ def dumps_json(data: Any) -> str:
 
 @contextlib.contextmanager
 def writing(path: str | os.PathLike, *, what: str) -> Iterator[None]:
-    """Turn an OSError while writing ``path`` into OutputWriteError naming it and ``what``
-    (the check before the work cannot see a full disk or a file system that refuses files)."""
+    """Turn an OSError while writing ``path`` into OutputWriteError naming it and ``what``.
+
+    The check before the work cannot see a full disk or a file system that refuses files.
+    """
     try:
         yield
     except OSError as exc:

@@ -36,9 +36,12 @@ def _scene(ax, scene) -> None:
 
 
 def plot_learning(report, path) -> None:
-    """Like the paper's Fig. 1 for one point-mass task: (top) the sampled trajectory set,
-    (bottom) OC rollouts with the learned weights, the demonstration in green, rollouts that
-    collide in red; plus the per-iteration cost gap and m2."""
+    """Like the paper's Fig. 1 for one point-mass task.
+
+    (top) the sampled trajectory set, (bottom) OC rollouts with the learned weights, the
+    demonstration in green, rollouts that collide in red; plus the per-iteration cost gap and
+    m2.
+    """
     task = report.task
     if hasattr(task, 'ee_positions'):          # an arm: end-effector paths (Kuka)
         plot_learning_arm(report, path)
@@ -81,11 +84,13 @@ def plot_learning(report, path) -> None:
 
 
 def plot_iterations(curves: dict, path, *, title: str = '', labels: dict | None = None) -> None:
-    """Like the paper's Fig. 2: per iteration, (left) the feature deviation of the OC
-    trajectory, (middle) its cost difference to the demonstration under the learned weights,
-    (right) under the hidden weights. Iterative learners are lines with a dashed vertical
-    line where they stop; a one-shot learner (PI2-IRL, a single point) is a red dashed
-    horizontal line, as in the paper.
+    """Like the paper's Fig. 2.
+
+    Per iteration, (left) the feature deviation of the OC trajectory, (middle) its cost
+    difference to the demonstration under the learned weights, (right) under the hidden
+    weights. Iterative learners are lines with a dashed vertical line where they stop; a
+    one-shot learner (PI2-IRL, a single point) is a red dashed horizontal line, as in the
+    paper.
 
     Args:
         curves: algorithm -> {'iteration', 'feature_distance', 'cost_gap',
@@ -153,12 +158,14 @@ def _boxes(ax, boxes, axes) -> None:
 
 
 def plot_learning_arm(report, path) -> None:
-    """Like the paper's Fig. 1 for an arm task (Kuka): end-effector paths in a top (x-y) and
-    a side (x-z) projection with the boxes. Top row: the sampled trajectories and the
-    demonstration (green); bottom row: OC rollouts with the learned weights from the
-    demonstration's start and the generalisation starts (blue, red when colliding) and the
-    demonstration; right: per-iteration cost gap and feature distance, and the learned
-    weights normalised by their maximum."""
+    """Like the paper's Fig. 1 for an arm task (Kuka).
+
+    End-effector paths in a top (x-y) and a side (x-z) projection with the boxes. Top row:
+    the sampled trajectories and the demonstration (green); bottom row: OC rollouts with the
+    learned weights from the demonstration's start and the generalisation starts (blue, red
+    when colliding) and the demonstration; right: per-iteration cost gap and feature
+    distance, and the learned weights normalised by their maximum.
+    """
     import numpy as np
     task = report.task
     ev = report.evaluation
@@ -215,7 +222,7 @@ def plot_learning_arm(report, path) -> None:
 
 
 def plot_render(image, path, *, legend: dict, title: str = '') -> None:
-    """An offscreen render with its colour legend, so the PNG explains itself.
+    """Plot an offscreen render with its colour legend, so the PNG explains itself.
 
     Args:
         image: (H, W, 3) uint8 RGB render (sim_bridge.mujoco_sim.MujocoSim.image).
@@ -240,8 +247,9 @@ def plot_render(image, path, *, legend: dict, title: str = '') -> None:
 
 
 def render_task_paths(path, task, q, paths: dict, *, colours=None, title: str = '') -> None:
-    """MuJoCo offscreen picture of an arm task: the arm at q, the boxes, the goal and
-    end-effector paths, with a legend (:func:`plot_render`).
+    """Render a MuJoCo offscreen picture of an arm task, with a legend (:func:`plot_render`).
+
+    The picture: the arm at q, the boxes, the goal and end-effector paths.
 
     Args:
         path: output PNG.
@@ -264,8 +272,10 @@ def render_task_paths(path, task, q, paths: dict, *, colours=None, title: str = 
 
 def plot_teaching_demo(path, task, status, arrays, *,
                        colours=('tab:green', 'tab:blue')) -> None:
-    """The teaching demo's figure: MO-IRL's learning curves as irl_node published them, and
-    the demonstrated and executed end-effector paths in a top and a side projection.
+    """Plot the teaching demo's figure.
+
+    MO-IRL's learning curves as irl_node published them, and the demonstrated and executed
+    end-effector paths in a top and a side projection.
 
     Args:
         path: output PNG.

@@ -72,7 +72,7 @@ class Curves:
 
 
 def iteration_trajectories(algorithm: str, result) -> list[tuple[int, np.ndarray, Trajectory]]:
-    """(iteration, weights, OC trajectory) of every iteration of a run.
+    """Return (iteration, weights, OC trajectory) of every iteration of a run.
 
     MO-IRL adds one sample per accepted step after tau_0 (a rejected step keeps the last);
     IS-IRL's samples end with one OC sample per iteration; PI2-IRL has one final solve.
@@ -93,7 +93,7 @@ def iteration_trajectories(algorithm: str, result) -> list[tuple[int, np.ndarray
 
 
 def curves(task, algorithm: str, result, demo: Trajectory) -> Curves:
-    """The Fig. 2 figures of one run, from its iterations' OC trajectories."""
+    """Return the Fig. 2 figures of one run, from its iterations' OC trajectories."""
     ocp = task.make_ocp()
     phi_star = ocp.features(demo)
     w_star = task.expert_weights
@@ -110,13 +110,16 @@ def curves(task, algorithm: str, result, demo: Trajectory) -> Curves:
 
 
 def samples_used(result) -> int:
-    """Trajectories the run sampled (MO-IRL: tau_0 and the accepted OC solutions; IS-IRL:
-    the initial set and its OC samples; PI2-IRL: the initial set)."""
+    """Count the trajectories the run sampled.
+
+    MO-IRL: tau_0 and the accepted OC solutions; IS-IRL: the initial set and its OC samples;
+    PI2-IRL: the initial set.
+    """
     return sum(len(s) for s in result.samples)
 
 
 def _entry(report, task, algorithm: str) -> dict:
-    """The learn command's JSON keys plus the report's extras."""
+    """Return the learn command's JSON keys plus the report's extras."""
     data = report.to_json()
     ocp = task.make_ocp()
     w_star = task.expert_weights
@@ -137,8 +140,11 @@ def _entry(report, task, algorithm: str) -> dict:
 
 
 def _transfer(source_reports: dict, target_task, *, seed: int) -> dict:
-    """The paper's 'Changed Env.' row: weights learned on the same task, rolled out in the
-    changed scene (features match by position: pair (link i, box j) -> (link i, box j))."""
+    """Return the paper's 'Changed Env.' row.
+
+    Weights learned on the same task, rolled out in the changed scene (features match by
+    position: pair (link i, box j) -> (link i, box j)).
+    """
     out = {}
     demo = target_task.demonstration()
     for algo, rep in source_reports.items():
@@ -161,9 +167,11 @@ PATH_COLOUR_NAMES = ('red', 'blue', 'green', 'magenta', 'yellow')
 
 
 def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
-    """MuJoCo offscreen picture of the end-effector paths, the arm at the demonstration's
-    final configuration. With all three learners: PI2 red, MO blue, demonstration green,
-    IS magenta (PATH_COLOURS order). Returns the legend."""
+    """Render a MuJoCo offscreen picture of the end-effector paths.
+
+    The arm is at the demonstration's final configuration. With all three learners: PI2 red,
+    MO blue, demonstration green, IS magenta (PATH_COLOURS order). Returns the legend.
+    """
     from moirl_ros import plots
     order = [('pi2', None), ('mo', None), ('demo', demo), ('is', None)]
     paths = {}
@@ -269,7 +277,7 @@ def _f(value, fmt='.4f', missed=False) -> str:
 
 
 def _joint_limits_sentence(data: dict) -> str:
-    """What report.md says about the Kuka's joint limits: nothing without a Kuka task."""
+    """Return what report.md says about the Kuka's joint limits: nothing without a Kuka task."""
     if not set(data['tasks']) & set(ARM_TASKS):
         return '. '
     if data.get('joint_limits', True):

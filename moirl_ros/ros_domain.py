@@ -1,5 +1,6 @@
-"""A DDS domain of its own for a run of processes on this machine: the tests, a benchmark,
-the teaching demo.
+"""A DDS domain of its own for a run of processes on this machine.
+
+The runs: the tests, a benchmark, the teaching demo.
 
 Runs that pick a random domain in 1-100 meet one time in a hundred and then fail on each
 other's messages (a helper's ``make test`` did, beside another run). A run here reserves its
@@ -27,8 +28,9 @@ BY_HAND_DOMAIN = 42
 
 @contextlib.contextmanager
 def local_domain(given: str | None = None) -> Iterator[int]:
-    """Set ``ROS_DOMAIN_ID`` for this process and its children, and DDS on loopback unless
-    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
+    """Set ``ROS_DOMAIN_ID`` for this process and its children, and DDS on loopback.
+
+    DDS on loopback unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
 
     Args:
         given: the domain the user chose (e.g. ``MOIRL_TEST_DOMAIN_ID``), used as it is;
@@ -60,7 +62,7 @@ def local_domain(given: str | None = None) -> Iterator[int]:
 
 @contextlib.contextmanager
 def _reserved() -> Iterator[int]:
-    """A domain in 1-100 (not BY_HAND_DOMAIN) whose port no other run holds, held."""
+    """Reserve and hold a domain in 1-100 (not BY_HAND_DOMAIN) whose port no other run holds."""
     candidates = [d for d in range(1, 101) if d != BY_HAND_DOMAIN]
     random.SystemRandom().shuffle(candidates)
     for domain in candidates:
@@ -82,9 +84,11 @@ _HELD = contextlib.ExitStack()
 
 
 def use_local_domain() -> int:
-    """:func:`local_domain` for the rest of this process (a benchmark's, the demo's), with
-    ``ROS_DOMAIN_ID`` when the user set it: the reservation ends with the process. Returns the
-    domain id."""
+    """Run :func:`local_domain` for the rest of this process (a benchmark's, the demo's).
+
+    With ``ROS_DOMAIN_ID`` when the user set it: the reservation ends with the process.
+    Returns the domain id.
+    """
     return _HELD.enter_context(local_domain(os.environ.get('ROS_DOMAIN_ID')))
 
 
@@ -100,11 +104,12 @@ _CWD_PROFILES = ('DEFAULT_FASTRTPS_PROFILES.xml', 'DEFAULT_FASTDDS_PROFILES.xml'
 
 def udp_loopback_environment(environ: Mapping[str, str], *,
                              cwd: pathlib.Path | None = None) -> dict[str, str]:
-    """The variables that put Fast DDS on loopback over UDP only (UDP_LOOPBACK_PROFILE), or {}
-    when the user configured DDS: another RMW, a Fast DDS profile (in ``environ`` or a default
-    one in ``cwd``, default the working directory), builtin transports, static peers (under
-    SYSTEM_DEFAULT rmw_fastrtps would drop them), or a discovery range other than LOCALHOST
-    (unset counts as LOCALHOST, as local_domain does).
+    """Return the variables that put Fast DDS on loopback over UDP only (UDP_LOOPBACK_PROFILE).
+
+    Or {} when the user configured DDS: another RMW, a Fast DDS profile (in ``environ`` or a
+    default one in ``cwd``, default the working directory), builtin transports, static peers
+    (under SYSTEM_DEFAULT rmw_fastrtps would drop them), or a discovery range other than
+    LOCALHOST (unset counts as LOCALHOST, as local_domain does).
 
     Under LOCALHOST rmw_fastrtps sets its own transports, shared memory among them, so the
     profile needs SYSTEM_DEFAULT; its whitelist keeps DDS on 127.0.0.1 all the same.
@@ -123,8 +128,10 @@ def udp_loopback_environment(environ: Mapping[str, str], *,
 
 
 def use_udp_loopback() -> bool:
-    """Apply udp_loopback_environment to this process (and so its children), before rclpy
-    starts. Returns whether it did."""
+    """Apply udp_loopback_environment to this process (and so its children), before rclpy starts.
+
+    Returns whether it did.
+    """
     changes = udp_loopback_environment(os.environ)
     os.environ.update(changes)
     return bool(changes)

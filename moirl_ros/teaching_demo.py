@@ -213,8 +213,11 @@ class Observer:
 
     def wait(self, predicate, *, timeout: float, what: str, processes: Processes,
              fails: tuple[tuple[str, str], ...] = ()) -> None:
-        """Wait for predicate; fails: (process, log text) pairs that end the wait at once
-        (e.g. the take rejected: what is waited for will not come)."""
+        """Wait for predicate.
+
+        ``fails``: (process, log text) pairs that end the wait at once (e.g. the take
+        rejected: what is waited for will not come).
+        """
         deadline = time.monotonic() + timeout
         checked = 0.0
         while True:
@@ -253,7 +256,7 @@ def _run_dir(base: pathlib.Path) -> pathlib.Path:
 
 
 def executed_motion(task, joint_states, *, dt: float):
-    """The observed motion from the last still sample before the arm moves, on dt knots.
+    """Return the observed motion from the last still sample before the arm moves, on dt knots.
 
     Args:
         task: the task (its robot model fills efforts a sample lacks, by inverse dynamics).
@@ -281,8 +284,10 @@ def mpc_rate_hz(windows: list[dict]) -> float | None:
 
 
 def _summary(task, demo, joint_states, status, diagnostics) -> tuple[dict, dict]:
-    """The figures of the run (and the arrays the figure needs); demo is the
-    demonstration's Trajectory."""
+    """Return the figures of the run (and the arrays the figure needs).
+
+    demo is the demonstration's Trajectory.
+    """
     from moirl_ros.core.irl.metrics import cost_ratio, feature_distance
 
     executed_all = executed_motion(task, joint_states, dt=demo.dt)
@@ -323,8 +328,10 @@ EXECUTED_COLOUR = (0.1, 0.4, 0.95, 1.0)
 
 
 def demonstration_warning(task, demo) -> str | None:
-    """What to tell the user about a demonstration that collides (None if it does not): the
-    learner reproduces what it is shown, so its results are read in that light."""
+    """Return what to tell the user about a demonstration that collides (None if it does not).
+
+    The learner reproduces what it is shown, so its results are read in that light.
+    """
     hits = task.collisions(demo)
     if not hits:
         return None
@@ -333,8 +340,11 @@ def demonstration_warning(task, demo) -> str | None:
 
 
 def render_scene(path: pathlib.Path, task, arrays) -> None:
-    """MuJoCo picture of the scene: the arm where the learner ended, the demonstrated and the
-    executed end-effector paths. Raises RenderError without an OpenGL backend."""
+    """Render a MuJoCo picture of the scene.
+
+    The arm where the learner ended, the demonstrated and the executed end-effector paths.
+    Raises RenderError without an OpenGL backend.
+    """
     from moirl_ros import plots
 
     plots.render_task_paths(

@@ -49,18 +49,23 @@ class InvalidOptionsError(MoirlError, ValueError):
     @classmethod
     def out_of_range(cls, owner: str, option: str, value,
                      requirement: str) -> 'InvalidOptionsError':
-        """'OWNER: OPTION must be REQUIREMENT, got VALUE', with the three attributes set, so
-        a caller that takes the option under another name (a ROS parameter, a command-line
-        flag) can say it in its own words."""
+        """Return 'OWNER: OPTION must be REQUIREMENT, got VALUE', with the three attributes set.
+
+        With them, a caller that takes the option under another name (a ROS parameter, a
+        command-line flag) can say it in its own words.
+        """
         return cls(f'{owner}: {option} must be {requirement}, got {value!r}', option=option,
                    requirement=requirement, value=value)
 
     def renamed(self, option: str, *, kind: str = '',
                 requirement: str | None = None) -> 'InvalidOptionsError':
-        """This error about the same value, of the option as a caller names it
-        ('moirl.max_trials' with kind 'parameter ', '--max-knots'): 'KINDOPTION must be
-        REQUIREMENT, got VALUE'; ``requirement`` rewords the requirement too. Only for an
-        error about one option (``option`` set)."""
+        """Return this error about the same value, of the option as a caller names it.
+
+        The option as a caller names it: 'moirl.max_trials' with kind 'parameter ',
+        '--max-knots'; the message reads 'KINDOPTION must be REQUIREMENT, got VALUE';
+        ``requirement`` rewords the requirement too. Only for an error about one option
+        (``option`` set).
+        """
         requirement = self.requirement if requirement is None else requirement
         return type(self)(f'{kind}{option} must be {requirement}, got {self.value!r}',
                           option=option, requirement=requirement, value=self.value)
@@ -75,8 +80,11 @@ class InvalidCommandError(MoirlError, ValueError):
 
 
 class OutputWriteError(MoirlError, OSError):
-    """A result file (``--json``, ``--png``, a report) could not be written: disk full, a
-    path that exists only to the check (``/proc``), permissions changed meanwhile."""
+    """A result file (``--json``, ``--png``, a report) could not be written.
+
+    For example: disk full, a path that exists only to the check (``/proc``), permissions
+    changed meanwhile.
+    """
 
 
 class RenderError(MoirlError, RuntimeError):
@@ -112,8 +120,10 @@ class BagWriteError(BagError):
 
 
 class RecordingInterruptedError(InvalidDemonstrationError):
-    """The joint stream broke (a gap longer than max_gap) during a motion, or just before one:
-    that motion cannot be recorded from rest to rest."""
+    """The joint stream broke (a gap longer than max_gap) during a motion, or just before one.
+
+    That motion cannot be recorded from rest to rest.
+    """
 
 
 class InvalidJointStateError(InvalidDemonstrationError):

@@ -67,8 +67,11 @@ class MpcStep:
         return us[0] - self.gains[k] @ (np.asarray(x, dtype=float) - xs[0])
 
     def position_error(self, x: np.ndarray, elapsed_s: float = 0.0) -> float:
-        """Largest joint-position difference (rad) between x and the plan elapsed_s after its
-        first knot: how far the robot is from where this plan has it (state (q, v))."""
+        """Return how far the robot is from where this plan has it (state (q, v)).
+
+        That is the largest joint-position difference (rad) between x and the plan elapsed_s
+        after its first knot.
+        """
         xs, _ = _interpolate(self.plan, np.array([elapsed_s, elapsed_s]))
         nq = xs.shape[1] // 2
         return float(np.max(np.abs(np.asarray(x, dtype=float)[:nq] - xs[0, :nq])))
@@ -84,8 +87,10 @@ def _interpolate(plan: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def check_plannable(w):
-    """``w`` unless every weight is 0, else InvalidWeightsError: any motion is then optimal,
-    and the penalties, scaled by the largest weight, vanish too."""
+    """Return ``w`` unless every weight is 0, else raise InvalidWeightsError.
+
+    Any motion is then optimal, and the penalties, scaled by the largest weight, vanish too.
+    """
     if not np.any(w):
         raise InvalidWeightsError('every weight is 0: there is no cost to plan with')
     return w
@@ -155,8 +160,10 @@ class ModelPredictiveController:
 
     @property
     def clock_wait_s(self) -> float:
-        """How long the task clock has waited for stalled ticks since the task started (s;
-        see max_tick_gap_s)."""
+        """How long the task clock has waited for stalled ticks since the task started (s).
+
+        See max_tick_gap_s.
+        """
         return self._clock_wait
 
     @property
@@ -177,8 +184,11 @@ class ModelPredictiveController:
         self.ocp.set_weights(self.hold_weights(w) if self._holding else w)
 
     def hold_weights(self, w: np.ndarray) -> np.ndarray:
-        """(n,) the weights of the hold: each running twin of a terminal term gains
-        w_T / hold_horizon_s (see hold_terminal_cost)."""
+        """(n,) the weights of the hold.
+
+        Each running twin of a terminal term gains w_T / hold_horizon_s (see
+        hold_terminal_cost).
+        """
         held = np.array(w, dtype=float)
         for run, term in self._twins:
             held[run] += held[term] / self.hold_horizon_s
@@ -222,7 +232,7 @@ class ModelPredictiveController:
                            time_left=self.duration_s)
 
     def _guide_init(self, guide: Trajectory) -> Trajectory:
-        """The guide resampled on the problem's knots over the task duration."""
+        """Return the guide resampled on the problem's knots over the task duration."""
         if (guide.nx, guide.nu) != (self.ocp.nx, self.ocp.nu):
             raise InvalidDemonstrationError(
                 f'guide has {guide.nx} states and {guide.nu} controls, the problem '

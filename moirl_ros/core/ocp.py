@@ -34,8 +34,10 @@ _SCENE_HINT = ("; the obstacle features are named by the scene's boxes: weights 
 
 
 def name_difference(given, expected, *, shown: int = 3) -> str:
-    """'unknown [...], missing [...]' of two name collections, at most ``shown`` names each
-    (a scene's 37 features would fill a log line twice over)."""
+    """Return 'unknown [...], missing [...]' of two name collections.
+
+    At most ``shown`` names each (a scene's 37 features would fill a log line twice over).
+    """
     def some(names):
         names = sorted(names)
         more = f' and {len(names) - shown} more' if len(names) > shown else ''
@@ -369,8 +371,11 @@ class FeatureOCP:
         return out
 
     def cost(self, traj: Trajectory, w) -> float:
-        """The problem's cost of traj under w, evaluated by the Crocoddyl problem itself:
-        w . Phi(traj) plus the penalties (w . Phi alone where traj keeps within them)."""
+        """Return the problem's cost of traj under w, evaluated by the Crocoddyl problem itself.
+
+        The cost is w . Phi(traj) plus the penalties (w . Phi alone where traj keeps within
+        them).
+        """
         w = self.check_weights(w)
         saved = self._weights
         self.set_weights(w)
@@ -393,7 +398,9 @@ class FeatureOCP:
 
     def oc(self, *, x0=None, max_iter: int = 100, tol: float = 1e-4,
            relative_tol: bool = True):
-        """An OC callable ``oc(w, init) -> Trajectory`` from x0 (default: the current x0).
+        """Return an OC callable from x0 (default: the current x0).
+
+        The callable is ``oc(w, init) -> Trajectory``.
 
         Args:
             x0: (nx,) start; default the current x0.

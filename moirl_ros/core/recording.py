@@ -97,7 +97,7 @@ class SampleBuffer:
         return self._t[-1] - self._t[0] if len(self._t) > 1 else 0.0
 
     def samples(self, stop: int | None = None) -> Samples:
-        """The first ``stop`` samples (all by default) as arrays.
+        """Return the first ``stop`` samples as arrays; all by default.
 
         Velocities (efforts) are kept only if every one of these samples carried them: a
         spline through a mix of measured and missing values would be meaningless.
@@ -210,7 +210,7 @@ class MotionSegmenter:
             f'the arm must be still for {self.still_time:g} s before the next recording')
 
     def speed(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> float:
-        """Largest joint speed (rad/s) of a sample: from v, or the difference to the previous."""
+        """Largest joint speed of a sample (rad/s): from v, or the difference to the previous."""
         if v is not None:
             return float(np.max(np.abs(v))) if np.size(v) else 0.0
         if self._prev is None or t <= self._prev[0]:

@@ -254,7 +254,7 @@ class ResidualModelCapsuleBoxPy(crocoddyl.ResidualModelAbstract):
 
 
 def capsule_box_residual(state, capsule, box, *, nu: int, backend: str = 'auto'):
-    """The capsule-box residual for a robot capsule and an obstacle box.
+    """Return the capsule-box residual for a robot capsule and an obstacle box.
 
     Args:
         state: crocoddyl.StateMultibody of the robot.

@@ -69,8 +69,11 @@ def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:
 
 
 def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
-    """MoIrlOptions from 'moirl.<field>' parameter values, typed as option_parameters'
-    defaults (declare_parameters does); validated by MoIrlOptions."""
+    """Return MoIrlOptions from 'moirl.<field>' parameter values.
+
+    They are typed as option_parameters' defaults (declare_parameters does); validated by
+    MoIrlOptions.
+    """
     types = {f.name: f.type for f in dataclasses.fields(MoIrlOptions)}
     kwargs = {}
     for name, value in values.items():
@@ -177,8 +180,10 @@ class IrlNode(Node):
 
     # ------------------------------------------------------------------ worker
     def _resume(self) -> np.ndarray | None:
-        """Publish the saved weights and queue the saved demonstrations; returns the saved
-        weights (or None)."""
+        """Publish the saved weights and queue the saved demonstrations.
+
+        Returns the saved weights (or None).
+        """
         saved = self._state.load_demonstrations()
         record = self._state.load_weights()
         for raw in saved:

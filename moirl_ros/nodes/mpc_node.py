@@ -290,8 +290,11 @@ class MpcNode(Node):
                                'guide the next task plan of its scene')
 
     def _waiting_for_guide(self) -> bool:
-        """Learned weights imply a demonstration: a late joiner gives its latched copy (from
-        another publisher, discovered on its own time) GUIDE_WAIT_S from when it could plan."""
+        """Learned weights imply a demonstration: give a late joiner time to send it.
+
+        A late joiner gives its latched copy (from another publisher, discovered on its own
+        time) GUIDE_WAIT_S from when it could plan.
+        """
         if not (self._guiding and self._guide is None and self._learned_weights):
             return False
         now = time.monotonic()
@@ -302,7 +305,7 @@ class MpcNode(Node):
         return now - self._ready_at < GUIDE_WAIT_S
 
     def _usable_guide(self) -> Trajectory | None:
-        """The latest demonstration if it was made in the current scene, else None."""
+        """Return the latest demonstration if it was made in the current scene, else None."""
         if self._guide is None:
             return None
         demo_id, trajectory, scene = self._guide
@@ -337,17 +340,22 @@ class MpcNode(Node):
             self._publish_torque(last.torque(self._x, elapsed))
 
     def _open_gap(self, since: float, *, own: bool) -> None:
-        """Open a gap, unless one is open: ``since`` is the arrival of the last state before
-        it; ``own`` says this node's ticks stalled, not (yet known to be) the states."""
+        """Open a gap, unless one is open.
+
+        ``since`` is the arrival of the last state before it; ``own`` says this node's ticks
+        stalled, not (yet known to be) the states.
+        """
         if self._stale_since is None:
             self._stale_since = since
             self._stale_said = -math.inf
             self._own_stall = own
 
     def _on_states_resumed(self, last) -> None:
-        """The first joint state after a gap (the watchdog found the latest one too old, or
-        this node did not tick for longer than max_tick_gap_s): restart the task if the arm
-        is not where the latest plan has it."""
+        """Handle the first joint state after a gap.
+
+        A gap: the watchdog found the latest one too old, or this node did not tick for longer
+        than max_tick_gap_s. Restart the task if the arm is not where the latest plan has it.
+        """
         before, self._stale_since = self._stale_since, None
         gap = self._x_time() - before
         what = (f'this node did not tick for {gap:.3f} s' if self._own_stall
@@ -477,7 +485,7 @@ class MpcNode(Node):
             step.plan, joint_names=self._joint_names, stamp=self._x_stamp.to_msg()))
 
     def _clock_s(self) -> float:
-        """The node's clock (s): the task runs on simulated time under use_sim_time."""
+        """Return the node's clock (s): the task runs on simulated time under use_sim_time."""
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _x_time(self) -> float:

@@ -65,24 +65,30 @@ def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
 
 
 def parameter_error(exc: InvalidOptionsError, *, prefix: str = '') -> InvalidOptionsError:
-    """The core's error about one option, reworded for the parameter ``prefix + option``
-    ('parameter moirl.max_trials must be >= 1, got 0'); an error about no single option is
-    returned as it is."""
+    """Return the core's error about one option, reworded for the parameter ``prefix + option``.
+
+    For example 'parameter moirl.max_trials must be >= 1, got 0'; an error about no single
+    option is returned as it is.
+    """
     if exc.option is None:
         return exc
     return exc.renamed(prefix + exc.option, kind='parameter ')
 
 
 def check_positive(name: str, value: float) -> float:
-    """``value`` if it is a finite number > 0, else InvalidOptionsError 'parameter NAME must
-    be a positive number, got VALUE'."""
+    """Return ``value`` if it is a finite number > 0, else raise InvalidOptionsError.
+
+    The error reads 'parameter NAME must be a positive number, got VALUE'.
+    """
     check_parameter(name, value, math.isfinite(value) and value > 0, 'a positive number')
     return value
 
 
 def check_topic_parameter(name: str, value: str) -> None:
-    """Raise InvalidOptionsError naming parameter ``name`` unless ``value`` is a topic name
-    (absolute, relative or private) that rclpy accepts."""
+    """Raise InvalidOptionsError naming parameter ``name`` unless ``value`` is a topic name.
+
+    The topic name may be absolute, relative or private; rclpy must accept it.
+    """
     try:
         validate_topic_name(value)
     except InvalidTopicNameException as exc:

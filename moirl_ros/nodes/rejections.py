@@ -9,8 +9,9 @@ import time
 
 
 class RejectionLog:
-    """Counts the rejected messages of one stream and logs each kind of problem at most once
-    per period, saying how many of that kind went unlogged meanwhile.
+    """Counts rejected messages of a stream, logs each kind of problem at most once per period.
+
+    Each line says how many of that kind went unlogged meanwhile.
 
     Per kind, not per call site: a wrong length right after a NaN is still reported. The kind
     is the reason with its numbers blanked ('knot 5 is NaN' and 'knot 9 is NaN' are one kind)

@@ -106,8 +106,10 @@ def run_node(node_class: type[Node], parser: argparse.ArgumentParser,
 
 
 def destroy_half_built(node: Node) -> None:
-    """Free what rclpy made for a node whose ``__init__`` raised: rclpy's own teardown
-    only, since the node's override may need what its ``__init__`` did not make.
+    """Free what rclpy made for a node whose ``__init__`` raised.
+
+    rclpy's own teardown only, since the node's override may need what its ``__init__`` did
+    not make.
 
     If rclpy's ``Node.__init__`` itself failed part way (``use_sim_time:=5`` fails in its
     TimeSource, before the attributes ``Node.destroy_node`` needs), the rcl node is freed
@@ -129,8 +131,11 @@ def unknown_parameters(node: Node) -> list[str]:
 
 
 def warn_unknown_parameters(node: Node) -> None:
-    """Log each parameter given to the node that it does not have: rclpy ignores such a
-    value without a word, so a typo would otherwise look like a setting that took."""
+    """Log each parameter given to the node that it does not have.
+
+    rclpy ignores such a value without a word, so a typo would otherwise look like a setting
+    that took.
+    """
     known = node.list_parameters([], 0).names
     for name in unknown_parameters(node):
         close = difflib.get_close_matches(name, known, n=1)
@@ -140,9 +145,11 @@ def warn_unknown_parameters(node: Node) -> None:
 
 
 def stop_on_signals() -> threading.Event:
-    """From now on SIGINT and SIGTERM set the returned event (see spin_until_signalled
-    for why); a second one raises KeyboardInterrupt, so a node stuck before it spins (a
-    slow construction) still ends on Ctrl-C."""
+    """Make SIGINT and SIGTERM set the returned event from now on.
+
+    See spin_until_signalled for why; a second one raises KeyboardInterrupt, so a node stuck
+    before it spins (a slow construction) still ends on Ctrl-C.
+    """
     stop = threading.Event()
 
     def handler(*_) -> None:
@@ -184,7 +191,7 @@ def spin_until_signalled(node: Node, stop: threading.Event, *,
 
 
 def make_executor():
-    """rclpy's C++ events executor when available, else the single-threaded one (sim_node).
+    """Return rclpy's C++ events executor when available, else the single-threaded one (sim_node).
 
     The events executor costs ~0.4 ms less Python per wake-up than SingleThreadedExecutor
     (which rebuilds its wait set every time): with 250 Hz joint states and 100 Hz ticks that

@@ -175,15 +175,20 @@ def finite_vector(value, n: int, what: str) -> np.ndarray:
 
 
 def scene_name(value, what: str = 'name') -> str:
-    """A scene or box name from a scene-file value (a string or a number), or
-    InvalidSceneError naming ``what``."""
+    """Return a scene or box name from a scene-file value (a string or a number).
+
+    Else InvalidSceneError naming ``what``.
+    """
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
         raise InvalidSceneError(f'{what} must be a string, got {value!r}')
     return str(value)
 
 
 def positive_number(value, what: str) -> float:
-    """A positive finite float from a scene-file value, or InvalidSceneError naming ``what``."""
+    """Return a positive finite float from a scene-file value.
+
+    Else InvalidSceneError naming ``what``.
+    """
     if isinstance(value, bool):     # YAML's true would read as 1.0
         raise InvalidSceneError(f'{what} is not a number: {value!r}')
     try:
@@ -196,7 +201,10 @@ def positive_number(value, what: str) -> float:
 
 
 def one_of(data: Mapping, keys: tuple[str, ...], what: str):
-    """The value of whichever of ``keys`` is in ``data`` (None if none; an error if several)."""
+    """Return the value of whichever of ``keys`` is in ``data``.
+
+    None if none; an error if several.
+    """
     found = [k for k in keys if k in data]
     if len(found) > 1:
         raise InvalidSceneError(f'{what}: give only one of {", ".join(found)}')
@@ -209,8 +217,11 @@ BOX_KEYS = frozenset({'name', 'position', 'centre', 'center', 'pos', 'size', 'ha
 
 
 def box_from_dict(i: int, data) -> Box:
-    """Box ``i`` of a scene file: position, size (full edges) or half_extents, and an optional
-    quaternion [w, x, y, z] or rpy (URDF convention), directly or under ``pose``."""
+    """Box ``i`` of a scene file.
+
+    Position, size (full edges) or half_extents, and an optional quaternion [w, x, y, z] or
+    rpy (URDF convention), directly or under ``pose``.
+    """
     what = f'box {i}'
     if not isinstance(data, Mapping):
         raise InvalidSceneError(f'{what} must be a mapping, got {data!r}')
@@ -253,7 +264,7 @@ def box_from_dict(i: int, data) -> Box:
 
 
 def read_scene_yaml(path: str | os.PathLike):
-    """The parsed YAML of a scene file, or InvalidSceneError naming the file."""
+    """Return the parsed YAML of a scene file, or InvalidSceneError naming the file."""
     import yaml  # only scene files need it
     try:
         with open(path, encoding='utf-8') as fh:

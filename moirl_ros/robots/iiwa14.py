@@ -100,7 +100,7 @@ def _vec(values) -> str:
 
 
 def urdf() -> str:
-    """The URDF of the arm, for Pinocchio (``pin.buildModelFromXML``) and ROS tools.
+    """Return the URDF of the arm, for Pinocchio (``pin.buildModelFromXML``) and ROS tools.
 
     Collision geometry is written as cylinders (urdfdom drops ``<capsule>``); the project's
     capsules come from :func:`capsule_specs`, not from this file.
@@ -155,7 +155,7 @@ def urdf() -> str:
 
 
 def mjcf(*, timestep: float = 0.001, contacts: bool = True) -> str:
-    """The MJCF of the arm on a floor: hinge joints, torque motors, capsules, an EE site.
+    """Return the MJCF of the arm on a floor: hinge joints, torque motors, capsules, an EE site.
 
     MuJoCo's passive terms are all zero (no armature, damping or friction loss) so that its
     ``qM`` and ``qfrc_bias`` equal Pinocchio's ``crba`` and ``rnea(q, v, 0)``.

@@ -51,23 +51,29 @@ class RobotModel:
         return self.model.getFrameId(self.ee_frame)
 
     def joint_order_problem(self, names) -> str | None:
-        """Why values listed for ``names`` cannot be read in this robot's configuration
-        order (a scene's start, its demonstrations), or None if they can."""
+        """Why values listed for ``names`` cannot be read in this robot's configuration order.
+
+        Such values: a scene's start, its demonstrations. None if they can.
+        """
         if tuple(names) == self.joint_names:
             return None
         return (f'joint names {list(names)} are not those of robot {self.name!r} in its '
                 f'order: {list(self.joint_names)}')
 
     def outside_position_limits(self, q, *, tolerance: float = 0.0) -> np.ndarray:
-        """(..., nq) bool: which joints of configurations ``q`` (..., nq) lie outside their
-        position limits by more than ``tolerance`` (rad)."""
+        """(..., nq) bool: which joints of configurations ``q`` (..., nq) exceed their limits.
+
+        Outside their position limits by more than ``tolerance`` (rad).
+        """
         q = np.asarray(q, dtype=float)
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         return (q < lo - tolerance) | (q > hi + tolerance)
 
     def joint_limit_problem(self, q, *, tolerance: float = 0.0) -> str | None:
-        """Which joints of configuration ``q`` (nq,) lie outside their position limits by
-        more than ``tolerance`` (rad), with value and limits, or None if none does."""
+        """Which joints of configuration ``q`` (nq,) lie outside their position limits.
+
+        Outside by more than ``tolerance`` (rad), with value and limits, or None if none does.
+        """
         q = np.asarray(q, dtype=float)
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         outside = np.flatnonzero(self.outside_position_limits(q, tolerance=tolerance))
@@ -78,7 +84,7 @@ class RobotModel:
 
     def mjcf(self, scene: Scene | None = None, *, timestep: float = 0.001,
              contacts: bool = True) -> str:
-        """MuJoCo MJCF of the robot with torque actuators, optionally with a scene.
+        """Return the MuJoCo MJCF of the robot with torque actuators, optionally with a scene.
 
         Args:
             scene: obstacle boxes and goal to add, or None for the bare robot.
@@ -194,7 +200,7 @@ def known_robots() -> tuple[str, ...]:
 
 
 def canonical_robot_name(name: str) -> str:
-    """The name :func:`load_robot` knows a robot by ('KUKA' and 'iiwa' -> 'iiwa14')."""
+    """Return the name :func:`load_robot` knows a robot by ('KUKA' and 'iiwa' -> 'iiwa14')."""
     key = str(name).lower()
     return ALIASES.get(key, key)
 

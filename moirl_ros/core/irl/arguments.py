@@ -1,5 +1,7 @@
-"""The arguments every learner shares (options, rng, callback), checked where they enter, so
-a wrong one is named at once instead of failing deep inside an iteration."""
+"""The arguments every learner shares (options, rng, callback), checked where they enter.
+
+A wrong one is thus named at once instead of failing deep inside an iteration.
+"""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError
 
 
 def feature_family(name: str) -> str:
-    """The family of a feature name: its phase and the kind before the first '_'.
+    """Return the family of a feature name: its phase and the kind before the first '_'.
 
     'running/obstacle_iiwa_link_4_pillar' -> 'running/obstacle', 'terminal/obstacle_0' ->
     'terminal/obstacle', 'running/goal' -> 'running/goal'. Phases stay apart: running

@@ -1,6 +1,7 @@
-"""IS-IRL (Aghasadeghi and Bretl 2011, "Maximum entropy inverse reinforcement learning in
-continuous state spaces with path integrals"), as the MO-IRL paper uses it as a baseline
-("IS" for its iterative scaling of the temperature).
+"""IS-IRL (Aghasadeghi and Bretl 2011), as the MO-IRL paper uses it as a baseline.
+
+Their paper: "Maximum entropy inverse reinforcement learning in continuous state spaces with
+path integrals"; "IS" for its iterative scaling of the temperature.
 
 The MaxEnt model P(tau) ~ exp(-beta w . Phi(tau)) with the partition function estimated on
 a sample set (importance sampling with a uniform proposal: local rollouts and OC solutions
@@ -41,8 +42,9 @@ from moirl_ros.core.irl.sampling import (fixed_mask, maxent_fit, noisy_rollouts,
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class IsIrlOptions(SampleFitOptions):
-    """Options of IS-IRL: those of :class:`SampleFitOptions` (fit_* per fit, oc_* per OC
-    sample), and
+    """Options of IS-IRL.
+
+    Those of :class:`SampleFitOptions` (fit_* per fit, oc_* per OC sample), and
 
     Attributes:
         n_subsets: suffix starts whose likelihoods are summed (1 = full trajectories only,

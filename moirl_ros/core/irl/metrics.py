@@ -53,8 +53,11 @@ class Rollout:
 
 
 def rollout(task, ocp, weights, x0, *, init: Trajectory | None = None) -> Rollout:
-    """SQP solve with the given weights from x0, scored by the task: cold (x0 held still,
-    zero controls) or warm-started from ``init`` (e.g. the demonstration)."""
+    """Solve with SQP under the given weights from x0, scored by the task.
+
+    Cold (x0 held still, zero controls) or warm-started from ``init`` (e.g. the
+    demonstration).
+    """
     w = ocp.check_weights(weights)
     ocp.reset_warm_start()
     sol = ocp.solve(w, x0=x0, init=init, tol=max(ROLLOUT_TOL * float(np.max(w)), 1e-12),
@@ -129,9 +132,12 @@ def evaluate(task, weights, *, rng: np.random.Generator, n_rollouts: int = 8,
 
 
 def usable(main: Rollout, ratio: float, *, max_cost_ratio: float = USABLE_COST_RATIO) -> bool:
-    """Whether learned weights do the task: their cold rollout ``main`` from the
-    demonstration's start succeeds (goal reached, no collision, within the joint limits) and
-    costs less than ``max_cost_ratio`` times the demonstration under w* (``ratio``)."""
+    """Return whether learned weights do the task.
+
+    They do when their cold rollout ``main`` from the demonstration's start succeeds (goal
+    reached, no collision, within the joint limits) and costs less than ``max_cost_ratio``
+    times the demonstration under w* (``ratio``).
+    """
     return main.success and ratio < max_cost_ratio
 
 

@@ -54,8 +54,10 @@ class FeatureMap(Protocol):
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class MoIrlOptions:
-    """Options of MO-IRL. The defaults are the measured best (see docs); ``paper()`` gives
-    the paper-literal method and ``ablation(name)`` the variants of the paper's Fig. 3.
+    """Options of MO-IRL.
+
+    The defaults are the measured best (see docs); ``paper()`` gives the paper-literal method
+    and ``ablation(name)`` the variants of the paper's Fig. 3.
 
     Attributes:
         w0: initial weight of every feature (Algorithm 1 line 1).
@@ -165,7 +167,7 @@ class MoIrlOptions:
 
     @classmethod
     def paper(cls, **changes) -> 'MoIrlOptions':
-        """The paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits."""
+        """Return the paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits."""
         base = {'window': 1, 'shrink_floor': 0.0, 'skip_m1_if_ascent': False, 'm2_initial': 'inf',
                 'normalize_merits': False, 'relative_m1': False}
         return cls(**{**base, **changes})
@@ -173,9 +175,12 @@ class MoIrlOptions:
     ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
 
     def ablation(self, name: str) -> 'MoIrlOptions':
-        """These options without one part (the paper's Fig. 3): 'full' (unchanged),
-        'no_subsampling' (N = 1), 'no_regularization' (lambda = beta = 0),
-        'no_step_acceptance' (alpha = 1 always), 'none' (all three removed)."""
+        """Return these options without one part (the paper's Fig. 3).
+
+        Parts: 'full' (unchanged), 'no_subsampling' (N = 1), 'no_regularization'
+        (lambda = beta = 0), 'no_step_acceptance' (alpha = 1 always), 'none' (all three
+        removed).
+        """
         parts = {'full': {}, 'no_subsampling': {'n_subsets': 1},
                  'no_regularization': {'l1': 0.0, 'l2': 0.0},
                  'no_step_acceptance': {'step_acceptance': False}}
@@ -258,7 +263,7 @@ def lbfgsb_step(w: np.ndarray, diffs: np.ndarray, mask: np.ndarray, theta: np.nd
 
 
 def box_vertex_step(diff: np.ndarray, p_ub: np.ndarray, q_ub: np.ndarray) -> np.ndarray | None:
-    """The exact minimiser of eq. 'delta_w_reg' for ONE sample and no regularisation.
+    """Return the exact minimiser of eq. 'delta_w_reg' for ONE sample and no regularisation.
 
     The objective is then theta log(1 + exp(-(w + dw) . A)), strictly decreasing in
     (w + dw) . A, which is linear in dw: over the box -q_ub <= dw <= p_ub the minimiser is
@@ -298,8 +303,10 @@ class _Demo:
 
 
 class MoIrl:
-    """MO-IRL as a stepper, for online use: ``add_demonstration`` then ``step()`` until
-    ``done``; a demonstration added later continues from the current weights.
+    """MO-IRL as a stepper, for online use.
+
+    ``add_demonstration`` then ``step()`` until ``done``; a demonstration added later
+    continues from the current weights.
 
     Args:
         feature_names: names of the features, in the order of w.
@@ -349,7 +356,7 @@ class MoIrl:
     # ------------------------------------------------------------------ public state
     @property
     def weights(self) -> np.ndarray:
-        """(n,) current weights (a copy)."""
+        """(n,) current weights, as a copy."""
         return self._w.copy()
 
     @property
@@ -361,8 +368,10 @@ class MoIrl:
         return self._converged
 
     def stop(self, message: str) -> None:
-        """End learning (e.g. after a failed OC solve); the accepted weights stay. A new
-        demonstration starts it again."""
+        """End learning (e.g. after a failed OC solve); the accepted weights stay.
+
+        A new demonstration starts it again.
+        """
         self._done = True
         self._message = message
 
@@ -449,8 +458,10 @@ class MoIrl:
         return len(self._demos) - 1
 
     def _units(self, features, trajectory, phi_star) -> np.ndarray:
-        """Per-feature unit: the larger of |Phi*| and |Phi(standing still)|; where both are
-        zero, the feature's unit hint; else 1e-3 of the largest unit."""
+        """Per-feature unit: the larger of |Phi*| and |Phi(standing still)|.
+
+        Where both are zero, the feature's unit hint; else 1e-3 of the largest unit.
+        """
         units = np.abs(phi_star)
         if hasattr(features, 'standing_still'):
             still = features.standing_still(trajectory.xs[0])
@@ -523,8 +534,11 @@ class MoIrl:
 
     # ------------------------------------------------------------------ merits
     def _merits(self, w, phis) -> tuple[float, float, float, float]:
-        """m1 (eq. 'm1'), m2 (eq. 'm2'), relative feature distance and cost gap over all
-        demonstrations, for weights w and features phis (one (n,) per demonstration)."""
+        """Return m1, m2, relative feature distance and cost gap over all demonstrations.
+
+        m1 is eq. 'm1' and m2 eq. 'm2', for weights w and features phis (one (n,) per
+        demonstration).
+        """
         m1 = 0.0
         sq = 0.0
         ref = 0.0
@@ -543,8 +557,10 @@ class MoIrl:
         return m1, m2, dist, (gap / cost_star if cost_star > 0 else np.inf)
 
     def _dm1(self, w, dw, phis) -> float:
-        """dm1/dalpha = sum_k g_k (Phi*_k - Phi~_k) . dw with g_k = w . (Phi*_k - Phi~_k):
-        by the envelope theorem the trajectory's own change does not enter (FINDINGS)."""
+        """Return dm1/dalpha = sum_k g_k (Phi*_k - Phi~_k) . dw with g_k = w . (Phi*_k - Phi~_k).
+
+        By the envelope theorem the trajectory's own change does not enter (FINDINGS).
+        """
         total = 0.0
         for d, phi in zip(self._demos, phis):
             e = d.phi_star - phi
@@ -558,7 +574,7 @@ class MoIrl:
         return total
 
     def _m1_scale(self, w, d) -> float:
-        """The divisor of the cost difference in m1: w . Phi* (relative_m1), else 1."""
+        """Return the divisor of the cost difference in m1: w . Phi* (relative_m1), else 1."""
         if not self.options.relative_m1:
             return 1.0
         return max(float(w @ d.phi_star), 1e-300)

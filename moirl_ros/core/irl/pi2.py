@@ -1,5 +1,7 @@
-"""PI2-IRL (Kalakrishnan, Pastor, Righetti and Schaal 2013, "Learning objective functions
-for manipulation"), as the MO-IRL paper uses it as a baseline.
+"""PI2-IRL (Kalakrishnan et al. 2013), as the MO-IRL paper uses it as a baseline.
+
+Kalakrishnan, Pastor, Righetti and Schaal 2013, "Learning objective functions for
+manipulation".
 
 The demonstration is taken as the mean of a path-integral (PI2) policy; its probability at
 every time step t against K local samples is the softmax of the negative costs-to-go
@@ -33,8 +35,9 @@ from moirl_ros.core.irl.sampling import (fixed_mask, maxent_fit, noisy_rollouts,
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class Pi2IrlOptions(SampleFitOptions):
-    """Options of PI2-IRL: those of :class:`SampleFitOptions` (one fit, one final OC
-    solve), and
+    """Options of PI2-IRL.
+
+    Those of :class:`SampleFitOptions` (one fit, one final OC solve), and
 
     Attributes:
         n_steps: time steps t whose cost-to-go likelihood is summed (equidistant suffix

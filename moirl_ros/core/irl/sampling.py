@@ -165,8 +165,10 @@ class SampleFitOptions:
 
 def noisy_rollouts(features, demo: Trajectory, *, rng: np.random.Generator,
                    noise: RolloutNoise | None = None) -> list[Trajectory]:
-    """The initial local sample set: the demonstration's controls plus STOMP noise, rolled
-    out from the demonstration's start through the problem's dynamics.
+    """Return the initial local sample set: the demonstration's controls plus STOMP noise.
+
+    The controls are rolled out from the demonstration's start through the problem's
+    dynamics.
 
     Args:
         features: the scene's FeatureOCP.
@@ -198,8 +200,11 @@ def sample_diffs(features, demo: Trajectory, samples: Sequence[Trajectory],
 
 
 def fixed_mask(feature_names: Sequence[str], fixed: Sequence[str]) -> np.ndarray:
-    """(n,) bool mask of the named features (names the problem lacks are ignored: one
-    default serves tasks with and without a control cost)."""
+    """(n,) bool mask of the named features.
+
+    Names the problem lacks are ignored: one default serves tasks with and without a control
+    cost.
+    """
     return np.array([n in set(fixed) for n in feature_names], dtype=bool)
 
 
@@ -233,7 +238,9 @@ def maxent_fit(diffs: np.ndarray, *, w0: np.ndarray, units: np.ndarray, theta=No
                fixed=None, temperature: float = 1.0, l1: float = 0.0, l2: float = 0.0,
                upper_bound: float | None = None, max_iter: int = 500,
                gtol: float = 1e-8) -> Fit:
-    """Minimise the sample-based MaxEnt NLL of the demonstration over w >= 0:
+    """Minimise the sample-based MaxEnt NLL of the demonstration over w >= 0.
+
+    The NLL is
 
         sum_g theta_g log(1 + sum_i exp(-temperature w . A_gi)) + l1 |v|_1 + l2/2 ||v||^2
 

@@ -30,7 +30,7 @@ class Task(abc.ABC):
 
     @abc.abstractmethod
     def make_ocp(self, *, x0=None, horizon: int | None = None) -> FeatureOCP:
-        """A new FeatureOCP of the scene, with neutral (not expert) weights.
+        """Return a new FeatureOCP of the scene, with neutral (not expert) weights.
 
         Args:
             x0: start state; default the scene's.
@@ -42,7 +42,7 @@ class Task(abc.ABC):
     demo_max_iter: int = 300
 
     def demonstration(self) -> Trajectory:
-        """The demonstration, solved once with the expert weights to a tight tolerance.
+        """Return the demonstration, solved once with the expert weights to a tight tolerance.
 
         Raises:
             InvalidWeightsError: the task has no expert weights (e.g. a recorded scene).
@@ -62,23 +62,28 @@ class Task(abc.ABC):
 
     @abc.abstractmethod
     def collisions(self, traj: Trajectory) -> int:
-        """Number of knots in collision."""
+        """Return the number of knots in collision."""
 
     def limit_violation(self, traj: Trajectory) -> float:
-        """How far (rad) the trajectory leaves the robot's joint position limits at its worst
-        knot; 0 within them, and for tasks without limits."""
+        """Return how far (rad) the trajectory leaves the robot's joint position limits.
+
+        At its worst knot; 0 within them, and for tasks without limits.
+        """
         return 0.0
 
     @abc.abstractmethod
     def rollout_starts(self, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-        """n initial states other than the demonstration's, for generalisation rollouts."""
+        """Return n initial states other than the demonstration's, for generalisation rollouts."""
 
     #: A final goal distance below this (m) counts as reaching the goal.
     goal_tolerance: float = 0.5
 
     def success(self, traj: Trajectory) -> bool:
-        """Reached the goal (goal_tolerance) without any knot in collision or outside the
-        joint limits."""
+        """Tell whether the goal was reached without collision or leaving the joint limits.
+
+        Reached: within goal_tolerance; no knot may be in collision or outside the joint
+        limits.
+        """
         return (self.goal_distance(traj) < self.goal_tolerance and self.collisions(traj) == 0
                 and self.limit_violation(traj) == 0)
 
@@ -111,7 +116,7 @@ class Task(abc.ABC):
 
 
 def expert_weights_by_name(weights: Mapping, names: Sequence[str]) -> dict[str, float]:
-    """A scene file's expert weights, validated, in feature order.
+    """Return a scene file's expert weights, validated, in feature order.
 
     Raises:
         InvalidSceneError: a name that is no feature, a feature without a weight, or a

@@ -90,7 +90,7 @@ class KukaScene:
     expert_weights: dict | None = None
 
     def without_expert(self) -> 'KukaScene':
-        """The same scene with the expert weights removed (what a learner may see)."""
+        """Return the same scene with the expert weights removed (what a learner may see)."""
         return dataclasses.replace(self, expert_weights=None)
 
 
@@ -104,7 +104,9 @@ def feature_names(robot: RobotModel, boxes) -> tuple[str, ...]:
 
 
 def _expand_weights(ew, names: tuple[str, ...]) -> dict:
-    """{'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
+    """Expand weights by phase to weights by name.
+
+    {'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
 
     'obstacle' sets every obstacle pair of its phase that is not given explicitly. A flat
     {'running/goal': ..} mapping is accepted too.
@@ -183,7 +185,7 @@ def scene_from_yaml(path) -> KukaScene:
 
 
 def scene_to_dict(scene: KukaScene) -> dict:
-    """The YAML layout (inverse of scene_from_dict)."""
+    """Return the YAML layout (inverse of scene_from_dict)."""
     data = {'name': scene.name, 'robot': scene.robot, 'start': scene.start.tolist(),
             'goal': scene.goal.tolist(), 'margin': scene.margin, 'horizon': scene.horizon,
             'dt': scene.dt,
@@ -355,7 +357,7 @@ class KukaTask(Task):
 
     def make_ocp(self, *, x0=None, horizon: int | None = None,
                  dt: float | None = None) -> FeatureOCP:
-        """A new FeatureOCP of the scene with neutral weights (all 1).
+        """Return a new FeatureOCP of the scene with neutral weights (all 1).
 
         Args:
             x0: (2 nq,) start state; default :attr:`x0`.
@@ -405,8 +407,11 @@ class KukaTask(Task):
         return ocp
 
     def _joint_limit_penalty(self, state, nu: int) -> Penalty:
-        """Position limits (JOINT_LIMIT_MARGIN inside) and velocity limits as a quadratic
-        barrier on the state: zero inside, 0.5 (excess)^2 outside."""
+        """Return the joint limits as a quadratic barrier on the state.
+
+        Position limits (JOINT_LIMIT_MARGIN inside) and velocity limits: zero inside, 0.5
+        (excess)^2 outside.
+        """
         m = self.model
         if m.nq != m.nv:
             raise InvalidSceneError(
@@ -473,8 +478,10 @@ class KukaTask(Task):
         return traj
 
     def irl_options(self, variant: str = 'default') -> MoIrlOptions:
-        """MO-IRL options: 'default' (DEFAULT_IRL_OPTIONS, the measured best) or 'paper'
-        (PAPER_IRL_OPTIONS, the paper's Kuka setting).
+        """Return MO-IRL options: 'default' or 'paper'.
+
+        'default' is DEFAULT_IRL_OPTIONS, the measured best; 'paper' is PAPER_IRL_OPTIONS, the
+        paper's Kuka setting.
 
         Raises:
             InvalidOptionsError: unknown variant.
@@ -517,8 +524,10 @@ class KukaTask(Task):
         return int((self.clearance(traj) < 0).any(axis=(1, 2)).sum())
 
     def rollout_starts(self, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-        """n starts: the start configuration perturbed by up to ROLLOUT_NOISE rad per joint,
-        inside the limits and collision-free, at rest."""
+        """Return n starts: the start configuration perturbed by up to ROLLOUT_NOISE rad per joint.
+
+        They are inside the limits and collision-free, at rest.
+        """
         lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
         starts: list[np.ndarray] = []
         for _ in range(1000 * max(n, 1)):
@@ -580,9 +589,12 @@ def builtin_scene(name: str) -> KukaScene:
 
 
 def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
-    """A learner-side scene (no expert weights) from an object with the attributes of
-    moirl_ros.conversions.SceneSpec: name, robot_name, boxes, goal, start and optionally
-    joint_names (which, if given, must be the robot's, in its order)."""
+    """Return a learner-side scene (no expert weights) from an object like a SceneSpec.
+
+    The object has the attributes of moirl_ros.conversions.SceneSpec: name, robot_name,
+    boxes, goal, start and optionally joint_names (which, if given, must be the robot's, in
+    its order).
+    """
     if spec.goal is None:
         raise InvalidSceneError('the scene has no goal: the reach task needs one')
     scene = KukaScene(name=name or spec.name or 'kuka', robot=spec.robot_name,

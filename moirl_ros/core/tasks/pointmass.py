@@ -76,7 +76,7 @@ class PointMassScene:
             f'terminal/{n}' for n in ['goal', 'xreg'] + obs)
 
     def without_expert(self) -> 'PointMassScene':
-        """The same scene with the expert weights removed (what a learner may see)."""
+        """Return the same scene with the expert weights removed (what a learner may see)."""
         return dataclasses.replace(self, expert_weights=None)
 
     # ------------------------------------------------------------------ (de)serialise
@@ -141,7 +141,9 @@ class PointMassScene:
         return scene
 
     def _expand_weights(self, ew) -> dict:
-        """{'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
+        """Expand weights by phase to weights by name.
+
+        {'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
 
         'obstacle' sets every obstacle_i not given explicitly.
         """
@@ -158,7 +160,7 @@ class PointMassScene:
         return expert_weights_by_name(out, self.feature_names())
 
     def to_dict(self) -> dict:
-        """The YAML layout (inverse of from_dict)."""
+        """Return the YAML layout (inverse of from_dict)."""
         data = {'name': self.name, 'start': list(self.start), 'goal': list(self.goal),
                 'duration': self.duration, 'dt': self.dt, 'mass': self.mass,
                 'rollout_box': list(self.rollout_box),
@@ -172,8 +174,10 @@ class PointMassScene:
 
     @classmethod
     def from_yaml(cls, path) -> 'PointMassScene':
-        """Load a scene file. Raises InvalidSceneError, naming the file, if it is unreadable
-        or malformed."""
+        """Load a scene file.
+
+        Raises InvalidSceneError, naming the file, if it is unreadable or malformed.
+        """
         return load_scene_file(path, cls.from_dict)
 
 
@@ -298,8 +302,11 @@ class PointMassTask(Task):
         return int((self.obstacle_clearance(traj) < 0).any(axis=1).sum())
 
     def rollout_starts(self, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-        """n starts drawn uniformly in rollout_box, outside every obstacle's margin and at
-        least 0.5 m from the demonstration's start."""
+        """Return n starts drawn uniformly in rollout_box.
+
+        They are outside every obstacle's margin and at least 0.5 m from the demonstration's
+        start.
+        """
         xmin, xmax, ymin, ymax = self.scene.rollout_box
         starts: list[np.ndarray] = []
         for _ in range(1000 * max(n, 1)):
