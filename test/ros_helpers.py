@@ -54,19 +54,23 @@ def process(argv: Sequence[str], *, log_path: str | os.PathLike | None = None,
 
 
 def log_stamp(line: str) -> float:
-    """The ROS stamp (wall clock, s since the epoch) of a node's log line,
-    ``[INFO] [<seconds>] [node]: ...``."""
+    """Return the ROS stamp (wall clock, s since the epoch) of a node's log line.
+
+    The line reads ``[INFO] [<seconds>] [node]: ...``.
+    """
     return float(line.split('] [', 1)[1].split(']', 1)[0])
 
 
 def python_module(module: str, *args: str) -> list[str]:
-    """argv running ``python -m module args`` with this test's interpreter."""
+    """Return the argv running ``python -m module args`` with this test's interpreter."""
     return [sys.executable, '-m', module, *args]
 
 
 def resume_replay(client, log_path: str | os.PathLike, *, spin: Callable[[], None]) -> None:
-    """Call a paused ``moirl replay``'s ~/resume (std_srvs/Trigger ``client``, its server
-    discovered) and wait until the replay has resumed: its response, or its log saying so.
+    """Call a paused ``moirl replay``'s ~/resume and wait until the replay has resumed.
+
+    ``client`` is a std_srvs/Trigger client, its server discovered. Resumed: its response, or
+    its log saying so.
 
     A response can be lost while the request was taken: the server's response writer had
     not matched the client's reader yet (seen twice in ~5 full test runs, the replay played

@@ -123,8 +123,10 @@ def test_replay_publishes_the_bag_with_recorded_timing(tmp_path, node, rate):
 
 
 def test_replay_without_subscribers_says_its_messages_reached_no_one(tmp_path):
-    """Started before any subscriber (or without waiting for one), a replay beats DDS
-    discovery; it says so per topic instead of only 'sent N/N'."""
+    """Started before any subscriber (or without waiting for one), a replay beats DDS discovery.
+
+    It says so per topic instead of only 'sent N/N'.
+    """
     path = tmp_path / 'bag'
     write_replay_bag(path, STEP_NS[10.0])
     proc = subprocess.run(python_module('moirl_ros.cli', 'replay', str(path), '--rate', '10',

@@ -1,6 +1,8 @@
-"""Issue 6 round trip: a recorded demonstration, replayed with `moirl replay` into a real
-irl_node, arrives field for field (floats exact), and `moirl learn --bag` offline learns the
-same weights as irl_node online from it, with the same seed.
+"""Issue 6 round trip: record, replay into a real irl_node, learn offline from the same bag.
+
+A recorded demonstration, replayed with `moirl replay` into a real irl_node, arrives field for
+field (floats exact), and `moirl learn --bag` offline learns the same weights as irl_node
+online from it, with the same seed.
 """
 
 from __future__ import annotations
@@ -38,8 +40,11 @@ T0_NS = 1_700_000_000_123_456_789
 
 
 def record(path, task) -> Demonstration:
-    """A demonstration bag as the demo recorder writes it: the JointState stream, the Scene
-    and the Demonstration (the Kuka expert's, full-precision floats)."""
+    """Write a demonstration bag as the demo recorder writes it.
+
+    The JointState stream, the Scene and the Demonstration (the Kuka expert's, full-precision
+    floats).
+    """
     traj = task.demonstration()
     names = list(task.robot.joint_names)
     scene = conversions.scene_to_msg(task.scene)

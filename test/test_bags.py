@@ -107,7 +107,10 @@ def test_rosbags_message_objects_round_trip(tmp_path):
 
 # ------------------------------------------------------------------------------- metadata
 def _installed_hash(msgtype: str) -> str | None:
-    """The RIHS01 hash rosidl generated for msgtype (its type description .json), if present."""
+    """Return the RIHS01 hash rosidl generated for msgtype, if present.
+
+    From its type description .json.
+    """
     package, _, name = msgtype.split('/')
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
         path = Path(prefix, 'share', package, 'msg', f'{name}.json')
@@ -257,9 +260,11 @@ def test_bad_bag_gives_one_clear_error_line(tmp_path, capsys, maker, error, prob
 
 
 def test_overwritten_mcap_bytes_give_a_bag_error_or_the_demonstrations(tmp_path):
-    """Bytes overwritten anywhere (a disk fault, a bad copy): rosbags' MCAP parsing raises
-    whatever it meets (OverflowError, UnicodeDecodeError, ...); each becomes a BagError that
-    names the bag, or the bag still reads."""
+    """Bytes overwritten anywhere (a disk fault, a bad copy) give a bag error or still read.
+
+    rosbags' MCAP parsing raises whatever it meets (OverflowError, UnicodeDecodeError, ...);
+    each becomes a BagError that names the bag, or the bag still reads.
+    """
     path = _closed_bag(tmp_path, 'mcap')
     storage = path / f'{path.name}.mcap'
     pristine = storage.read_bytes()
@@ -533,8 +538,11 @@ def test_replay_sends_at_recorded_times_scaled_by_rate(tmp_path, rate, every):
 
 
 def test_replay_publishes_the_bag_time_at_its_period(tmp_path):
-    """publish_time (moirl replay --clock): the bag time from the first message on, every
-    period of wall time, i.e. period x rate of bag time, and none after the last message."""
+    """publish_time (moirl replay --clock) publishes the bag time at its period.
+
+    The bag time from the first message on, every period of wall time, i.e. period x rate of
+    bag time, and none after the last message.
+    """
     path = tmp_path / 'stream'
     stream = m.joint_stream(0, 25 * 20 + 1)[::25]          # 21 states over 2 s of bag time
     with bags.BagWriter(path) as bag:

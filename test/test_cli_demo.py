@@ -27,8 +27,11 @@ def test_demo_help_lists_its_options(capsys):
 
 
 def test_a_logged_rejection_ends_the_wait_for_what_it_rules_out(tmp_path):
-    """A take the recorder rejects (a busy machine slowed the expert) ends the demo at once,
-    naming the line, instead of after the 45 s wait for a demonstration that cannot come."""
+    """A take the recorder rejects (a busy machine slowed the expert) ends the demo at once.
+
+    The demo names the line, instead of ending after the 45 s wait for a demonstration that
+    cannot come.
+    """
     processes = teaching_demo.Processes(tmp_path)
     line = '[ERROR] [demo_recorder]: demonstration rejected, 1313 samples over 5.250 s: slow'
     proc = processes.start('recorder', pathlib.Path(sys.executable).name, '-c',

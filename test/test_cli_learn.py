@@ -170,8 +170,10 @@ def test_json_has_null_where_a_figure_is_not_a_number(tmp_path):
 
 
 def test_kuka_with_and_without_joint_limits(tmp_path, capsys):
-    """The default problem keeps the learned rollout within the joint limits; the paper's,
-    without them (--no-joint-limits), leaves one."""
+    """The default problem keeps the learned rollout within the joint limits.
+
+    The paper's, without them (--no-joint-limits), leaves one.
+    """
     limited, free = tmp_path / 'limited.json', tmp_path / 'free.json'
     assert cli.main(['learn', 'kuka', '--rollouts', '0', '--json', str(limited)]) == 0
     assert re.search(r'outside the joint limits by \[rad\] +0\.000\n', capsys.readouterr().out)

@@ -1,5 +1,7 @@
-"""`moirl reproduce --tasks pm1` writes report.md, report.json (the learn keys per task and
-algorithm) and the Fig. 2-like PNG."""
+"""`moirl reproduce --tasks pm1` writes report.md, report.json and the Fig. 2-like PNG.
+
+report.json holds the learn keys per task and algorithm.
+"""
 
 import json
 

@@ -79,7 +79,7 @@ def rosbags_object(msg, msgtype):
 
 
 def test_demonstration_from_a_rosbags_object():
-    """rosbags' deserialised messages (numpy arrays, dataclasses) convert the same way."""
+    """Deserialised messages of rosbags (numpy arrays, dataclasses) convert the same way."""
     traj = make_trajectory()
     obj = rosbags_object(demo_msg(traj), 'moirl_msgs/msg/Demonstration')
     assert isinstance(obj.trajectory.points[0].positions, np.ndarray)

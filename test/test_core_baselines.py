@@ -1,5 +1,8 @@
-"""PI2-IRL and IS-IRL on real Crocoddyl (PM1): result type, history, determinism, learning,
-and the dynamic consistency of the noisy initial rollouts."""
+"""PI2-IRL and IS-IRL on real Crocoddyl (PM1).
+
+Result type, history, determinism, learning, and the dynamic consistency of the noisy initial
+rollouts.
+"""
 
 import numpy as np
 import pytest
@@ -111,10 +114,13 @@ def test_baselines_are_registered_and_options_validated():
 
 
 def test_isirl_on_the_kuka_reaches_the_goal_only_outside_the_joint_limits():
-    """The paper's IS-IRL reaches the target on the Kuka (its Table III), in a problem
-    without joint limits. Ours, with the defaults of api.baseline_options, does too there,
-    by leaving a joint limit; with the limits in the problem it reaches the goal through a
-    box, and MO-IRL's ratio is the better one."""
+    """IS-IRL on the Kuka reaches the goal only outside the joint limits.
+
+    The paper's IS-IRL reaches the target on the Kuka (its Table III), in a problem without
+    joint limits. Ours, with the defaults of api.baseline_options, does too there, by leaving
+    a joint limit; with the limits in the problem it reaches the goal through a box, and
+    MO-IRL's ratio is the better one.
+    """
     free = api.learn('kuka', algorithm='is', n_rollouts=0, joint_limits=False).evaluation
     assert free.collisions == 0 and free.goal_distance < 0.02 and free.cost_ratio < 1.1
     assert free.limit_violation > 0.2

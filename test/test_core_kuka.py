@@ -66,8 +66,10 @@ def test_demonstration_reaches_without_collision(task, demo):
 
 
 def _perturbed_expert(name: str, joint_limits):
-    """The first of bench_kuka_learn's perturbed experts (rng seed 1): a weighting whose
-    optimum without limits leaves one by 0.25 rad."""
+    """Return the first of bench_kuka_learn's perturbed experts (rng seed 1).
+
+    A weighting whose optimum without limits leaves one by 0.25 rad.
+    """
     scene = kuka.builtin_scene(name)
     rng = np.random.default_rng(1)
     ew = {k: v * float(np.exp(rng.uniform(-np.log(3), np.log(3))))
@@ -94,8 +96,11 @@ def test_joint_limits_hold_where_the_unlimited_optimum_leaves_them():
 
 
 def test_joint_limit_penalty_bounds_positions_inside_and_velocities_at_the_limits(task, demo):
-    """The penalty adds scale max(w) dt 0.5 excess^2 per running knot: from the bound
-    JOINT_LIMIT_MARGIN inside a position limit, from the limit itself for a velocity."""
+    """The penalty adds scale max(w) dt 0.5 excess^2 per running knot.
+
+    From the bound JOINT_LIMIT_MARGIN inside a position limit, from the limit itself for a
+    velocity.
+    """
     ocp = task.make_ocp()
     w = task.expert_weights
     m = task.model
@@ -150,8 +155,10 @@ def test_demonstration_has_no_mujoco_contact(task, demo):
 
 
 def test_collisions_agree_with_mujoco():
-    """Sweeping joint 1 at the start posture drives the wrist through the pillar: the task's
-    count and MuJoCo's contacts agree knot by knot."""
+    """Sweeping joint 1 at the start posture drives the wrist through the pillar.
+
+    The task's count and MuJoCo's contacts agree knot by knot.
+    """
     task = get_task('kuka')
     q = np.tile(task.scene.start, (101, 1))
     q[:, 0] = np.linspace(task.scene.start[0], -task.scene.start[0], 101)
@@ -248,8 +255,10 @@ def test_a_scene_file_that_is_not_text_is_named(tmp_path):
 
 
 def test_scene_with_joints_out_of_the_robots_order_is_rejected(task):
-    """A scene message's start (and its demonstrations) are read in the robot's joint order,
-    so a scene naming the joints in another order is refused rather than misread."""
+    """A scene naming the joints in another order than the robot's is refused, not misread.
+
+    A scene message's start (and its demonstrations) are read in the robot's joint order.
+    """
     names = task.robot.joint_names
     spec = types.SimpleNamespace(name='shuffled', robot_name='iiwa14', boxes=task.scene.boxes,
                                  goal=task.scene.goal, start=task.scene.start,
@@ -270,8 +279,10 @@ def test_demonstration_with_wrong_joint_count_is_rejected(task):
 
 
 def test_demonstration_beyond_the_joint_limits_is_rejected(task, demo):
-    """Within DEMO_LIMIT_TOLERANCE of a limit is accepted (encoder noise); beyond it the
-    first such knot and its joint are named."""
+    """Within DEMO_LIMIT_TOLERANCE of a limit is accepted (encoder noise).
+
+    Beyond it the first such knot and its joint are named.
+    """
     hi = task.model.upperPositionLimit[3]
     xs = np.array(demo.xs)
     xs[40:, 3] = hi + 0.5 * kuka.DEMO_LIMIT_TOLERANCE

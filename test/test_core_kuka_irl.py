@@ -1,5 +1,7 @@
-"""MO-IRL on the Kuka reach task (real Crocoddyl), its option presets, and the prior for
-features one demonstration cannot identify."""
+"""MO-IRL on the Kuka reach task (real Crocoddyl) and its option presets.
+
+Also the prior for features one demonstration cannot identify.
+"""
 
 import numpy as np
 import pinocchio  # noqa: F401  (before mim_solvers)
@@ -33,8 +35,11 @@ def learned(task, demo):
 
 # ---------------------------------------------------------------------------- the targets
 def test_kuka_learned_to_the_targets(task, demo, learned):
-    """Issue #4: cost ratio <= 1.10, the rollout from the demonstration's start reaches the
-    goal (2 cm) without collision; the learner's weights are a local optimum it found."""
+    """Issue #4: cost ratio <= 1.10, and the learned rollout reaches the goal.
+
+    The rollout from the demonstration's start reaches the goal (2 cm) without collision; the
+    learner's weights are a local optimum it found.
+    """
     # Algorithm 1 stops on convergence or when no step size is acceptable; not on the cap.
     assert 'iteration cap' not in learned.message
     ev = evaluate(task, learned.weights, rng=np.random.default_rng(0), n_rollouts=0,
@@ -52,10 +57,12 @@ def test_kuka_learned_to_the_targets(task, demo, learned):
 
 def test_learned_rollout_keeps_to_the_demonstrations_optimum_within_the_limits(
         task, demo, learned):
-    """w* solved again from the learned cold rollout finds no cheaper optimum than the
-    demonstration: within the joint limits they are one. Without the limits the learned
-    weights' rollout leaves a limit, and w* from there is over 10 % cheaper than the
-    demonstration (the cost ratios below 1 of earlier stops)."""
+    """w* re-solved from the learned cold rollout finds no cheaper optimum than the demonstration.
+
+    Within the joint limits they are one. Without the limits the learned weights' rollout
+    leaves a limit, and w* from there is over 10 % cheaper than the demonstration (the cost
+    ratios below 1 of earlier stops).
+    """
     ev = evaluate(task, learned.weights, rng=np.random.default_rng(0), n_rollouts=0,
                   demo=demo)
     assert ev.limit_violation == 0 and ev.guided.limit_violation == 0
@@ -145,8 +152,10 @@ def test_fill_gives_unidentified_features_the_family_max():
 
 
 def test_prior_leaves_the_likelihood_alone(task, demo):
-    """With the prior, the weights differ only on features no trajectory activated, and the
-    step direction there is exactly zero (they are absent from eq. 'delta_w_reg')."""
+    """With the prior, the weights differ only on features no trajectory activated.
+
+    The step direction there is exactly zero (they are absent from eq. 'delta_w_reg').
+    """
     ocp = task.make_ocp()
     learner = MoIrl(ocp.feature_names, options=task.irl_options())
     learner.add_demonstration(demo, features=ocp)

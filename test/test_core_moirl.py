@@ -50,8 +50,11 @@ def test_step_objective_gradient_matches_finite_differences():
 
 
 def test_one_sample_step_is_the_box_vertex_lbfgsb_finds():
-    """With one sample and no regularisation the step is the vertex of the step box that
-    maximises dw . A: L-BFGS-B converges to exactly it (the exact step replaces it there)."""
+    """With one sample and no regularisation the step is the box vertex L-BFGS-B finds.
+
+    It is the vertex of the step box that maximises dw . A: L-BFGS-B converges to exactly it
+    (the exact step replaces it there).
+    """
     rng = np.random.default_rng(5)
     for _ in range(20):
         n = 37
@@ -90,9 +93,12 @@ def test_pm1_learned_to_target(task, demo, learned):
 
 def test_time_to_usable_needs_weights_that_stay_usable_up_to_the_returned_ones(
         task, demo, learned):
-    """Usable weights (w*) and unusable ones (xreg alone: the point mass stays at its start)
-    in a made-up history: the learner has learned from the first iteration of the usable
-    run that ends with the returned weights, and never if the returned weights fail."""
+    """The time to usable needs weights that stay usable up to the returned ones.
+
+    Usable weights (w*) and unusable ones (xreg alone: the point mass stays at its start) in a
+    made-up history: the learner has learned from the first iteration of the usable run that
+    ends with the returned weights, and never if the returned weights fail.
+    """
     good = np.asarray(task.expert_weights, dtype=float)
     bad = np.zeros_like(good)
     bad[task.make_ocp().feature_names.index('running/xreg')] = 1.0
@@ -238,8 +244,10 @@ def test_learner_arguments_of_the_wrong_kind_are_named_before_any_solve():
 
 
 def test_the_iteration_cap_counts_from_the_latest_demonstration():
-    """A demonstration added to a learner that hit its cap gets max_iter iterations of its
-    own (it used to get what was left: none)."""
+    """A demonstration added to a learner that hit its cap gets max_iter iterations of its own.
+
+    It used to get what was left: none.
+    """
     task = get_task('pm1')
     demo = task.demonstration()
     options = MoIrlOptions(max_iter=2, cost_gap_tol=None, feature_tol=0.0, weight_tol=0.0)
@@ -253,8 +261,10 @@ def test_the_iteration_cap_counts_from_the_latest_demonstration():
 
 
 def test_relative_m1_does_not_fall_when_every_weight_shrinks_alike():
-    """Eq. 'm1' falls as c^2 under w -> c w, which changes no OC solution; the relative m1
-    does not, and its slope along a step matches finite differences."""
+    """Eq. 'm1' falls as c^2 under w -> c w, which changes no OC solution; relative m1 does not.
+
+    The relative m1's slope along a step matches finite differences.
+    """
     task = get_task('pm1')
     demo = task.demonstration()
     for relative in (False, True):

@@ -87,9 +87,11 @@ def test_bad_state_is_rejected(task):
 
 @pytest.mark.parametrize('stall_s', [0.0, 0.5])
 def test_closed_loop_reaches_the_goal_without_collision(task, stall_s):
-    """Real-time iteration against the arm's own dynamics (Pinocchio ABA at 1 kHz); with
-    stall_s, the controller stalls that long after its second tick while the arm is held
-    where it is (as sim_node holds it without commands): the task clock waits."""
+    """Real-time iteration against the arm's own dynamics (Pinocchio ABA at 1 kHz).
+
+    With stall_s, the controller stalls that long after its second tick while the arm is held
+    where it is (as sim_node holds it without commands): the task clock waits.
+    """
     mpc = controller(task, max_tick_gap_s=0.1)
     model, data = task.model, task.model.createData()
     q, v, t = task.scene.start.copy(), np.zeros(model.nv), 0.0
@@ -117,9 +119,11 @@ def test_closed_loop_reaches_the_goal_without_collision(task, stall_s):
 
 
 def test_prepare_starts_from_a_guide_stretched_to_the_task(task):
-    """The demonstration as the first solve's initial guess: one SQP iteration from it stays
-    at it (it is the optimum of these weights), one from standing still does not; a guide
-    of another size is refused."""
+    """The demonstration as the first solve's initial guess.
+
+    One SQP iteration from it stays at it (it is the optimum of these weights), one from
+    standing still does not; a guide of another size is refused.
+    """
     demo = task.demonstration()
     guided, cold = controller(task, knots=50), controller(task, knots=50)
     guided.first_iterations = cold.first_iterations = 1
@@ -138,9 +142,12 @@ def test_prepare_starts_from_a_guide_stretched_to_the_task(task):
 
 
 def test_the_hold_pays_the_terminal_terms_as_a_rate(task):
-    """After the task time every terminal term is added to its running twin at the rate
+    """The hold pays the terminal terms as a rate.
+
+    After the task time every terminal term is added to its running twin at the rate
     w_T / hold_horizon_s; new weights during the hold get it too; restart() takes it off;
-    hold_terminal_cost=False keeps the task's weights."""
+    hold_terminal_cost=False keeps the task's weights.
+    """
     mpc = controller(task)
     names = list(mpc.ocp.feature_names)
     w = np.array(task.expert_weights, dtype=float)

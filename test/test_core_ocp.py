@@ -57,8 +57,10 @@ def _with_speed_penalty(ocp, *, name='speed', scale=3.0, limit=0.1):
 
 
 def test_penalty_adds_its_scaled_cost_and_no_feature(task, ocp):
-    """A Penalty enters every knot with weight scale * max(w): the cost grows by
-    3 max(w) (dt sum_t 0.5 |excess_t|^2 + 0.5 |excess_T|^2), the features stay."""
+    """A Penalty enters every knot with weight scale * max(w); the features stay.
+
+    The cost grows by 3 max(w) (dt sum_t 0.5 |excess_t|^2 + 0.5 |excess_T|^2).
+    """
     penalised = _with_speed_penalty(ocp)
     assert penalised.feature_names == ocp.feature_names
     traj = task.demonstration()
@@ -106,8 +108,11 @@ def test_truncated_features(task, ocp):
 
 
 def test_oc_solution_features_equal_a_fresh_evaluation(task):
-    """The OC callable keeps the per-knot values of its solution; they are the values a fresh
-    evaluation gives, also after the problem was evaluated elsewhere in between."""
+    """The OC callable keeps the per-knot values of its solution.
+
+    They are the values a fresh evaluation gives, also after the problem was evaluated
+    elsewhere in between.
+    """
     ocp = task.make_ocp()
     demo = task.demonstration()
     traj = ocp.oc()(task.expert_weights, None)
@@ -120,9 +125,11 @@ def test_oc_solution_features_equal_a_fresh_evaluation(task):
 
 @pytest.mark.parametrize('task_name', ['pm1', 'kuka'])
 def test_solution_cost_and_values_are_those_of_the_returned_trajectory(task_name):
-    """A converged solve takes its cost and per-knot values from the solver's last evaluation
-    instead of evaluating again; a capped one evaluates again. Both must describe the
-    trajectory returned, as a fresh evaluation of a copy of it does."""
+    """A converged solve takes its cost and per-knot values from the solver's last evaluation.
+
+    It does so instead of evaluating again; a capped one evaluates again. Both must describe
+    the trajectory returned, as a fresh evaluation of a copy of it does.
+    """
     task = get_task(task_name)
     ocp = task.make_ocp()
     solve = ocp.oc(tol=1e-6)

@@ -1,6 +1,8 @@
-"""The teaching demo's pictures from a real Kuka demonstration: the learning-curve / path
-figure and the MuJoCo scene render with its legend; its warning about a colliding
-demonstration."""
+"""The teaching demo's pictures from a real Kuka demonstration.
+
+The learning-curve / path figure and the MuJoCo scene render with its legend; its warning
+about a colliding demonstration.
+"""
 
 import numpy as np
 from PIL import Image

@@ -1,5 +1,7 @@
-"""moirl_ros.nodes: parameters read as their defaults' types and checked, by function and by
-process; the rejection log."""
+"""moirl_ros.nodes: parameters read as their defaults' types and checked; the rejection log.
+
+Parameters are checked by function and by process.
+"""
 
 from pathlib import Path
 
@@ -86,8 +88,11 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
 
 
 def test_a_parameter_the_node_does_not_have_is_warned_about_and_the_node_runs(tmp_path):
-    """rclpy ignores an undeclared parameter without a word; the node names it, with the
-    closest one it has, and starts as usual."""
+    """A parameter the node does not have is warned about, and the node runs.
+
+    rclpy ignores an undeclared parameter without a word; the node names it, with the closest
+    one it has, and starts as usual.
+    """
     import os
     import sys
     from ros_helpers import process, wait_for

@@ -1,5 +1,6 @@
-"""irl_node as a real process over real DDS: online learning, late joiners, kill -9 and resume,
-bad input, ~/reset, command line.
+"""irl_node as a real process over real DDS.
+
+Online learning, late joiners, kill -9 and resume, bad input, ~/reset, command line.
 
 One irl_node (module fixture) serves the learning, late-joiner, bad-input and reset tests; the
 kill -9 test runs its own, remapped to /kill/* so the two never hear each other.
@@ -65,8 +66,11 @@ class Teacher:
         self.reset_client = self.node.create_client(Trigger, f'/{node_name}/reset')
 
     def subscribe(self) -> None:
-        """(Re)subscribe to weights and status with empty records: samples of an earlier node
-        still queued in old subscriptions (read by nobody since) must not count."""
+        """(Re)subscribe to weights and status with empty records.
+
+        Samples of an earlier node still queued in old subscriptions (read by nobody since)
+        must not count.
+        """
         for sub in (getattr(self, 'weights_sub', None), getattr(self, 'status_sub', None)):
             if sub is not None:
                 self.node.destroy_subscription(sub)
@@ -117,8 +121,10 @@ def irl_argv(*ros_args: str) -> list[str]:
 
 
 def restartable_node(tmp_path, name: str):
-    """(state_dir, argv, Teacher) of an irl_node 'irl_<name>' with a state directory and its
-    topics under /<name>, away from the module's node."""
+    """Return (state_dir, argv, Teacher) of an irl_node 'irl_<name>' with a state directory.
+
+    Its topics are under /<name>, away from the module's node.
+    """
     state = tmp_path / 'state'
     remaps = ['-r', f'__node:=irl_{name}']
     for topic in ('demonstration', 'weights', 'irl_status'):
@@ -155,7 +161,7 @@ def test_help_exits_0_and_an_invalid_parameter_exits_2_naming_it():
 
 # ------------------------------------------------------------------------------ kill -9
 def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, task):
-    """kill -9 after the first accepted step; the restarted node carries on from state_dir."""
+    """Killed (-9) after the first accepted step, the restarted node carries on from state_dir."""
     state, argv, teacher = restartable_node(tmp_path, 'kill')
     try:
         log1 = tmp_path / 'irl_first.log'
@@ -205,9 +211,11 @@ def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, tas
 
 def test_a_restart_after_finished_learning_keeps_the_weights_until_a_new_demonstration(
         tmp_path, task):
-    """Learning that had stopped is not run again over the same demonstrations (it used to
-    accept steps that shrink every weight alike, drifting them towards 0); the saved weights
-    are published at start, and a new demonstration learns on from them."""
+    """Learning that had stopped is not run again over the same demonstrations.
+
+    It used to accept steps that shrink every weight alike, drifting them towards 0. The saved
+    weights are published at start, and a new demonstration learns on from them.
+    """
     state, argv, teacher = restartable_node(tmp_path, 'done')
     try:
         log1 = tmp_path / 'irl_first.log'
@@ -283,7 +291,7 @@ def irl(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def learned(irl, task):
-    """The node has learned from one demonstration to the end: (statuses, weights)."""
+    """Learn on the node from one demonstration to the end; return (statuses, weights)."""
     irl.demo_pub.publish(demonstration(task, 'first'))
     irl.wait(lambda: irl.status and irl.status[-1].finished, 'MO-IRL to finish', proc=irl.proc,
              log=irl.log)

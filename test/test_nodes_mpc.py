@@ -50,8 +50,10 @@ STREAM = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
 
 
 class Probe:
-    """The test's side: joint states, commands, plans, diagnostics in; weights and bad
-    joint states out."""
+    """The test's side.
+
+    Joint states, commands, plans, diagnostics in; weights and bad joint states out.
+    """
 
     def __init__(self) -> None:
         self.context = rclpy.Context()
@@ -131,7 +133,7 @@ class Loop:
 
 @pytest.fixture(scope='module')
 def expert():
-    """The Kuka task of the scene file, with its hidden expert weights."""
+    """Return the Kuka task of the scene file, with its hidden expert weights."""
     return get_task('kuka', scene=str(SCENE_FILE))
 
 
@@ -190,8 +192,10 @@ def test_help_exits_0():
 
 
 def test_parameters_are_typed_as_their_defaults():
-    """An integer for a double parameter is taken (rclpy alone refuses it); a value of the
-    wrong type stops the node naming the parameter."""
+    """An integer for a double parameter is taken (rclpy alone refuses it).
+
+    A value of the wrong type stops the node naming the parameter.
+    """
     runs = [subprocess.Popen([MPC_NODE, '--ros-args', *args], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
             for args in (('-p', 'rate_hz:=100', '-p', 'knots:=1'), ('-p', 'knots:=twenty'),
@@ -221,7 +225,10 @@ def positions(loop, t0: float, t1: float) -> np.ndarray:
 
 
 def motion(qs: np.ndarray) -> Trajectory:
-    """The joint positions as a Trajectory (for the task's kinematics; velocities unused)."""
+    """Return the joint positions as a Trajectory.
+
+    For the task's kinematics; velocities unused.
+    """
     return Trajectory(xs=np.hstack([qs, np.zeros_like(qs)]),
                       us=np.zeros((len(qs) - 1, qs.shape[1])), dt=1.0 / 250)
 
@@ -275,8 +282,10 @@ def test_expert_weights_reach_the_goal_without_collision(loop, expert):
 
 
 def test_the_arm_stays_at_the_goal(loop):
-    """After the task time the plan recedes (min_horizon_s): the arm holds the goal (within
-    twice the tolerance while it settles, within it after HOLD_S), without collision."""
+    """After the task time the plan recedes (min_horizon_s): the arm holds the goal.
+
+    Within twice the tolerance while it settles, within it after HOLD_S, without collision.
+    """
     probe = loop.probe
     if loop.reached is None:
         pytest.skip('the goal was not reached')
@@ -413,8 +422,10 @@ def test_malformed_joint_states_are_rejected_and_the_node_keeps_running(loop):
 
 def test_all_zero_weights_before_the_scene_do_not_replace_the_good_ones(loop, expert,
                                                                         tmp_path):
-    """Weights wait for the scene; all-zero ones are refused on arrival, so the scene applies
-    the good weights that came before them."""
+    """Weights wait for the scene; all-zero ones are refused on arrival.
+
+    So the scene applies the good weights that came before them.
+    """
     probe = loop.probe
     names, w = list(expert.feature_names), np.asarray(expert.expert_weights, float)
     scene_pub = probe.node.create_publisher(Scene, '/zero/scene', LATCHED)
@@ -442,9 +453,11 @@ def test_all_zero_weights_before_the_scene_do_not_replace_the_good_ones(loop, ex
 
 def test_a_late_node_with_learned_weights_waits_for_their_demonstration_then_plans(
         loop, expert, tmp_path):
-    """A node that gets learned (IRL) weights but no demonstration waits GUIDE_WAIT_S from
-    when it could plan (scene, state and weights there) for the demonstration's latched copy,
-    then plans from standing still."""
+    """A node with learned (IRL) weights but no demonstration waits for it, then plans.
+
+    It waits GUIDE_WAIT_S from when it could plan (scene, state and weights there) for the
+    demonstration's latched copy, then plans from standing still.
+    """
     from moirl_ros.nodes.mpc_node import GUIDE_WAIT_S
 
     probe = loop.probe
@@ -476,9 +489,12 @@ def test_a_late_node_with_learned_weights_waits_for_their_demonstration_then_pla
 
 def test_a_demonstration_of_the_scene_guides_the_next_plan_bad_ones_are_rejected(loop,
                                                                                  expert):
-    """Demonstrations on /moirl/demonstration: a malformed one is rejected and logged, one
-    of another scene is kept but not used, one of this scene starts the plan after
-    ~/restart; the node keeps commanding throughout."""
+    """A demonstration of the scene guides the next plan; bad ones are rejected.
+
+    Demonstrations on /moirl/demonstration: a malformed one is rejected and logged, one of
+    another scene is kept but not used, one of this scene starts the plan after ~/restart;
+    the node keeps commanding throughout.
+    """
     probe = loop.probe
     names = list(probe.scene.joint_names)
     demo = expert.demonstration()

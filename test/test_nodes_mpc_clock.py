@@ -82,15 +82,19 @@ def assert_no_collision(loop, start: float, reached: float) -> None:
 
 
 def logged_between(log: str, text: str, since: float, until: float) -> list[str]:
-    """The lines of a node's log that hold ``text`` and whose ROS stamp (wall clock, s since
-    the epoch) is in [since, until]."""
+    """Return the lines of a node's log that hold ``text`` and are stamped in [since, until].
+
+    The stamp is the line's ROS stamp (wall clock, s since the epoch).
+    """
     return [line for line in log.splitlines()
             if text in line and since <= log_stamp(line) <= until]
 
 
 @pytest.mark.parametrize('stalled', ['mpc', 'sim'])
 def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled):
-    """mpc_node stalls (no ticks), or sim_node does (no states, as a simulation that falls
+    """A stall after the start still ends without collision.
+
+    mpc_node stalls (no ticks), or sim_node does (no states, as a simulation that falls
     behind): the task clock, the arrival time of the states, waits either way; and without
     fresh states mpc_node stops commanding.
 
@@ -154,8 +158,11 @@ def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled)
 
 
 def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
-    """On the wall clock the task would be over when half of it was simulated (43 sim ticks
-    in contact, measured); on /clock it takes its 1 s of simulated time."""
+    """With use_sim_time the task follows a half-speed simulation.
+
+    On the wall clock the task would be over when half of it was simulated (43 sim ticks in
+    contact, measured); on /clock it takes its 1 s of simulated time.
+    """
     loop, start, reached = reach(
         tmp_path, sim_args=('-p', 'real_time_factor:=0.5', '-p', 'publish_clock:=true'),
         mpc_args=('-p', 'use_sim_time:=true'), timeout=2 * REACH_TIMEOUT_S)
@@ -165,7 +172,9 @@ def test_with_use_sim_time_the_task_follows_a_half_speed_simulation(tmp_path):
 
 @pytest.mark.parametrize('when', ['holding', 'early'])
 def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_path, when):
-    """The robot comes back elsewhere after a gap in its joint states longer than
+    """After a state gap the first torque is from a plan of the new state.
+
+    The robot comes back elsewhere after a gap in its joint states longer than
     max_tick_gap_s (a restarted simulation): mpc_node sends no feedback torque along its old
     plan; the first torque command is the first-knot torque of a plan from the new state.
 
@@ -202,7 +211,10 @@ def test_after_a_state_gap_the_first_torque_is_from_a_plan_of_the_new_state(tmp_
         n_commands, n_plans = len(probe.commands), len(probe.plans)
 
         def first_plan():
-            """The first plan from the jumped state (its first knot is the state), or None."""
+            """Return the first plan from the jumped state, or None.
+
+            Its first knot is the state.
+            """
             return next((p for p in probe.plans[n_plans:]
                          if np.abs(np.array(p.points[0].positions) - jumped).max() < 1e-9
                          and np.abs(p.points[0].velocities).max() < 1e-9), None)

@@ -97,7 +97,7 @@ class Teacher:
         return 1000.0 + k / RATE_HZ
 
     def joint_state(self, q, *, stamp=None, names=None):
-        """A JointState without velocities or efforts, joints in REVERSED order."""
+        """Return a JointState without velocities or efforts, joints in REVERSED order."""
         msg = JointState(name=(names or self.names)[::-1], position=list(q[::-1]))
         t = self.stamp(self.k) if stamp is None else stamp
         msg.header.stamp.sec = int(t)
@@ -135,7 +135,7 @@ class Teacher:
 
 
 def expected_segment(stamps, q):
-    """The segmentation rule written out: last still sample before, first still after."""
+    """Cut by the segmentation rule written out: last still sample before, first still after."""
     speed = np.r_[0.0, np.abs(np.diff(q, axis=0)).max(axis=1) / np.diff(stamps)]
     moving = np.flatnonzero(speed > THRESHOLD)
     return stamps[moving[0] - 1], stamps[moving[-1] + 1]
@@ -417,9 +417,12 @@ def test_ctrl_c_mid_recording_says_the_take_is_discarded(tmp_path, teacher):
 
 def test_auto_mode_after_the_stream_restarts_records_only_a_motion_it_saw_start(
         tmp_path, teacher):
-    """The simulation restarts (32 s without joint states) and the recorder's first new
-    sample is already moving: that motion is named and not recorded (it used to be rejected
-    later as 'a gap of 32 s between samples 0 and 1'); the next whole motion is."""
+    """After the stream restarts, auto mode records only a motion it saw start.
+
+    The simulation restarts (32 s without joint states) and the recorder's first new sample is
+    already moving: that motion is named and not recorded (it used to be rejected later as 'a
+    gap of 32 s between samples 0 and 1'); the next whole motion is.
+    """
     params = write_params(tmp_path / 'recorder.yaml', mode='auto', dt=DT,
                           velocity_threshold=THRESHOLD, still_time=STILL_TIME, id_prefix='rs')
     log = tmp_path / 'recorder.log'

@@ -13,7 +13,7 @@ CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 
 
 def _flatten(params: dict, prefix: str = '') -> dict:
-    """ROS's reading of nested keys: {'moirl': {'w0': 1}} -> {'moirl.w0': 1}."""
+    """Flatten nested keys as ROS reads them: {'moirl': {'w0': 1}} -> {'moirl.w0': 1}."""
     out = {}
     for key, value in params.items():
         if isinstance(value, dict):

@@ -61,7 +61,7 @@ def _entries(cell: str) -> list[tuple[str, str | None]]:
 
 
 def readme_table() -> dict[str, dict[str, str]]:
-    """node -> {column: cell text} of README's node table."""
+    """Return node -> {column: cell text} of README's node table."""
     lines = README.read_text(encoding='utf-8').splitlines()
     header = None
     rows = {}
@@ -83,7 +83,7 @@ def readme_table() -> dict[str, dict[str, str]]:
 
 
 def parse_default(text: str):
-    """The value a README default stands for: '' and quoted strings, true/false, numbers."""
+    """Return the value a README default stands for: '' and quoted strings, true/false, numbers."""
     t = re.split(r'\s+(?:=|;)\s*|,\s', text.strip())[0].strip()
     if t in ("''", '""'):
         return ''
@@ -148,7 +148,7 @@ class Graph:
         return {n: parameter_value(v) for n, v in zip(names, values)}
 
     def set_parameters(self, node: str, values: dict[str, object]) -> dict[str, tuple]:
-        """name -> (successful, reason) of setting each parameter to ``values[name]``."""
+        """Set each parameter to ``values[name]``; return name -> (successful, reason)."""
         names = [n for n, v in values.items() if v is not None]
         request = SetParameters.Request(parameters=[
             Parameter(n, value=values[n]).to_parameter_msg() for n in names])
@@ -179,7 +179,7 @@ class Graph:
 
 
 def documented_endpoints(row: dict[str, str]) -> dict[str, tuple[set[str], set[str]]]:
-    """column -> (names, names documented as conditional: '(if ...)' / '(only ...)')."""
+    """Return column -> (names, names documented as conditional: '(if ...)' / '(only ...)')."""
     out = {}
     for column in ('subscribes', 'publishes', 'services'):
         names, conditional = set(), set()
@@ -195,7 +195,7 @@ def documented_endpoints(row: dict[str, str]) -> dict[str, tuple[set[str], set[s
 
 @pytest.fixture(scope='module')
 def running(tmp_path_factory):
-    """The four nodes with their params files (the defaults), and what they declare."""
+    """Start the four nodes with their params files (the defaults), and get what they declare."""
     tmp = tmp_path_factory.mktemp('readme')
     graph = Graph()
     try:

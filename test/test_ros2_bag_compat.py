@@ -108,7 +108,7 @@ def thing(j: int) -> bytes:
 
 def record_session(path: Path, storage: str, chunk_size: int = rec.MCAP_DEFAULT_CHUNK_SIZE
                    ) -> list[tuple[str, int, bytes]]:
-    """A teaching session as ``ros2 bag record -a`` writes it; returns what it was fed."""
+    """Write a teaching session as ``ros2 bag record -a`` writes it; return what it was fed."""
     written = []
     with rec.Ros2BagRecord(path, storage=storage, chunk_size=chunk_size,
                            custom_data={'operator': 'lab-3'}) as bag:
@@ -221,10 +221,13 @@ def test_a_type_only_the_bag_defines_decodes_one_without_definition_does_not(ses
 @pytest.mark.parametrize('encoding', ['', 'ros2msg', 'unknown'])
 def test_a_type_stored_without_definition_in_each_rosbag2_spelling_is_listed_not_decoded(
         tmp_path, storage, encoding):
-    """A type rosbag2 found no definition of, as its versions store it: Jazzy's
+    """A type stored without definition, in each rosbag2 spelling, is listed, not decoded.
+
+    A type rosbag2 found no definition of, as its versions store it: Jazzy's
     SequentialWriter an empty encoding (empty_message_definition_for), the older
     LocalMessageDefinitionSource 'ros2msg' with no text for a type name it does not understand
-    (action types, rosbag2 issue #1528), the later one 'unknown' (its Format::UNKNOWN)."""
+    (action types, rosbag2 issue #1528), the later one 'unknown' (its Format::UNKNOWN).
+    """
     path = tmp_path / 'actions'
     with rec.Ros2BagRecord(path, storage=storage) as bag:
         bag.add_topic(FEEDBACK_TOPIC, FEEDBACK, definition=(encoding, ''), hash_=FEEDBACK_HASH)
@@ -316,7 +319,10 @@ def test_replay_sends_every_message_in_order_on_the_recorded_schedule(session):
 # ------------------------------------------------------------------------------- learning
 @pytest.fixture(scope='module')
 def kuka_demonstration():
-    """The Kuka expert's demonstration as the demo recorder publishes it (test_bag_roundtrip)."""
+    """Return the Kuka expert's demonstration as the demo recorder publishes it.
+
+    As in test_bag_roundtrip.
+    """
     task = get_task('kuka')
     traj = task.demonstration()
     names = list(task.robot.joint_names)
@@ -510,7 +516,7 @@ def expected_metadata_yaml(storage: str) -> str:
 
 
 def storage_metadata(path: Path, storage: str) -> list[str]:
-    """The serialized metadata rosbag2 keeps inside the storage file, oldest first."""
+    """Return the serialized metadata rosbag2 keeps inside the storage file, oldest first."""
     (file,) = [p for p in path.iterdir() if p.suffix in ('.mcap', '.db3')]
     if storage == 'sqlite3':
         with contextlib.closing(sqlite3.connect(f'{file.as_uri()}?mode=ro', uri=True)) as db:

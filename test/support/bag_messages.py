@@ -18,7 +18,7 @@ JS_PERIOD_NS = 4_000_000
 
 
 def scene(k: int = 0) -> Scene:
-    """A Scene with awkward floats (not exactly representable in decimal)."""
+    """Return a Scene with awkward floats (not exactly representable in decimal)."""
     msg = Scene(robot_name='iiwa14', name=f'kuka_{k}')
     msg.header.frame_id = 'world'
     msg.header.stamp.sec = 100 + k

@@ -108,7 +108,7 @@ class OfferedQos:
     avoid_ros_namespace_conventions: bool = False
 
     def node(self) -> dict[str, Any]:
-        """The YAML node of rosbag2_storage qos.cpp convert<rclcpp::QoS>::encode (v9)."""
+        """Return the YAML node of rosbag2_storage qos.cpp convert<rclcpp::QoS>::encode (v9)."""
         def time(t: tuple[int, int]) -> dict[str, int]:
             return {'sec': t[0], 'nsec': t[1]}
 
@@ -223,7 +223,7 @@ def _dependencies(text: str, package: str) -> list[str]:
 
 
 def full_text(root_type: str) -> tuple[str, str]:
-    """(encoding, text) of LocalMessageDefinitionSource::get_full_text for a .msg type.
+    """Return (encoding, text) of LocalMessageDefinitionSource::get_full_text for a .msg type.
 
     Raises:
         DefinitionNotFoundError: a .msg file of the type or of one it uses is missing.
@@ -245,7 +245,7 @@ def full_text(root_type: str) -> tuple[str, str]:
 
 
 def type_hash(topic_type: str) -> str:
-    """The RIHS01 type description hash rosidl generated for ``topic_type`` (its .json)."""
+    """Return the RIHS01 type description hash rosidl generated for ``topic_type`` (its .json)."""
     path = msg_file(topic_type).with_suffix('.json')
     hashes = json.loads(path.read_text())['type_hashes']
     full = '/'.join(_split(topic_type))
@@ -261,7 +261,7 @@ _STORE = None
 
 
 def typestore():
-    """rosbags' Jazzy types plus moirl_msgs from their .msg files (for CDR only)."""
+    """Return rosbags' Jazzy types plus moirl_msgs from their .msg files (for CDR only)."""
     global _STORE
     if _STORE is None:
         store = get_typestore(Stores.ROS2_JAZZY)
@@ -290,7 +290,9 @@ def _to_rosbags(store, message: Any, msgtype: str) -> Any:
 
 
 def wire_cdr(message: Any) -> bytes:
-    """The CDR bytes a DDS subscription (and so ``ros2 bag record``) receives for an rclpy message.
+    """Return the CDR bytes a DDS subscription receives for an rclpy message.
+
+    So also what ``ros2 bag record`` receives.
 
     rmw_fastrtps' serialisation (``serialize_message``, padding as it leaves it), cut to the CDR
     length: serialize_message reports its size *estimate*, the wire carries the message only.
@@ -587,7 +589,7 @@ class Ros2BagRecord:
         self.topics[name] = _Topic(name, msgtype, tuple(qos), hash_)
 
     def write(self, topic: str, data: bytes, recv_ns: int, send_ns: int | None = None) -> None:
-        """A message as received: its bytes and the recorder's receive time (ns)."""
+        """Write a message as received: its bytes and the recorder's receive time (ns)."""
         self.topics[topic].count += 1
         recv_ns = int(recv_ns)
         self._range = [recv_ns, recv_ns] if self._range is None else [
