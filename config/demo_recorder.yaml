@@ -1,6 +1,6 @@
 # demo_recorder parameters (every one, at its default unless noted; see `demo_recorder --help`).
 #   demo_recorder --ros-args --params-file config/demo_recorder.yaml
-demo_recorder:
+/**:                # any node name: applies under -r __node:=... too
   ros__parameters:
     # auto: cut each motion out of the stream (the arm is still, moves, is still again);
     # service: record between ~/start and ~/stop (std_srvs/Trigger).

@@ -1,7 +1,7 @@
 # Parameters of irl_node (moirl_ros/nodes/irl_node.py), every one at its default:
 #   irl_node --ros-args --params-file config/irl_node.yaml
 # Every parameter is read once at start (read-only). Numbers may be written as ints.
-irl_node:
+/**:                # any node name: applies under -r __node:=... too
   ros__parameters:
     task: kuka                 # features and MO-IRL preset (an arm task: kuka, kuka_changed)
     # Directory for the weights and demonstrations, reloaded at start ('' keeps nothing).

@@ -1,7 +1,7 @@
 # Parameters of mpc_node (moirl_ros/nodes/mpc_node.py), every one at its default:
 #   mpc_node --ros-args --params-file config/mpc_node.yaml
 # Every parameter is read once at start (read-only). Numbers may be written as ints.
-mpc_node:
+/**:                # any node name: applies under -r __node:=... too
   ros__parameters:
     task: kuka                 # features of the cost; the scene itself comes on /moirl/scene
     # The plan: `knots` knots over the time left until the task's end (0: the weights' own

@@ -1,7 +1,7 @@
 # Parameters of sim_node (sim_bridge/sim_node.py):
 #   sim_node --ros-args --params-file config/sim_node.yaml
 # Every parameter is read once at start (read-only). Numbers may be written as ints.
-sim_node:
+/**:                # any node name: applies under -r __node:=... too
   ros__parameters:
     # Scene YAML (goal, boxes with pose and size, start configuration; layout in
     # sim_bridge/scene.py; task keys such as expert_weights are ignored). A relative path is

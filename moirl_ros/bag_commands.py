@@ -33,6 +33,8 @@ if TYPE_CHECKING:
 NOISE_TOPICS = frozenset({'/rosout', '/parameter_events'})
 #: How long a replay waits at its end for subscribers to acknowledge reliable messages.
 ACK_TIMEOUT_S = 5.0
+#: moirl record --topics: after this long, name each topic no publisher has offered yet.
+ABSENT_NOTE_S = 3.0
 #: ``moirl replay --clock`` without a rate: the nodes' control rate (ros2 bag play: 40 Hz).
 DEFAULT_CLOCK_HZ = 100.0
 CLOCK_TOPIC = '/clock'
@@ -204,10 +206,13 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
                       for name, cls in classes.items()}
         # Before any wait, so a paused replay's /clock is discovered with its topics.
         publish_time = None if clock_hz is None else _clock_publisher(node)
-        if wait_for_subscribers_s > 0:
-            _wait_for_subscribers(publishers, wait_for_subscribers_s, min_subscribers)
+        # Ctrl-C during either wait ends the replay before its first message.
+        interrupted = bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
+        if wait_for_subscribers_s > 0 and not _wait_for_subscribers(
+                publishers, wait_for_subscribers_s, min_subscribers):
+            return interrupted
         if start_paused and not _wait_for_resume(node):
-            return bags.ReplayStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0, True)
+            return interrupted
 
         unmatched = dict.fromkeys(publishers, 0)  # messages sent while no subscriber matched
 
@@ -278,7 +283,7 @@ def _unless_shut_down(call: Callable[..., Any], *args: Any) -> Any:
 def _wait_for_resume(node: Node) -> bool:
     """Serve ~/resume until it is called (True) or rclpy shuts down (False)."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
     resumed = []
@@ -297,7 +302,7 @@ def _wait_for_resume(node: Node) -> bool:
     try:
         while not resumed and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         return False
     finally:
         executor.remove_node(node)
@@ -339,16 +344,31 @@ def _wait_for_acks(publishers: dict[str, Any], timeout_s: float) -> None:
 
 
 def _wait_for_subscribers(publishers: dict[str, Any], timeout_s: float,
-                          minimum: int = 1) -> None:
+                          minimum: int = 1) -> bool:
+    """Wait until every publisher has ``minimum`` subscribers or ``timeout_s`` passed.
+
+    Returns:
+        False if rclpy shut down meanwhile (Ctrl-C), else True (with a note on a timeout).
+    """
+    import rclpy
+
     # Counted by our own publishers: what matters is that *they* matched every subscriber.
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if all(p.get_subscription_count() >= minimum for p in publishers.values()):
-            return
-        time.sleep(0.02)
-    lonely = [n for n, p in publishers.items() if p.get_subscription_count() < minimum]
+    try:
+        while time.monotonic() < deadline:
+            counts = [_unless_shut_down(p.get_subscription_count) for p in publishers.values()]
+            if not rclpy.ok():
+                return False
+            if all(c >= minimum for c in counts):
+                return True
+            time.sleep(0.02)
+    except KeyboardInterrupt:
+        return False
+    lonely = [n for n, p in publishers.items()
+              if (_unless_shut_down(p.get_subscription_count) or 0) < minimum]
     print(f'moirl replay: note: fewer than {minimum} subscriber(s) after {timeout_s:g} s on '
           f'{", ".join(lonely)}; replaying anyway', file=sys.stderr)
+    return True
 
 
 def _open_noting(path: str) -> bags.BagReader:
@@ -382,11 +402,26 @@ class BagRecorder:
         self._poll_graph()
         node.create_timer(0.2, self._poll_graph)
         node.create_timer(checkpoint_interval_s, bag.checkpoint)
+        if self._topics:
+            # A mistyped name would otherwise record nothing without a word until Ctrl-C.
+            self._absent_timer = node.create_timer(ABSENT_NOTE_S, self._note_absent)
 
     @property
     def recording(self) -> list[str]:
         """Topics subscribed so far."""
         return sorted(self._subscriptions)
+
+    def _note_absent(self) -> None:
+        """Once: name each requested topic no publisher has offered yet, with a near name."""
+        import difflib
+
+        self._node.destroy_timer(self._absent_timer)
+        graph = [name for name, _ in self._node.get_topic_names_and_types()]
+        for name in sorted(self._topics - set(self._subscriptions) - self._skipped):
+            close = difflib.get_close_matches(name, graph, n=1)
+            self._note(f'moirl record: note: no publisher of {name} after {ABSENT_NOTE_S:g} s; '
+                       'still waiting for one'
+                       + (f' (did you mean {close[0]}?)' if close else ''))
 
     def _poll_graph(self) -> None:
         for name, types in self._node.get_topic_names_and_types():

@@ -77,9 +77,13 @@ class DemonstrationLearner:
 
         Raises:
             InvalidDemonstrationError, InvalidSceneError, InvalidWeightsError: the message
-                is malformed, has fewer than min_knots or more than max_knots knots, or does
-                not fit the task (nothing is changed then).
+                is malformed (no id, say), has fewer than min_knots or more than max_knots
+                knots, or does not fit the task (nothing is changed then).
         """
+        if not msg.id.strip():
+            # The id tells a replay of a demonstration from a new one (below).
+            raise InvalidDemonstrationError(
+                "it has no id; give each demonstration its own (demo_recorder's id_prefix)")
         if msg.id in self._seen:
             # A transient_local replay of one we have (a restarted publisher, a late match):
             # nothing new. Other content under a used id is an error, not silently dropped

@@ -57,10 +57,12 @@ from std_msgs.msg import Float64MultiArray
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import scene_to_msg, SceneSpec, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
+from moirl_ros.core.tasks.kuka import check_obstacles
 from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import make_executor, run_node
+from moirl_ros.robots import load_robot
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
 
@@ -140,14 +142,17 @@ class SimNode(Node):
                               goal=scene.goal, joint_names=scene.joint_names,
                               start=self._floats('start_configuration', start),
                               frame_id=scene.frame_id)
-        if scene.goal is not None:
-            # A task scene: mpc_node and irl_node build their task from the /moirl/scene it
-            # becomes. What they would refuse (a box in the base, a start in collision, a goal
-            # out of reach) is refused here, where the file is named.
-            try:
+        # A task scene: mpc_node and irl_node build their task from the /moirl/scene it
+        # becomes. What they would refuse (a box in the base, a start in collision, a goal out
+        # of reach) is refused here, where the file is named; a scene without a goal (the
+        # robot among boxes) gets the same checks but the goal's.
+        try:
+            if scene.goal is not None:
                 task_from_scene_msg(scene_to_msg(scene))
-            except InvalidSceneError as exc:
-                raise InvalidSceneError(f'scene_file {scene_file}: {exc}') from exc
+            else:
+                check_obstacles(load_robot(scene.robot_name), scene.boxes, scene.start)
+        except InvalidSceneError as exc:
+            raise InvalidSceneError(f'scene_file {scene_file}: {exc}') from exc
         self._scene = scene
         timestep = self._positive('timestep')
         # A smaller step cannot keep up with the wall clock: the node would spin at 100 % CPU,
@@ -167,10 +172,14 @@ class SimNode(Node):
             raise InvalidOptionsError(f'scene joint names {scene.joint_names} differ from the '
                                       f"robot's {self._sim.joint_names}")
         lockstep_period = self._positive('lockstep_period')
-        try:
-            self._lockstep_steps = self._sim.steps_per_period(lockstep_period)
-        except InvalidOptionsError as exc:
-            raise InvalidOptionsError(f'parameter lockstep_period: {exc}') from exc
+        self._lockstep_steps = 0    # physics steps per command, in lockstep only
+        if self._lockstep:
+            try:
+                self._lockstep_steps = self._sim.steps_per_period(lockstep_period)
+            except InvalidOptionsError as exc:
+                raise InvalidOptionsError(
+                    f'parameter lockstep_period (lockstep is true): {exc}; or choose another '
+                    'timestep') from exc
         if self._rate * timestep > self._rtf:
             raise InvalidOptionsError(
                 f'parameter publish_rate {self._rate:g} Hz exceeds the physics rate '

@@ -140,6 +140,33 @@ def test_replay_without_subscribers_says_its_messages_reached_no_one(tmp_path):
                 'give --wait-for-subscribers TIMEOUT') in proc.stderr, proc.stderr
 
 
+@pytest.mark.parametrize('wait', ['--wait-for-subscribers', '--start-paused'])
+def test_ctrl_c_while_the_replay_waits_ends_it_cleanly(tmp_path, node, wait):
+    """Ctrl-C during the wait for subscribers or for ~/resume: exit 0, '(interrupted)'.
+
+    Both waits begin once the replay's publishers exist, which this node sees (a Ctrl-C
+    before, while it sets up, ends it with 'moirl replay: interrupted' and status 130).
+    """
+    import signal
+    path = tmp_path / 'bag'
+    write_replay_bag(path, STEP_NS[10.0])
+    log = tmp_path / 'replay.log'
+    extra = ['--wait-for-subscribers', '60', '--subscribers', '5'] if wait != '--start-paused' \
+        else ['--start-paused']
+    with process(python_module('moirl_ros.cli', 'replay', str(path), *extra),
+                 log_path=log) as proc:
+        wait_for(lambda: (node.spin(), min(node.count_publishers(JS_TOPIC),
+                                           node.count_publishers(DEMO_TOPIC)) >= 1)[1],
+                 timeout=DISCOVERY_TIMEOUT_S, what="the replay's publishers")
+        if wait == '--start-paused':
+            wait_for(lambda: 'paused' in log.read_text(), timeout=10, what='the paused line')
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10)
+    text = log.read_text()
+    assert proc.returncode == 0, text
+    assert 'Traceback' not in text and '(interrupted)' in text, text
+
+
 def test_replay_with_clock_drives_a_use_sim_time_node(tmp_path, node):  # noqa: ARG001
     """--clock: the bag time on /clock, so a node with use_sim_time reads the bag's time."""
     from rclpy.parameter import Parameter
@@ -239,3 +266,17 @@ def test_record_writes_every_message_it_receives_and_closes_on_ctrl_c(tmp_path, 
         assert js == [message_to_dict(m.joint_state(1, j)) for j in range(20)]
     (demo,) = bags.read_demonstrations(out, topic='/rec/demonstration')
     assert bags.message_to_dict(demo) == message_to_dict(m.demonstration(1))
+
+
+def test_record_names_a_requested_topic_no_publisher_offers(tmp_path, node):
+    """--topics with a typo: after ABSENT_NOTE_S the recorder says so, with the near name."""
+    from moirl_ros.bag_commands import ABSENT_NOTE_S
+    node.create_publisher(JointState, '/rec/joint_states', RELIABLE)
+    log = tmp_path / 'record.log'
+    argv = python_module('moirl_ros.cli', 'record', str(tmp_path / 'typo'), '--topics',
+                         '/rec/joint_state')
+    with process(argv, log_path=log):
+        wait_for(lambda: 'no publisher of' in log.read_text(),
+                 timeout=ABSENT_NOTE_S + DISCOVERY_TIMEOUT_S, what='the note', spin=node.spin)
+    assert ('moirl record: note: no publisher of /rec/joint_state after 3 s; still waiting for '
+            'one (did you mean /rec/joint_states?)') in log.read_text(), log.read_text()

@@ -52,10 +52,20 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
     in_base = yaml.safe_load((config / 'kuka.yaml').read_text())
     in_base['boxes'][0]['position'] = [0.0, 0.0, 0.1]
     (tmp_path / 'in_base.yaml').write_text(yaml.safe_dump(in_base))
+    # Without a goal sim_node simulates the robot among the boxes: the same checks but the
+    # goal's.
+    (tmp_path / 'no_goal.yaml').write_text(yaml.safe_dump(
+        {k: v for k, v in in_base.items() if k not in ('goal', 'expert_weights')}))
     cases = [
         (['sim_node', '--ros-args', '-p', f'scene_file:={tmp_path / "in_base.yaml"}'],
          f'sim_node: invalid parameters: scene_file {tmp_path / "in_base.yaml"}: obstacle '
          "'pillar' at [0.0, 0.0, 0.1] is inside the robot base (iiwa_link_0, iiwa_link_1)\n"),
+        (['sim_node', '--ros-args', '-p', f'scene_file:={tmp_path / "no_goal.yaml"}'],
+         f'sim_node: invalid parameters: scene_file {tmp_path / "no_goal.yaml"}: obstacle '
+         "'pillar' at [0.0, 0.0, 0.1] is inside the robot base (iiwa_link_0, iiwa_link_1)\n"),
+        (['sim_node', '--ros-args', '-p', 'timestep:=0.003', '-p', 'lockstep:=true'],
+         'sim_node: invalid parameters: parameter lockstep_period (lockstep is true): control '
+         'period 0.01 s is not a whole multiple of the physics timestep 0.003 s'),
         (['sim_node', '--ros-args', '--params-file', str(tmp_path / 'missing.yaml')],
          "sim_node: invalid ROS arguments: Failed to parse ROS arguments: Couldn't parse "
          'params file'),
@@ -77,6 +87,30 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
          'irl_node: invalid parameters: parameter min_knots must be >= 3, got 1\n'),
         (['irl_node', '--ros-args', '-p', 'moirl.max_trials:=0'],
          'irl_node: invalid parameters: parameter moirl.max_trials must be >= 1, got 0\n'),
+        # The option's None is written '' as a parameter.
+        (['irl_node', '--ros-args', '-p', 'moirl.unidentified_prior:=bogus'],
+         "irl_node: invalid parameters: parameter moirl.unidentified_prior must be '' (unset) "
+         "or 'family_max', got 'bogus'\n"),
+        # One topic name with two message types: rclpy's own error names no parameter.
+        (['mpc_node', '--ros-args', '-p', 'command_topic:=/moirl/scene'],
+         'mpc_node: invalid parameters: parameter command_topic names /moirl/scene, this '
+         "node's moirl_msgs/Scene topic: it must name a std_msgs/Float64MultiArray topic"),
+        (['mpc_node', '--ros-args', '-r', '__ns:=/arm', '-p', 'joint_states_topic:=scene',
+          '-r', 'scene:=/moirl/scene'],
+         "parameter joint_states_topic names /moirl/scene, this node's moirl_msgs/Scene"),
+        (['mpc_node', '--ros-args', '-p', 'joint_states_topic:=/moirl/demonstration'],
+         'mpc_node: invalid parameters: parameters joint_states_topic and demonstration_topic '
+         'both name /moirl/demonstration: the one a sensor_msgs/JointState topic, the other a '
+         'moirl_msgs/Demonstration topic'),
+        (['mpc_node', '--ros-args', '-p', 'listen_weights:=false'],
+         'mpc_node: invalid parameters: parameter listen_weights is false and weights_file is '
+         'empty: mpc_node would have no cost to plan with'),
+        (['irl_node', '--ros-args', '-p', 'demonstration_topic:=/moirl/weights'],
+         'irl_node: invalid parameters: parameter demonstration_topic names /moirl/weights, '
+         "this node's moirl_msgs/CostWeights topic"),
+        (['demo_recorder', '--ros-args', '-p', 'joint_states_topic:=/rosout'],
+         'demo_recorder: invalid parameters: parameter joint_states_topic names /rosout, this '
+         "node's rcl_interfaces/Log topic"),
     ]
     runs = [subprocess.Popen([os.path.join(bin_dir, argv[0]), *argv[1:]],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -85,6 +119,21 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 2, (argv, err)
         assert words in err and 'Traceback' not in err, (argv, err)
+
+
+def test_a_timestep_that_does_not_divide_the_lockstep_period_runs_without_lockstep(tmp_path):
+    """lockstep_period matters in lockstep only: any timestep runs without it."""
+    import os
+    import sys
+    from ros_helpers import process, wait_for
+    log = tmp_path / 'sim.log'
+    argv = [os.path.join(os.path.dirname(sys.executable), 'sim_node'), '--ros-args',
+            '-p', 'timestep:=0.003']
+    with process(argv, log_path=log) as proc:
+        wait_for(lambda: 'Hz physics' in log.read_text(), timeout=60,
+                 what="sim_node's start line")
+        assert proc.poll() is None, log.read_text()
+    assert ', 333 Hz physics' in log.read_text(), log.read_text()
 
 
 def test_a_parameter_the_node_does_not_have_is_warned_about_and_the_node_runs(tmp_path):

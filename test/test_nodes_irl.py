@@ -198,7 +198,8 @@ def test_killed_node_resumes_from_saved_weights_and_demonstrations(tmp_path, tas
         text = log2.read_text()
         assert f'resuming from {state}: 1 demonstration(s), weights of iteration {n}' in text, \
             text
-        assert "demonstration 'kill-demo': 101 knots, learning from 1 demonstration(s)" in text
+        assert ("restored demonstration 'kill-demo': 101 knots, learning from 1 "
+                'demonstration(s)') in text, text
         numbers = [int(k) for k in re.findall(r'\]: iteration (\d+): ', text)]
         assert numbers and min(numbers) == n + 1, text
         assert all(s.iteration > n and s.demonstrations == 1 for s in teacher.status), \
@@ -377,7 +378,9 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     glitch_xs = np.array(traj.xs)
     glitch_xs[60:, 3] = 1e6
     glitch = demonstration(task, 'bad-limits', Trajectory(xs=glitch_xs, us=traj.us, dt=traj.dt))
-    for msg in (short, long, nan, wrong, reordered, glitch):
+    # No id: a replay of it could not be told from a new demonstration.
+    no_id = demonstration(task, '')
+    for msg in (short, long, nan, wrong, reordered, glitch, no_id):
         irl.demo_pub.publish(msg)
     # A valid demonstration afterwards (a shorter one: the first 0.6 s) is still learned, on
     # top of the first: iterations go on from the last one.
@@ -405,7 +408,9 @@ def test_bad_demonstrations_are_logged_and_nothing_accepted_is_lost(irl, learned
     assert any("demonstration 'bad-limits' rejected: demonstration leaves the joint limits "
                'by more than 0.05 rad in 41 knots, first at knot 60' in line
                and 'iiwa_joint_4 1e+06 rad not in' in line for line in errors), errors
-    assert len(errors) == 6, errors
+    assert any("demonstration '' rejected: it has no id; give each demonstration its own "
+               "(demo_recorder's id_prefix)" in line for line in errors), errors
+    assert len(errors) == 7, errors
     assert any("demonstration 'second': 61 knots, learning from 2 demonstration(s)" in line
                for line in lines), lines
     # Only the two accepted demonstrations are in the state directory.

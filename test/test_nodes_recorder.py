@@ -445,3 +445,40 @@ def test_auto_mode_after_the_stream_restarts_records_only_a_motion_it_saw_start(
         check_demonstration(teacher.demos[0], teacher.robot, t0=t0, t1=t1,
                             q_of_t=CubicSpline(stamps, rows, axis=0))
     assert 'rejected' not in log.read_text(), log.read_text()
+
+
+def test_a_take_outside_the_joint_limits_is_published_with_a_warning(tmp_path, teacher):
+    """An encoder glitch (joint 1 past its limit) is published with a warning.
+
+    It is bagged and published, as the arm moved, with a warning that irl_node refuses it,
+    where the teacher watches the recorder.
+    """
+    params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='lim')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log):
+        start = teacher.node.create_client(Trigger, '/demo_recorder/start')
+        stop = teacher.node.create_client(Trigger, '/demo_recorder/stop')
+        teacher.wait_for_recorder()
+        teacher.publish_scene()
+        wait_for(lambda: start.service_is_ready() and stop.service_is_ready(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder services', spin=teacher.spin)
+
+        def call(client):
+            future = client.call_async(Trigger.Request())
+            wait_for(future.done, timeout=DISCOVERY_TIMEOUT_S, what=client.srv_name,
+                     spin=teacher.spin)
+            return future.result()
+
+        assert call(start).success
+        rows = teacher.still_move_still(still=0.1, move=0.5, tail=0.1)
+        rows[len(rows) // 2:, 0] = 3.2            # iiwa_joint_1's limit is 2.967 rad
+        teacher.stream(rows)
+        wait_for(lambda: f'already recording ({len(rows)} samples)' in call(start).message,
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder to hold the take')
+        assert call(stop).success
+        teacher.wait_for_demos(1, 'the demonstration')
+    text = log.read_text()
+    assert 'lim-0001: demonstration leaves the joint limits by more than 0.05 rad' in text, text
+    # The knots resample the step (a spline's overshoot), so the value is not 3.2 itself.
+    assert re.search(r'iiwa_joint_1 3\.\d+ rad not in \[-2\.967, 2\.967\]; irl_node rejects it',
+                     text), text

@@ -30,8 +30,10 @@ from moirl_ros import conversions
 from moirl_ros.core import recording
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidOptionsError, MoirlError, RecordingInterruptedError)
+from moirl_ros.core.tasks.kuka import demonstration_limit_problem
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
-                                        check_topic_parameter, declare_parameters)
+                                        check_topic_parameter, check_topic_types,
+                                        declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
@@ -83,6 +85,8 @@ class DemoRecorder(Node):
         super().__init__(NODE_NAME)
         p = declare_parameters(self, PARAMETERS)
         self._check_parameters(p)
+        check_topic_types(self, {'joint_states_topic': (p['joint_states_topic'], JointState)},
+                          {DEMONSTRATION_TOPIC: Demonstration, SCENE_TOPIC: Scene})
         self._mode = p['mode']
         self._dt = float(p['dt'])
         self._min_samples = int(p['min_samples'])
@@ -315,6 +319,11 @@ class DemoRecorder(Node):
                 f'({traj.horizon * self._dt:.2f} s) from {what}; velocities {velocities}, '
                 f'efforts {efforts}')
         self.get_logger().info(text)
+        problem = demonstration_limit_problem(self._robot, traj)
+        if problem:
+            # Published all the same (and bagged): the take is what the arm did. The learner
+            # refuses it, so say so where the teacher is watching.
+            self.get_logger().warning(f'{demo_id}: {problem}; irl_node rejects it')
         if self._take_complete:
             self.get_logger().info(f'take complete: {self._n_published} demonstration(s) '
                                    'published (parameter max_demonstrations); no more are '

@@ -32,8 +32,8 @@ from moirl_ros.core.tasks import check_arm_task, get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.learning_state import LearningState
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
-                                        check_topic_parameter, declare_parameters,
-                                        parameter_error)
+                                        check_topic_parameter, check_topic_types,
+                                        declare_parameters, parameter_error)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
 
@@ -66,6 +66,15 @@ def option_parameters(defaults: MoIrlOptions) -> dict[str, object]:
             value = float(value)  # a ROS double parameter even when the default is 1
         params[f'moirl.{field.name}'] = value
     return params
+
+
+def _as_parameter(field: str | None, requirement: str | None) -> str | None:
+    """Return a MoIrlOptions requirement as its parameter is written: None is unset."""
+    if field is None or requirement is None or 'None' not in requirement:
+        return requirement
+    kinds = {f.name: _base_type(f.type) for f in dataclasses.fields(MoIrlOptions)}
+    unset = "''" if kinds.get(field) == 'str' else 'a value <= 0'
+    return requirement.replace('None', f'{unset} (unset)')
 
 
 def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:
@@ -121,7 +130,8 @@ class IrlNode(Node):
         try:
             self._options = options_from_parameters(moirl)
         except InvalidOptionsError as exc:
-            raise parameter_error(exc, prefix='moirl.') from exc
+            raise parameter_error(exc, prefix='moirl.',
+                                  requirement=_as_parameter(exc.option, exc.requirement)) from exc
         except (MoirlError, TypeError) as exc:
             raise InvalidOptionsError(f'irl_node: invalid MO-IRL parameter: {exc}') from exc
         self._oc_max_iter = p['oc_max_iter']
@@ -132,6 +142,9 @@ class IrlNode(Node):
         self._min_knots = p['min_knots']
         self._max_knots = p['max_knots']
         check_topic_parameter('demonstration_topic', p['demonstration_topic'])
+        check_topic_types(
+            self, {'demonstration_topic': (p['demonstration_topic'], Demonstration)},
+            {'/moirl/weights': CostWeights, '/moirl/irl_status': IrlStatus})
         state_dir = p['state_dir']
         self._state = LearningState(state_dir) if state_dir else None
 
@@ -195,10 +208,14 @@ class IrlNode(Node):
             # restart the step acceptance on a sample that already fits, where shrinking every
             # weight alike passes it, changes no solution and drifts the weights towards 0.
             self._inbox.put(('resumed', finished, None))
-        self.get_logger().info(
-            f'resuming from {self._state.root}: {len(saved)} demonstration(s), '
-            + (f'weights of iteration {record["iteration"]}' if record else 'no weights')
-            + (f', learning had finished ({finished})' if finished else ''))
+        if saved or record:
+            self.get_logger().info(
+                f'resuming from {self._state.root}: {len(saved)} demonstration(s), '
+                + (f'weights of iteration {record["iteration"]}' if record else 'no weights')
+                + (f', learning had finished ({finished})' if finished else ''))
+        else:
+            self.get_logger().info(f'state_dir {self._state.root} holds nothing yet: '
+                                   'starting afresh, saving demonstrations and weights there')
         if record is None:
             return None
         self._weights_iteration = int(record['iteration'])
@@ -234,7 +251,8 @@ class IrlNode(Node):
             self._state.save_demonstration(self._n_saved, msg.id, serialize_message(msg))
             self._n_saved += 1
         self.get_logger().info(
-            f'demonstration {msg.id!r}: {trajectory.horizon + 1} knots, learning from '
+            ('restored ' if arrived is None else '')
+            + f'demonstration {msg.id!r}: {trajectory.horizon + 1} knots, learning from '
             f'{self._learning.learner.n_demonstrations} demonstration(s)')
 
     def _resumed(self, finished: str) -> None:

@@ -42,7 +42,7 @@ from moirl_ros.core.mpc import check_plannable, ModelPredictiveController
 from moirl_ros.core.tasks import check_arm_task
 from moirl_ros.core.weights import load_weights_file
 from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
-                                        declare_parameters)
+                                        check_topic_types, declare_parameters)
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
@@ -85,7 +85,7 @@ PARAMETERS = {
     'sqp_iterations': (1, 'SQP iterations per plan (1 = real-time iteration)'),
     'weights_file': ('', "YAML {feature name: weight}; '' waits for /moirl/weights"),
     'listen_weights': (True, 'apply weights from /moirl/weights (false for the expert '
-                             'teacher)'),
+                             'teacher; needs a weights_file then)'),
     'guide_with_demonstration': (True, 'start the first plan of a task from the latest '
                                        'demonstration of the same scene instead of standing '
                                        'still (the taught way round the obstacles; see README)'),
@@ -138,12 +138,26 @@ class MpcNode(Node):
             check_parameter(name, p[name], ok, requirement)
         for name in ('command_topic', 'joint_states_topic', 'demonstration_topic'):
             check_topic_parameter(name, p[name])
+        topics = {'command_topic': (p['command_topic'], Float64MultiArray),
+                  'joint_states_topic': (p['joint_states_topic'], JointState)}
+        if p['guide_with_demonstration']:
+            topics['demonstration_topic'] = (p['demonstration_topic'], Demonstration)
+        check_topic_types(self, topics, {
+            '/moirl/planned_trajectory': JointTrajectory, '/moirl/scene': Scene,
+            '/diagnostics': DiagnosticArray,
+            **({'/moirl/weights': CostWeights} if p['listen_weights'] else {})})
         if 0 < self._max_tick_gap < 2.0 / self._rate:
             # Else every on-time tick would count as a stall and the task would run slow.
             raise InvalidOptionsError(
                 f'mpc_node: max_tick_gap_s {self._max_tick_gap:g} s must be 0 or at least two '
                 f'tick periods (2 / rate_hz = {2.0 / self._rate:g} s)')
         weights_file = p['weights_file']
+        if not (weights_file or p['listen_weights']):
+            raise InvalidOptionsError(
+                'parameter listen_weights is false and weights_file is empty: mpc_node would '
+                'have no cost to plan with; give weights_file:=FILE or leave listen_weights '
+                'true', option='listen_weights', requirement='true without a weights_file',
+                value=False)
         self._weights = load_weights_file(weights_file) if weights_file else None
         # How the log names the weights held (applied again to each new scene's problem).
         self._weights_source = f'file {weights_file}'
@@ -194,7 +208,7 @@ class MpcNode(Node):
             ['weights on /moirl/weights'] if p['listen_weights'] else [])
         self.get_logger().info(
             f'task {self._task_name!r}: waiting for a scene on /moirl/scene and joint states '
-            f"on {p['joint_states_topic']}; {' and '.join(sources) or 'no weights source'}; "
+            f"on {p['joint_states_topic']}; {' and '.join(sources)}; "
             f"commands on {p['command_topic']} at {self._rate:g} Hz")
 
     def _on_scene(self, msg: Scene) -> None:

@@ -64,15 +64,17 @@ def check_parameter(name: str, value, ok: bool, requirement: str) -> None:
                                   option=name, requirement=requirement, value=value)
 
 
-def parameter_error(exc: InvalidOptionsError, *, prefix: str = '') -> InvalidOptionsError:
+def parameter_error(exc: InvalidOptionsError, *, prefix: str = '',
+                    requirement: str | None = None) -> InvalidOptionsError:
     """Return the core's error about one option, reworded for the parameter ``prefix + option``.
 
-    For example 'parameter moirl.max_trials must be >= 1, got 0'; an error about no single
-    option is returned as it is.
+    For example 'parameter moirl.max_trials must be >= 1, got 0'; ``requirement`` rewords the
+    requirement as a parameter is written. An error about no single option is returned as
+    it is.
     """
     if exc.option is None:
         return exc
-    return exc.renamed(prefix + exc.option, kind='parameter ')
+    return exc.renamed(prefix + exc.option, kind='parameter ', requirement=requirement)
 
 
 def check_positive(name: str, value: float) -> float:
@@ -95,3 +97,45 @@ def check_topic_parameter(name: str, value: str) -> None:
         reason = str(exc).splitlines()[0].removeprefix('Invalid topic name: ').rstrip(':')
         raise InvalidOptionsError(
             f'parameter {name} must be a topic name, got {value!r}: {reason}') from None
+
+
+def _type_name(msg_type) -> str:
+    """Return 'package/Name' of a message class, e.g. 'sensor_msgs/JointState'."""
+    return f'{msg_type.__module__.split(".")[0]}/{msg_type.__name__}'
+
+
+def check_topic_types(node: Node, parameters: Mapping[str, tuple[str, type]],
+                      fixed: Mapping[str, type]) -> None:
+    """Raise InvalidOptionsError if a topic parameter names another of the node's topics.
+
+    A node cannot publish or subscribe one topic name with two message types: rclpy's
+    ``create_subscription`` then fails with "invalid allocator" and no parameter named.
+    Names are compared as the node resolves them (namespace and remapping applied); the
+    node's /rosout and /parameter_events are among its topics.
+
+    Args:
+        node: the node, for name resolution.
+        parameters: topic parameter name -> (its value, the message type the node uses it for).
+        fixed: the node's other topic names -> message type.
+    """
+    from rcl_interfaces.msg import Log, ParameterEvent
+    owners: dict[str, tuple[str | None, type]] = {}     # resolved name -> (parameter, type)
+    for topic, msg_type in {'/rosout': Log, '/parameter_events': ParameterEvent,
+                            **fixed}.items():
+        owners[node.resolve_topic_name(topic)] = (None, msg_type)
+    for name, (topic, msg_type) in parameters.items():
+        resolved = node.resolve_topic_name(topic)
+        owner, owner_type = owners.setdefault(resolved, (name, msg_type))
+        if owner_type is msg_type:
+            continue
+        if owner is None:
+            message = (f"parameter {name} names {resolved}, this node's "
+                       f'{_type_name(owner_type)} topic: it must name a '
+                       f'{_type_name(msg_type)} topic')
+        else:
+            message = (f'parameters {owner} and {name} both name {resolved}: the one a '
+                       f'{_type_name(owner_type)} topic, the other a {_type_name(msg_type)} '
+                       'topic')
+        raise InvalidOptionsError(
+            message + ' (a node cannot use one topic name with two message types)',
+            option=name, requirement=f'a {_type_name(msg_type)} topic', value=topic)

@@ -17,7 +17,7 @@ behind it, so that the arm must thread its wrist through the opening.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 import dataclasses
 import math
 import os
@@ -236,39 +236,60 @@ def check_scene(scene: KukaScene, robot: RobotModel | None = None) -> None:
             outside the joint limits or in collision, or box names repeat.
     """
     robot = robot or load_robot(scene.robot)
+    check_obstacles(robot, scene.boxes, scene.start, goal=scene.goal)
+
+
+def check_obstacles(robot: RobotModel, boxes: Sequence[Box], start: np.ndarray, *,
+                    goal: np.ndarray | None = None) -> None:
+    """Check the boxes and the start of a scene against the robot, and its goal if it has one.
+
+    A scene without a goal (sim_node simulating the robot among boxes) gets the same checks
+    but those of the goal.
+
+    Args:
+        robot: the robot model.
+        boxes: the obstacle boxes.
+        start: (nq,) start configuration (rad).
+        goal: (3,) end-effector goal (m), or None.
+
+    Raises:
+        InvalidSceneError: as :func:`check_scene`.
+    """
     model = robot.model
-    names = [b.name for b in scene.boxes]
+    names = [b.name for b in boxes]
     if len(set(names)) != len(names):
         raise InvalidSceneError(f'duplicate box names in {names}')
     data = model.createData()
-    pin.framesForwardKinematics(model, data, scene.start)
+    pin.framesForwardKinematics(model, data, start)
     # Base: the fixed capsule (joint 0) and the first link's, which joint 1 only spins.
     base = [c for c in robot.capsules if c.parent_joint in (0, 1)]
-    d_base = _capsule_box_distances(robot, data, scene.boxes, base)
-    for j, box in enumerate(scene.boxes):
+    d_base = _capsule_box_distances(robot, data, boxes, base)
+    for j, box in enumerate(boxes):
         if (d_base[:, j] < 0).any():
             raise InvalidSceneError(
                 f'obstacle {box.name!r} at {box.position.tolist()} is inside the robot base '
                 f'({", ".join(c.link for c, d in zip(base, d_base[:, j]) if d < 0)})')
-    shoulder, reach = arm_reach(robot)
-    dist = float(np.linalg.norm(scene.goal - shoulder))
-    if dist > reach:
-        raise InvalidSceneError(
-            f'goal {scene.goal.tolist()} is out of reach: {dist:.3f} m from the shoulder, '
-            f'the arm reaches {reach:.3f} m')
-    if scene.goal[2] < 0.0:
-        raise InvalidSceneError(f'goal {scene.goal.tolist()} is below the floor (z < 0)')
-    if problem := robot.joint_limit_problem(scene.start):
+    if goal is not None:
+        shoulder, reach = arm_reach(robot)
+        dist = float(np.linalg.norm(goal - shoulder))
+        if dist > reach:
+            raise InvalidSceneError(
+                f'goal {goal.tolist()} is out of reach: {dist:.3f} m from the shoulder, '
+                f'the arm reaches {reach:.3f} m')
+        if goal[2] < 0.0:
+            raise InvalidSceneError(f'goal {goal.tolist()} is below the floor (z < 0)')
+    if problem := robot.joint_limit_problem(start):
         raise InvalidSceneError(f'start configuration is outside the joint limits: {problem}')
-    d_all = _capsule_box_distances(robot, data, scene.boxes, robot.capsules)
+    d_all = _capsule_box_distances(robot, data, boxes, robot.capsules)
     if (d_all < 0).any():
         i, j = np.argwhere(d_all < 0)[0]
         raise InvalidSceneError(f'start configuration collides: {robot.capsules[i].link} '
-                                f'with obstacle {scene.boxes[j].name!r}')
-    for box in scene.boxes:
-        if np.all(np.abs(box.rotation.T @ (scene.goal - box.position)) <= box.half_extents):
-            raise InvalidSceneError(f'goal {scene.goal.tolist()} is inside obstacle '
-                                    f'{box.name!r}')
+                                f'with obstacle {boxes[j].name!r}')
+    if goal is not None:
+        for box in boxes:
+            if np.all(np.abs(box.rotation.T @ (goal - box.position)) <= box.half_extents):
+                raise InvalidSceneError(f'goal {goal.tolist()} is inside obstacle '
+                                        f'{box.name!r}')
 
 
 # ---------------------------------------------------------------------------- MO-IRL presets
@@ -300,6 +321,40 @@ DEFAULT_IRL_OPTIONS = MoIrlOptions(
 
 def _knots(n: int) -> str:
     return f'{n} knot' + ('' if n == 1 else 's')
+
+
+def demonstration_limit_problem(robot: RobotModel, traj: Trajectory) -> str | None:
+    """Say how a demonstration leaves the robot's limits, or return None if it keeps them.
+
+    A knot may leave the joint limits by up to DEMO_LIMIT_TOLERANCE and move up to
+    DEMO_VELOCITY_FACTOR x the velocity limits (a real arm's encoders and a soft stop do);
+    beyond, the first such knot and its joints are named.
+
+    Args:
+        robot: the robot model.
+        traj: the demonstration; xs (T+1, 2 nq) = [q, v].
+    """
+    nq = robot.model.nq
+    q, v = traj.xs[:, :nq], traj.xs[:, nq:]
+    outside = np.flatnonzero(robot.outside_position_limits(
+        q, tolerance=DEMO_LIMIT_TOLERANCE).any(axis=1))
+    if outside.size:
+        k = int(outside[0])
+        problem = robot.joint_limit_problem(q[k], tolerance=DEMO_LIMIT_TOLERANCE)
+        return (f'demonstration leaves the joint limits by more than {DEMO_LIMIT_TOLERANCE:g} '
+                f'rad in {_knots(outside.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
+                f'{problem}')
+    limit = robot.model.velocityLimit
+    top = DEMO_VELOCITY_FACTOR * limit
+    fast = np.flatnonzero((np.abs(v) > top).any(axis=1))
+    if fast.size:
+        k = int(fast[0])
+        joints = ', '.join(f'{robot.joint_names[j]} {v[k, j]:g} rad/s (limit {limit[j]:.4g})'
+                           for j in np.flatnonzero(np.abs(v[k]) > top))
+        return (f'demonstration moves faster than {DEMO_VELOCITY_FACTOR:g} x the velocity '
+                f'limits in {_knots(fast.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
+                f'{joints}')
+    return None
 
 
 # ---------------------------------------------------------------------------- the task
@@ -454,27 +509,9 @@ class KukaTask(Task):
                 f'{nx} state values (q, v) and {self.model.nv} torques')
         traj = validate_trajectory(traj, nx=nx, nu=self.model.nv, dt=self.scene.dt,
                                    horizon=None if any_horizon else self.scene.horizon)
-        q, v = traj.xs[:, :self.nq], traj.xs[:, self.nq:]
-        outside = np.flatnonzero(self.robot.outside_position_limits(
-            q, tolerance=DEMO_LIMIT_TOLERANCE).any(axis=1))
-        if outside.size:
-            k = int(outside[0])
-            problem = self.robot.joint_limit_problem(q[k], tolerance=DEMO_LIMIT_TOLERANCE)
-            raise InvalidDemonstrationError(
-                f'demonstration leaves the joint limits by more than {DEMO_LIMIT_TOLERANCE:g} '
-                f'rad in {_knots(outside.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
-                f'{problem}')
-        top = DEMO_VELOCITY_FACTOR * self.model.velocityLimit
-        fast = np.flatnonzero((np.abs(v) > top).any(axis=1))
-        if fast.size:
-            k = int(fast[0])
-            joints = ', '.join(f'{self.robot.joint_names[j]} {v[k, j]:g} rad/s (limit '
-                               f'{self.model.velocityLimit[j]:.4g})'
-                               for j in np.flatnonzero(np.abs(v[k]) > top))
-            raise InvalidDemonstrationError(
-                f'demonstration moves faster than {DEMO_VELOCITY_FACTOR:g} x the velocity '
-                f'limits in {_knots(fast.size)}, first at knot {k} (t = {k * traj.dt:.3f} s): '
-                f'{joints}')
+        problem = demonstration_limit_problem(self.robot, traj)
+        if problem:
+            raise InvalidDemonstrationError(problem)
         return traj
 
     def irl_options(self, variant: str = 'default') -> MoIrlOptions:
