@@ -32,6 +32,7 @@ help:
 	@echo "make demo   set up (first run only) and run the teaching-loop demo"
 	@echo "make test   set up (first run only) and run the test suite"
 	@echo "make bench  run every benchmark under bench/ and print its figures"
+	@echo "make lint   run ament_flake8 over the Python (also a test of make test)"
 	@echo "make clean  remove build/ install/ log/; make distclean also removes .venv"
 
 setup: $(STAMPS)/workspace
@@ -78,6 +79,10 @@ lock: $(STAMPS)/venv
 	$(VPY) -m pip install -q --dry-run --ignore-installed --report $(VENV)/lock-report.json \
 	  -r requirements.in
 	$(VPY) tools/write_lock.py $(VENV)/lock-report.json requirements.txt
+
+# ament_flake8 as colcon test runs it (test/test_flake8.py, part of make test, runs the same).
+lint: $(STAMPS)/workspace
+	$(VENV)/bin/ament_flake8 moirl_ros sim_bridge test bench tools setup.py
 
 clean:
 	rm -rf build install log

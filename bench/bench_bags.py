@@ -30,10 +30,9 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 from moirl_ros import bags
 from moirl_ros.ros_domain import use_local_domain
+import numpy as np
 
 RATE_HZ = 250
 JOINTS = [f'iiwa_joint_{i}' for i in range(1, 8)]

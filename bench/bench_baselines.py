@@ -32,12 +32,11 @@ import statistics
 import sys
 
 from bench_kuka_learn import ok, perturbed_task    # bench/ is the script's directory
-import numpy as np
-
 from moirl_ros import api
 from moirl_ros.core.irl.metrics import evaluate, time_to_usable
 from moirl_ros.core.tasks import get_task
 from moirl_ros.reproduce import LABELS, samples_used
+import numpy as np
 
 ALGORITHMS = ('mo', 'is', 'pi2')
 

@@ -27,11 +27,10 @@ import pathlib
 import sys
 
 from bench_mpc import closed_loop, executed_trajectory
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning_state import LearningState
+import numpy as np
 
 
 def hold_fixed_point(task, weights, x, *, knots: int, hold_s: float = 0.5,

@@ -45,14 +45,12 @@ import statistics
 import sys
 import time
 
-import numpy as np
-import pinocchio  # noqa: F401  (before mim_solvers)
-
 from moirl_ros.core.irl.identifiability import transfer_weights
 from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import MoIrl
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.kuka import builtin_scene, JOINT_LIMIT_SCALE, KukaTask
+import numpy as np
 
 VARIANTS = ('default', 'paper')
 

@@ -22,10 +22,9 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 from moirl_ros.core import residuals
 from moirl_ros.core.tasks import get_task
+import numpy as np
 
 TOL = 1e-4
 MAX_ITER = 100

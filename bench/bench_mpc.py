@@ -22,12 +22,11 @@ from __future__ import annotations
 import argparse
 import statistics
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import ARM_TASKS, get_task
 from moirl_ros.robots import Scene
+import numpy as np
 from sim_bridge.mujoco_sim import MujocoSim
 
 

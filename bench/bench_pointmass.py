@@ -19,11 +19,10 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import moirl, MoIrlOptions
 from moirl_ros.core.tasks.pointmass import builtin_scene, PointMassTask
+import numpy as np
 
 ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
 

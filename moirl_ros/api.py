@@ -11,8 +11,6 @@ import time
 from typing import Callable
 import warnings
 
-import numpy as np
-
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    InvalidSceneError, MoirlError)
@@ -22,6 +20,7 @@ from moirl_ros.core.irl.moirl import moirl, MoIrlOptions
 from moirl_ros.core.irl.pi2 import pi2irl, Pi2IrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.tasks import ARM_TASKS, get_task
+import numpy as np
 
 
 def _mo(demo, *, features, rng, callback, options=None):

@@ -30,6 +30,15 @@ import time
 from typing import Any, Literal, TYPE_CHECKING
 import warnings
 
+from moirl_ros.core.errors import (
+    BagCorruptError,
+    BagError,
+    BagMessageTypeError,
+    BagMetadataError,
+    BagStorageError,
+    BagTopicError,
+    BagWriteError,
+)
 import numpy as np
 from rosbags.interfaces import (
     Connection,
@@ -59,16 +68,6 @@ from rosbags.typesys import (
     TypesysError,
 )
 import yaml
-
-from moirl_ros.core.errors import (
-    BagCorruptError,
-    BagError,
-    BagMessageTypeError,
-    BagMetadataError,
-    BagStorageError,
-    BagTopicError,
-    BagWriteError,
-)
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore

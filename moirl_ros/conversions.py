@@ -9,10 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
-import numpy as np
-
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.robots import Box, Scene as GeometryScene
+import numpy as np
 
 # =============================================================================================
 # Scene  <->  moirl_msgs/Scene

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import hashlib
 
-import numpy as np
-
 from moirl_ros import conversions
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, MIN_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
@@ -18,6 +16,7 @@ from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.ocp import FeatureOCP
 from moirl_ros.core.tasks import check_arm_task, get_task
+import numpy as np
 
 
 class DemonstrationLearner:

@@ -13,14 +13,13 @@ import dataclasses
 import os
 from typing import Callable, Sequence
 
-import numpy as np
-
 from moirl_ros import api
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, RenderError
 from moirl_ros.core.irl.metrics import evaluate, feature_distance, time_to_usable
 from moirl_ros.core.tasks import ARM_TASKS
 from moirl_ros.output import write_json
+import numpy as np
 
 TASKS = ('pm1', 'pm2', 'pm3', 'kuka', 'kuka_changed')
 ALGORITHMS = ('mo', 'is', 'pi2')

@@ -23,11 +23,10 @@ import sys
 import threading
 import time
 
-import numpy as np
-
 from moirl_ros.argtypes import positive_float
 from moirl_ros.output import write_json
 from moirl_ros.ros_domain import UDP_LOOPBACK_PROFILE, use_local_domain, use_udp_loopback
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent

@@ -33,12 +33,11 @@ if 'MUJOCO_GL' not in os.environ:
     elif ctypes.util.find_library('OSMesa'):
         os.environ['MUJOCO_GL'] = 'osmesa'
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
 from moirl_ros.core.errors import (  # noqa: E402
     InvalidCommandError, InvalidOptionsError, InvalidSceneError, RenderError)
 from moirl_ros.robots import load_robot, RobotModel, Scene  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 #: Prefix of the obstacle geoms written by moirl_ros.robots.add_scene.
 OBSTACLE_PREFIX = 'obstacle_'

@@ -47,13 +47,6 @@ import os
 import sys
 import time
 
-import numpy as np
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, QoSReliabilityPolicy
-from rclpy.time import Time
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
 from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import scene_to_msg, SceneSpec, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
@@ -63,8 +56,14 @@ from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import make_executor, run_node
 from moirl_ros.robots import load_robot
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
+from std_msgs.msg import Float64MultiArray
 
 COMMAND_TOPIC = '/effort_controller/commands'
 JOINT_STATES_TOPIC = '/joint_states'

@@ -7,6 +7,9 @@ import statistics
 import subprocess
 import time
 
+from moirl_msgs.msg import Demonstration
+from moirl_ros import bags
+from moirl_ros.msg_utils import message_to_dict
 import numpy as np
 import pytest
 import rclpy
@@ -18,10 +21,6 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from support import bag_messages as m
 import yaml
-
-from moirl_msgs.msg import Demonstration
-from moirl_ros import bags
-from moirl_ros.msg_utils import message_to_dict
 
 JS_TOPIC = '/replay/joint_states'
 DEMO_TOPIC = '/replay/demonstration'

@@ -11,6 +11,12 @@ import json
 import os
 import sys
 
+from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
+from moirl_ros import bags, conversions
+from moirl_ros.core.tasks import get_task
+from moirl_ros.msg_utils import message_to_dict
+from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
+from moirl_ros.nodes.qos import STATUS_QOS
 import numpy as np
 import pytest
 import rclpy
@@ -20,13 +26,6 @@ from rclpy.serialization import deserialize_message, serialize_message
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, resume_replay, wait_for
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-
-from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
-from moirl_ros import bags, conversions
-from moirl_ros.core.tasks import get_task
-from moirl_ros.msg_utils import message_to_dict
-from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
-from moirl_ros.nodes.qos import STATUS_QOS
 
 BIN = os.path.dirname(sys.executable)
 IRL_NODE = os.path.join(BIN, 'irl_node')

@@ -14,6 +14,17 @@ import subprocess
 import sys
 import time
 
+from moirl_msgs.msg import Demonstration
+from moirl_ros import bag_commands, bags, cli
+from moirl_ros.core.errors import (
+    BagCorruptError,
+    BagError,
+    BagMessageTypeError,
+    BagMetadataError,
+    BagStorageError,
+    BagTopicError,
+)
+from moirl_ros.msg_utils import message_to_dict
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -26,18 +37,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from support import bag_messages as m
 import yaml
-
-from moirl_msgs.msg import Demonstration
-from moirl_ros import bag_commands, bags, cli
-from moirl_ros.core.errors import (
-    BagCorruptError,
-    BagError,
-    BagMessageTypeError,
-    BagMetadataError,
-    BagStorageError,
-    BagTopicError,
-)
-from moirl_ros.msg_utils import message_to_dict
 
 HERE = Path(__file__).resolve().parent
 STREAM = 40  # joint states per demonstration in these tests

@@ -3,9 +3,8 @@
 import pathlib
 import sys
 
-import pytest
-
 from moirl_ros import cli, teaching_demo
+import pytest
 
 
 def test_options_reach_the_demo_and_bad_mpc_params_exit_2(capsys):

@@ -4,12 +4,11 @@ import json
 import os
 import re
 
-import pytest
-import yaml
-
 from moirl_ros import cli
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.tasks.pointmass import builtin_scene, PointMassScene
+import pytest
+import yaml
 
 CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config')
 KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio', 'feature_distance',

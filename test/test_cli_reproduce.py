@@ -5,9 +5,8 @@ report.json holds the learn keys per task and algorithm.
 
 import json
 
-import numpy as np
-
 from moirl_ros import cli
+import numpy as np
 from sim_bridge.mujoco_sim import PATH_COLOURS
 
 LEARN_KEYS = {'task', 'iterations', 'oc_solves', 'wall_time_s', 'cost_ratio',

@@ -3,16 +3,15 @@
 import math
 
 from builtin_interfaces.msg import Time
-import numpy as np
-import pytest
-from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
-
 from moirl_msgs.msg import CostWeights, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
                                    InvalidWeightsError)
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 
 NAMES = [f'iiwa_joint_{i}' for i in range(1, 8)]
 

@@ -4,9 +4,6 @@ Result type, history, determinism, learning, and the dynamic consistency of the 
 rollouts.
 """
 
-import numpy as np
-import pytest
-
 from moirl_ros import api
 from moirl_ros.core.errors import InvalidOptionsError
 from moirl_ros.core.irl import IrlResult, isirl, IsIrlOptions, pi2irl, Pi2IrlOptions
@@ -14,6 +11,8 @@ from moirl_ros.core.irl.metrics import cost_ratio
 from moirl_ros.core.irl.sampling import (integrate_controls, noisy_rollouts, RolloutNoise,
                                          stomp_covariance)
 from moirl_ros.core.tasks import get_task
+import numpy as np
+import pytest
 
 
 @pytest.fixture(scope='module')

@@ -1,10 +1,9 @@
 """Demonstrations: the Trajectory type, its validation, resampling and velocities."""
 
-import numpy as np
-import pytest
-
 from moirl_ros.core.demo import resample, Trajectory, validate_trajectory, velocity_from_positions
 from moirl_ros.core.errors import InvalidDemonstrationError, MoirlError
+import numpy as np
+import pytest
 
 
 def make(T=10, nx=4, nu=2, dt=0.05):

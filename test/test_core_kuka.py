@@ -4,11 +4,6 @@ import dataclasses
 import os
 import types
 
-import mujoco
-import numpy as np
-import pinocchio as pin
-import pytest
-
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
@@ -16,6 +11,10 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsErro
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks import kuka
 from moirl_ros.robots import Scene
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
 

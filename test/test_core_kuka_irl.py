@@ -3,10 +3,6 @@
 Also the prior for features one demonstration cannot identify.
 """
 
-import numpy as np
-import pinocchio  # noqa: F401  (before mim_solvers)
-import pytest
-
 from moirl_ros import api
 from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError
 from moirl_ros.core.irl import MoIrl, moirl, MoIrlOptions
@@ -15,6 +11,8 @@ from moirl_ros.core.irl.identifiability import (feature_families, feature_family
 from moirl_ros.core.irl.metrics import evaluate
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks import kuka
+import numpy as np
+import pytest
 
 
 @pytest.fixture(scope='module')

@@ -2,9 +2,6 @@
 
 import dataclasses
 
-import numpy as np
-import pytest
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    InvalidWeightsError, LearningFinishedError,
@@ -15,6 +12,8 @@ from moirl_ros.core.irl.moirl import (box_vertex_step, lbfgsb_step, step_objecti
                                       subset_starts, subset_weights)
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.pointmass import PointMassTask
+import numpy as np
+import pytest
 
 
 @pytest.fixture(scope='module')

@@ -1,13 +1,12 @@
 """The model-predictive controller on the Kuka task (ROS-free, real Crocoddyl)."""
 
-import numpy as np
-import pinocchio as pin
-import pytest
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidDemonstrationError, InvalidWeightsError
 from moirl_ros.core.mpc import ModelPredictiveController
 from moirl_ros.core.tasks import get_task
+import numpy as np
+import pinocchio as pin
+import pytest
 
 
 @pytest.fixture(scope='module')

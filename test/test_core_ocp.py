@@ -1,14 +1,13 @@
 """FeatureOCP on real Crocoddyl (PM1): features, the cost invariant, weights in place."""
 
 import crocoddyl
-import numpy as np
-import pytest
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
                                    SolverDivergedError)
 from moirl_ros.core.ocp import FeatureOCP, Penalty
 from moirl_ros.core.tasks import get_task
+import numpy as np
+import pytest
 
 
 @pytest.fixture(scope='module')

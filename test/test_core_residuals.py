@@ -4,14 +4,13 @@ import logging
 import os
 
 import crocoddyl
-import numpy as np
-import pinocchio as pin
-import pytest
-
 from moirl_ros.core import residuals
 from moirl_ros.core.residuals import (capsule_box_residual, native_available,
                                       ResidualModelCapsuleBoxPy, segment_box_distance)
 from moirl_ros.robots import Box, load_robot
+import numpy as np
+import pinocchio as pin
+import pytest
 
 needs_native = pytest.mark.skipif(not native_available(),
                                   reason='moirl_ros.native._native not built')

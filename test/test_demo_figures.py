@@ -4,14 +4,13 @@ The learning-curve / path figure and the MuJoCo scene render with its legend; it
 about a colliding demonstration.
 """
 
-import numpy as np
-from PIL import Image
-import pytest
-
 from moirl_msgs.msg import IrlStatus
 from moirl_ros import plots, teaching_demo
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
+import numpy as np
+from PIL import Image
+import pytest
 
 
 @pytest.fixture(scope='module')

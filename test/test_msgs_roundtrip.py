@@ -6,15 +6,14 @@ import sys
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Pose
+from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
+from moirl_ros.msg_utils import message_to_dict
 import pytest
 import rclpy
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from shape_msgs.msg import SolidPrimitive
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
-from moirl_ros.msg_utils import message_to_dict
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

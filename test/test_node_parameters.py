@@ -5,11 +5,10 @@ Parameters are checked by function and by process.
 
 from pathlib import Path
 
-import pytest
-
 from moirl_ros.core.errors import InvalidOptionsError
 from moirl_ros.core.irl.moirl import MoIrlOptions
 from moirl_ros.nodes.parameters import parameter_error, typed_value
+import pytest
 
 
 @pytest.mark.parametrize('default, value, expected', [

@@ -16,19 +16,18 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
-from std_srvs.srv import Trigger
-
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.tasks import get_task
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, STATUS_QOS
 from moirl_ros.nodes.qos import LATCHED as WEIGHTS_QOS
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+from std_srvs.srv import Trigger
 
 IRL_NODE = os.path.join(os.path.dirname(sys.executable), 'irl_node')
 #: One MO-IRL run on the Kuka demonstration: ~15 iterations of ~0.2 s, slower under load.

@@ -19,6 +19,11 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from moirl_msgs.msg import CostWeights, Demonstration, Scene
+from moirl_ros import conversions
+from moirl_ros.core.demo import Trajectory
+from moirl_ros.core.tasks import get_task
+from moirl_ros.core.weights import save_weights_file
 import numpy as np
 import pytest
 import rclpy
@@ -29,12 +34,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
-
-from moirl_msgs.msg import CostWeights, Demonstration, Scene
-from moirl_ros import conversions
-from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.tasks import get_task
-from moirl_ros.core.weights import save_weights_file
 
 BIN = os.path.dirname(sys.executable)
 SIM_NODE = os.path.join(BIN, 'sim_node')

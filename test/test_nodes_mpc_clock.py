@@ -17,14 +17,13 @@ from __future__ import annotations
 import signal
 import time
 
+from moirl_ros.core.tasks import get_task
 import numpy as np
 import pytest
 from ros_helpers import DISCOVERY_TIMEOUT_S, log_stamp
 from sensor_msgs.msg import JointState
 from test_nodes_mpc import (GOAL_TOLERANCE_M, motion, positions, REACH_TIMEOUT_S, running_loop,
                             SCENE_FILE)
-
-from moirl_ros.core.tasks import get_task
 
 STALL_S = 0.5
 #: How late (s) a command may reach the test's probe after mpc_node sent it. On a loaded

@@ -9,6 +9,8 @@ import sys
 import time
 
 from geometry_msgs.msg import Pose
+from moirl_msgs.msg import Demonstration, Scene
+from moirl_ros.robots import load_robot
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -20,9 +22,6 @@ from scipy.interpolate import CubicSpline
 from sensor_msgs.msg import JointState
 from shape_msgs.msg import SolidPrimitive
 from std_srvs.srv import Trigger
-
-from moirl_msgs.msg import Demonstration, Scene
-from moirl_ros.robots import load_robot
 
 RATE_HZ = 250.0
 DT = 0.01

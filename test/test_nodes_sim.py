@@ -6,6 +6,8 @@ import subprocess
 import sys
 import time
 
+from moirl_msgs.msg import Scene as SceneMsg
+from moirl_ros.conversions import scene_from_msg, scenes_equal
 import numpy as np
 import pytest
 import rclpy
@@ -13,12 +15,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
-from moirl_msgs.msg import Scene as SceneMsg
-from moirl_ros.conversions import scene_from_msg, scenes_equal
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import load_scene
+from std_msgs.msg import Float64MultiArray
 
 SIM_NODE = os.path.join(os.path.dirname(sys.executable), 'sim_node')
 LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,

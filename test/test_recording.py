@@ -1,15 +1,14 @@
 """moirl_ros.core.recording: segmentation, resampling, velocities and RNEA torques (no ROS)."""
 
-import numpy as np
-import pinocchio as pin
-import pytest
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    RecordingInterruptedError)
 from moirl_ros.core.recording import (knot_times, MotionSegmenter, SampleBuffer,
                                       samples_to_trajectory, validate_samples, zoh_interval_means)
 from moirl_ros.robots import load_robot
+import numpy as np
+import pinocchio as pin
+import pytest
 
 RATE_HZ = 250.0
 N = 7

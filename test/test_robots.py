@@ -1,13 +1,12 @@
 """The robot models: Pinocchio and MuJoCo agree, names resolve, bad names fail clearly."""
 
+from moirl_ros.core.errors import InvalidSceneError, UnknownRobotError
+from moirl_ros.robots import add_scene, Box, known_robots, load_robot, Scene
+from moirl_ros.robots import iiwa14
 import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from moirl_ros.core.errors import InvalidSceneError, UnknownRobotError
-from moirl_ros.robots import add_scene, Box, known_robots, load_robot, Scene
-from moirl_ros.robots import iiwa14
 
 TOL = 1e-10
 

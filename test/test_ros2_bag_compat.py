@@ -46,15 +46,6 @@ import sys
 import textwrap
 import zlib
 
-import numpy as np
-import pytest
-from rosbags.interfaces import QosDurability, QosHistory, QosReliability
-from rosbags.typesys import get_types_from_msg
-from sensor_msgs.msg import JointState
-from support import bag_messages as m
-from support import ros2_bag_record as rec
-import yaml
-
 from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import bag_commands, bags, conversions
 from moirl_ros.core.demo import Trajectory
@@ -63,6 +54,14 @@ from moirl_ros.core.errors import (BagMessageTypeError, InvalidDemonstrationErro
 from moirl_ros.core.tasks import get_task
 from moirl_ros.learning import DemonstrationLearner
 from moirl_ros.msg_utils import message_to_dict
+import numpy as np
+import pytest
+from rosbags.interfaces import QosDurability, QosHistory, QosReliability
+from rosbags.typesys import get_types_from_msg
+from sensor_msgs.msg import JointState
+from support import bag_messages as m
+from support import ros2_bag_record as rec
+import yaml
 
 MOIRL = os.path.join(os.path.dirname(sys.executable), 'moirl')
 STREAM = 40  # joint states per demonstration

@@ -5,9 +5,8 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 from moirl_ros import ros_domain
+import pytest
 
 
 def test_reservations_never_share_a_domain_nor_take_the_by_hand_one():

@@ -3,12 +3,11 @@
 import math
 import sys
 
-import numpy as np
-import pytest
-
 from moirl_ros.conversions import scene_from_msg, scene_to_msg, scenes_equal, SceneSpec
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.robots import Box, Scene
+import numpy as np
+import pytest
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import load_scene
 

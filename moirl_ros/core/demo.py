@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from moirl_ros.core.errors import InvalidDemonstrationError
+import numpy as np
 
 #: Relative tolerance on dt when a demonstration is checked against a problem's time step.
 DT_RTOL = 1e-6

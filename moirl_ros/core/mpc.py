@@ -25,12 +25,11 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidWeightsError,
                                    SolverDivergedError)
 from moirl_ros.core.ocp import FeatureOCP
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,14 +14,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Sequence
 
-import numpy as np
-
-import pinocchio  # noqa: F401  (must be imported before mim_solvers: boost libraries)
-import crocoddyl  # noqa: I100  (kept after pinocchio, above)
+# crocoddyl imports pinocchio, whose boost libraries mim_solvers needs loaded first.
+import crocoddyl
 import mim_solvers
-
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError, SolverDivergedError
+import numpy as np
 
 RUNNING = 'running'
 TERMINAL = 'terminal'

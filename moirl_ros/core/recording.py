@@ -20,12 +20,11 @@ import dataclasses
 import math
 from typing import Any, Sequence
 
-import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline
-
 from moirl_ros.core.demo import MIN_KNOTS, Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    RecordingInterruptedError)
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 #: Fewest raw samples a recording may have; a cubic spline needs 4 points to be a cubic.
 MIN_SAMPLES = 4

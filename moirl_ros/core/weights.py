@@ -5,10 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 import os
 
+from moirl_ros.core.errors import InvalidWeightsError
 import numpy as np
 import yaml
-
-from moirl_ros.core.errors import InvalidWeightsError
 
 
 def load_weights_file(path: str | os.PathLike) -> dict[str, float]:

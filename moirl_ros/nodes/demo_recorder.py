@@ -19,12 +19,6 @@ import datetime
 import re
 import sys
 
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, QoSReliabilityPolicy
-from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
-
 from moirl_msgs.msg import Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core import recording
@@ -38,6 +32,11 @@ from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
 from moirl_ros.robots import load_robot
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 NODE_NAME = 'demo_recorder'
 SCENE_TOPIC = '/moirl/scene'

@@ -18,11 +18,6 @@ import sys
 import threading
 import time
 
-import numpy as np
-from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
-from std_srvs.srv import Trigger
-
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus
 from moirl_ros import conversions
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
@@ -36,6 +31,10 @@ from moirl_ros.nodes.parameters import (check_parameter, check_positive,
                                         declare_parameters, parameter_error)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
 from moirl_ros.nodes.runner import run_node
+import numpy as np
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from std_srvs.srv import Trigger
 
 #: ROS parameter stand-ins for an unset (None) MO-IRL option, by its annotated type: a
 #: numeric option <= 0 or an empty string means unset.

@@ -26,14 +26,6 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-import numpy as np
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, QoSReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
-
 from moirl_msgs.msg import CostWeights, Demonstration, Scene
 from moirl_ros import conversions
 from moirl_ros.core.demo import Trajectory
@@ -46,6 +38,13 @@ from moirl_ros.nodes.parameters import (check_parameter, check_topic_parameter,
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 #: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
 #: before it plans from standing still (s). Discovering its publisher, another process, took

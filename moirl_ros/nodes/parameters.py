@@ -12,12 +12,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 import math
 
+from moirl_ros.core.errors import InvalidOptionsError
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.validate_topic_name import validate_topic_name
-
-from moirl_ros.core.errors import InvalidOptionsError
 
 #: name -> (default, description); a default of None accepts any type.
 ParameterTable = Mapping[str, tuple[object, str]]

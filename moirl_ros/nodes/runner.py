@@ -10,6 +10,8 @@ import signal
 import sys
 import threading
 
+from moirl_ros.core.errors import MoirlError
+from moirl_ros.msg_utils import rcl_error_line
 import rclpy
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import (InvalidServiceNameException, InvalidTopicNameException,
@@ -17,9 +19,6 @@ from rclpy.exceptions import (InvalidServiceNameException, InvalidTopicNameExcep
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-
-from moirl_ros.core.errors import MoirlError
-from moirl_ros.msg_utils import rcl_error_line
 
 #: How long (s) destroying the node and shutting rclpy down may take before the process is
 #: ended anyway. Fast DDS can deadlock when a participant is destroyed while its discovery

@@ -8,10 +8,9 @@ import math
 import os
 import xml.etree.ElementTree as ET
 
+from moirl_ros.core.errors import InvalidSceneError
 import numpy as np
 import pinocchio as pin
-
-from moirl_ros.core.errors import InvalidSceneError
 
 
 @dataclass(frozen=True)

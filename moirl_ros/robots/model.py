@@ -6,12 +6,11 @@ from dataclasses import dataclass, field
 import functools
 from typing import Callable
 
-import numpy as np
-import pinocchio as pin
-
 from moirl_ros.core.errors import UnknownRobotError
 from moirl_ros.robots import iiwa14
 from moirl_ros.robots.geometry import add_scene, Capsule, Scene
+import numpy as np
+import pinocchio as pin
 
 #: Default capsule radius for example-robot-data arms (their meshes are not used), m.
 DEFAULT_CAPSULE_RADIUS = 0.05

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Pose
+from moirl_msgs.msg import Demonstration, Scene
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from shape_msgs.msg import SolidPrimitive
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from moirl_msgs.msg import Demonstration, Scene
 
 JOINTS = [f'iiwa_joint_{i}' for i in range(1, 8)]
 #: Bag time of joint state j of demonstration k, ns (250 Hz streams, 10 s apart).

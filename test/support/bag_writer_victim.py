@@ -14,9 +14,8 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import bag_messages as m  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
-
 from moirl_ros.bags import DemonstrationBag  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 
 STREAM = 120  # joint states per complete demonstration
 

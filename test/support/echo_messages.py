@@ -7,12 +7,11 @@ import importlib
 import json
 import sys
 
+from moirl_ros.msg_utils import message_to_dict
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
-
-from moirl_ros.msg_utils import message_to_dict
 
 
 def load_type(name: str):

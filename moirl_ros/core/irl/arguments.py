@@ -8,9 +8,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TypeVar
 
-import numpy as np
-
 from moirl_ros.core.errors import InvalidOptionsError
+import numpy as np
 
 Options = TypeVar('Options')
 

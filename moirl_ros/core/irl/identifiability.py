@@ -19,9 +19,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 from moirl_ros.core.errors import InvalidOptionsError, InvalidWeightsError
+import numpy as np
 
 
 def feature_family(name: str) -> str:

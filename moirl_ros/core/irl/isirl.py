@@ -28,8 +28,6 @@ import dataclasses
 import time
 from typing import Callable
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import MoirlError, SolverDivergedError
 from moirl_ros.core.irl.arguments import learner_arguments
@@ -38,6 +36,7 @@ from moirl_ros.core.irl.moirl import subset_starts
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.irl.sampling import (fixed_mask, maxent_fit, noisy_rollouts, sample_diffs,
                                          SampleFitOptions, spread_units)
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidWeightsError, MoirlError
+import numpy as np
 
 #: SQP settings of evaluation rollouts: cold start, tolerance per unit of max(w).
 ROLLOUT_TOL = 1e-6

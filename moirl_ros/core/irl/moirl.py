@@ -21,9 +21,6 @@ import dataclasses
 import time
 from typing import Callable, Protocol, Sequence
 
-import numpy as np
-from scipy.optimize import minimize
-
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidOptionsError, InvalidWeightsError,
                                    LearningFinishedError, MoirlError, SolverDivergedError)
@@ -31,6 +28,8 @@ from moirl_ros.core.irl.arguments import learner_arguments
 from moirl_ros.core.irl.identifiability import feature_families, fill_unidentified
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.ocp import name_difference
+import numpy as np
+from scipy.optimize import minimize
 
 OcCallable = Callable[[np.ndarray, 'Trajectory | None'], Trajectory]
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)

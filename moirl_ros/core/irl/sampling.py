@@ -18,12 +18,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Sequence
 
-import numpy as np
-from scipy.optimize import minimize
-
 from moirl_ros.core.demo import Trajectory, validate_trajectory
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError, SolverDivergedError
 from moirl_ros.core.irl.moirl import step_objective
+import numpy as np
+from scipy.optimize import minimize
 
 
 def stomp_covariance(horizon: int) -> np.ndarray:

@@ -6,11 +6,10 @@ import abc
 from collections.abc import Mapping, Sequence
 import math
 
-import numpy as np
-
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, InvalidSceneError, InvalidWeightsError
 from moirl_ros.core.ocp import FeatureOCP
+import numpy as np
 
 
 class Task(abc.ABC):

@@ -23,9 +23,6 @@ import math
 import os
 
 import crocoddyl
-import numpy as np
-import pinocchio as pin
-
 from moirl_ros.core import residuals
 from moirl_ros.core.demo import MAX_KNOTS, Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
@@ -36,6 +33,8 @@ from moirl_ros.core.tasks.base import expert_weights_by_name, Task
 from moirl_ros.robots import Box, load_robot, RobotModel
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
                                        positive_number, scene_name)
+import numpy as np
+import pinocchio as pin
 
 #: SQP settings of the demonstration: tighter than the learner's (FINDINGS: <= 1e-6, or
 #: relative to the cost; with weights <= 1 costs are small).

@@ -15,15 +15,14 @@ import dataclasses
 import math
 
 import crocoddyl
-import numpy as np
-import pinocchio as pin
-
 from moirl_ros.core.demo import MAX_KNOTS, Trajectory
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import expert_weights_by_name, Task
 from moirl_ros.robots.geometry import (finite_vector, load_scene_file, positive_number,
                                        scene_name)
+import numpy as np
+import pinocchio as pin
 
 #: SQP tolerance of the demonstration: tighter than the learner's (FINDINGS: the
 #: demonstration should be solved to <= 1e-6).
