@@ -416,9 +416,12 @@ class BagRecorder:
         import difflib
 
         self._node.destroy_timer(self._absent_timer)
-        graph = [name for name, _ in self._node.get_topic_names_and_types()]
+        # Offered topics only: a requested one with only subscribers so far is in the graph
+        # too, and would be suggested for itself.
+        offered = [name for name, _ in self._node.get_topic_names_and_types()
+                   if self._node.count_publishers(name)]
         for name in sorted(self._topics - set(self._subscriptions) - self._skipped):
-            close = difflib.get_close_matches(name, graph, n=1)
+            close = difflib.get_close_matches(name, [t for t in offered if t != name], n=1)
             self._note(f'moirl record: note: no publisher of {name} after {ABSENT_NOTE_S:g} s; '
                        'still waiting for one'
                        + (f' (did you mean {close[0]}?)' if close else ''))

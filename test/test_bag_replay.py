@@ -271,11 +271,16 @@ def test_record_names_a_requested_topic_no_publisher_offers(tmp_path, node):
     """--topics with a typo: after ABSENT_NOTE_S the recorder says so, with the near name."""
     from moirl_ros.bag_commands import ABSENT_NOTE_S
     node.create_publisher(JointState, '/rec/joint_states', RELIABLE)
+    # Only a subscriber so far: in the graph, but not offered; never suggested for itself.
+    node.create_subscription(JointState, '/rec/later', lambda _msg: None, RELIABLE)
     log = tmp_path / 'record.log'
     argv = python_module('moirl_ros.cli', 'record', str(tmp_path / 'typo'), '--topics',
-                         '/rec/joint_state')
+                         '/rec/joint_state', '/rec/later')
     with process(argv, log_path=log):
-        wait_for(lambda: 'no publisher of' in log.read_text(),
-                 timeout=ABSENT_NOTE_S + DISCOVERY_TIMEOUT_S, what='the note', spin=node.spin)
+        wait_for(lambda: log.read_text().count('no publisher of') == 2,
+                 timeout=ABSENT_NOTE_S + DISCOVERY_TIMEOUT_S, what='the notes', spin=node.spin)
+    text = log.read_text()
     assert ('moirl record: note: no publisher of /rec/joint_state after 3 s; still waiting for '
-            'one (did you mean /rec/joint_states?)') in log.read_text(), log.read_text()
+            'one (did you mean /rec/joint_states?)') in text, text
+    assert ('moirl record: note: no publisher of /rec/later after 3 s; still waiting for '
+            'one\n') in text, text

@@ -107,6 +107,13 @@ def test_bad_ros_arguments_and_topic_names_exit_2_in_one_line(tmp_path):
         (['irl_node', '--ros-args', '-p', 'demonstration_topic:=/moirl/weights'],
          'irl_node: invalid parameters: parameter demonstration_topic names /moirl/weights, '
          "this node's moirl_msgs/CostWeights topic"),
+        (['mpc_node', '--ros-args', '-p', 'use_sim_time:=true', '-p',
+          'joint_states_topic:=/clock'],
+         "mpc_node: invalid parameters: parameter joint_states_topic names /clock, this node's "
+         'rosgraph_msgs/Clock topic'),
+        (['irl_node', '--ros-args', '-p', 'moirl.cost_gap_tol:=.nan'],
+         'irl_node: invalid parameters: parameter moirl.cost_gap_tol must be a finite number '
+         '(>= 0; a value <= 0 unsets it), got nan'),
         (['demo_recorder', '--ros-args', '-p', 'joint_states_topic:=/rosout'],
          'demo_recorder: invalid parameters: parameter joint_states_topic names /rosout, this '
          "node's rcl_interfaces/Log topic"),

@@ -72,8 +72,11 @@ def _as_parameter(field: str | None, requirement: str | None) -> str | None:
     if field is None or requirement is None or 'None' not in requirement:
         return requirement
     kinds = {f.name: _base_type(f.type) for f in dataclasses.fields(MoIrlOptions)}
-    unset = "''" if kinds.get(field) == 'str' else 'a value <= 0'
-    return requirement.replace('None', f'{unset} (unset)')
+    if kinds.get(field) == 'str':
+        return requirement.replace('None', "'' (unset)")
+    # A number <= 0 is read as None (options_from_parameters): only NaN is left to fail.
+    bound = requirement.replace(' or None', '').replace('None or ', '')
+    return f'a finite number ({bound}; a value <= 0 unsets it)'
 
 
 def options_from_parameters(values: dict[str, object]) -> MoIrlOptions:

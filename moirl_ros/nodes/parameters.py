@@ -110,7 +110,8 @@ def check_topic_types(node: Node, parameters: Mapping[str, tuple[str, type]],
     A node cannot publish or subscribe one topic name with two message types: rclpy's
     ``create_subscription`` then fails with "invalid allocator" and no parameter named.
     Names are compared as the node resolves them (namespace and remapping applied); the
-    node's /rosout and /parameter_events are among its topics.
+    node's /rosout and /parameter_events, and /clock under use_sim_time, are among its
+    topics.
 
     Args:
         node: the node, for name resolution.
@@ -118,9 +119,12 @@ def check_topic_types(node: Node, parameters: Mapping[str, tuple[str, type]],
         fixed: the node's other topic names -> message type.
     """
     from rcl_interfaces.msg import Log, ParameterEvent
+    from rosgraph_msgs.msg import Clock
+    own = {'/rosout': Log, '/parameter_events': ParameterEvent}
+    if node.get_parameter('use_sim_time').value:
+        own['/clock'] = Clock          # rclpy's time source subscribes to it
     owners: dict[str, tuple[str | None, type]] = {}     # resolved name -> (parameter, type)
-    for topic, msg_type in {'/rosout': Log, '/parameter_events': ParameterEvent,
-                            **fixed}.items():
+    for topic, msg_type in {**own, **fixed}.items():
         owners[node.resolve_topic_name(topic)] = (None, msg_type)
     for name, (topic, msg_type) in parameters.items():
         resolved = node.resolve_topic_name(topic)
