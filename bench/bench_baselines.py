@@ -61,7 +61,7 @@ def print_verdict(task: str, rows: dict) -> None:
     no_worse = all(mo['ratio'] <= rows[a]['ratio'] for a in baselines)
     reached = [LABELS[a] for a in ALGORITHMS if rows[a]['success']]
     times = '; '.join(
-        f'{LABELS[a]} ' + ('never' if rows[a]['usable_it'] is None else
+        f'{LABELS[a]} ' + ('never' if rows[a]['usable_min'] is None else
                            f'{rows[a]["usable_min"]:.3f} / {rows[a]["usable_median"]:.3f} s '
                            f'(iteration {rows[a]["usable_it"]} of {rows[a]["it"]})')
         for a in ALGORITHMS)
@@ -101,8 +101,9 @@ def main(argv=None) -> int:
                           'samples': samples_used(rep.result), 'ratio': ev.cost_ratio,
                           'goal': ev.goal_distance, 'coll': ev.collisions,
                           'success': ev.rollout.success, 'usable_it': usable_it,
-                          'usable_min': None if usable_it is None else min(usable),
-                          'usable_median': (None if usable_it is None
+                          # A repeat that never got there (none so far: seeded) is never.
+                          'usable_min': None if None in usable else min(usable),
+                          'usable_median': (None if None in usable
                                             else statistics.median(usable))}
             r = rows[algo]
             print(f'{task:6s} {LABELS[algo]:8s} wall min {r["min"]:7.3f} s  median '
