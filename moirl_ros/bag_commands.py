@@ -33,8 +33,9 @@ if TYPE_CHECKING:
 NOISE_TOPICS = frozenset({'/rosout', '/parameter_events'})
 #: How long a replay waits at its end for subscribers to acknowledge reliable messages.
 ACK_TIMEOUT_S = 5.0
-#: moirl record --topics: after this long, name each topic no publisher has offered yet.
-ABSENT_NOTE_S = 3.0
+#: moirl record --topics: after this long, name each topic no publisher has offered yet
+#: (longer than the teaching demo takes to start the nodes it records: about 6 s here).
+ABSENT_NOTE_S = 10.0
 #: ``moirl replay --clock`` without a rate: the nodes' control rate (ros2 bag play: 40 Hz).
 DEFAULT_CLOCK_HZ = 100.0
 CLOCK_TOPIC = '/clock'
@@ -421,7 +422,9 @@ class BagRecorder:
         offered = [name for name, _ in self._node.get_topic_names_and_types()
                    if self._node.count_publishers(name)]
         for name in sorted(self._topics - set(self._subscriptions) - self._skipped):
-            close = difflib.get_close_matches(name, [t for t in offered if t != name], n=1)
+            # A typo's distance: /moirl/wieghts for /moirl/weights, not any /moirl/ topic.
+            close = difflib.get_close_matches(name, [t for t in offered if t != name], n=1,
+                                              cutoff=0.8)
             self._note(f'moirl record: note: no publisher of {name} after {ABSENT_NOTE_S:g} s; '
                        'still waiting for one'
                        + (f' (did you mean {close[0]}?)' if close else ''))

@@ -280,7 +280,7 @@ def test_record_names_a_requested_topic_no_publisher_offers(tmp_path, node):
         wait_for(lambda: log.read_text().count('no publisher of') == 2,
                  timeout=ABSENT_NOTE_S + DISCOVERY_TIMEOUT_S, what='the notes', spin=node.spin)
     text = log.read_text()
-    assert ('moirl record: note: no publisher of /rec/joint_state after 3 s; still waiting for '
-            'one (did you mean /rec/joint_states?)') in text, text
-    assert ('moirl record: note: no publisher of /rec/later after 3 s; still waiting for '
+    assert ('moirl record: note: no publisher of /rec/joint_state after 10 s; still waiting '
+            'for one (did you mean /rec/joint_states?)') in text, text
+    assert ('moirl record: note: no publisher of /rec/later after 10 s; still waiting for '
             'one\n') in text, text
