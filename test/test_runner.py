@@ -17,7 +17,7 @@ import time
 from ros_helpers import DISCOVERY_TIMEOUT_S
 
 SCRIPT = textwrap.dedent("""
-    import argparse, sys, time
+    import argparse, os, sys, time
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -26,6 +26,7 @@ SCRIPT = textwrap.dedent("""
     from moirl_ros.nodes.runner import run_node
 
     CASE, TIMEOUT = sys.argv[1], float(sys.argv[2])
+    RELEASE = sys.argv[3] if len(sys.argv) > 3 else ''   # 'slow': built once this file exists
 
     class Probe(Node):
         instance = None
@@ -42,8 +43,12 @@ SCRIPT = textwrap.dedent("""
             if CASE == 'refuses':
                 raise MoirlError('parameter x must be > 0, got -1')
             if CASE == 'slow':
+                # Until the test releases it (at most 30 s): no timing assumption on a busy
+                # machine about when its signals land.
                 print('constructing', flush=True)
-                time.sleep(1.0)
+                deadline = time.monotonic() + 30.0
+                while not os.path.exists(RELEASE) and time.monotonic() < deadline:
+                    time.sleep(0.01)
             print('spinning', flush=True)
 
         def destroy_node(self):
@@ -64,8 +69,9 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def start(case: str, teardown_timeout_s: float) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, '-c', SCRIPT, case, str(teardown_timeout_s)],
+def start(case: str, teardown_timeout_s: float, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-c', SCRIPT, case, str(teardown_timeout_s),
+                             *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -116,17 +122,20 @@ def test_a_second_sigint_is_ignored_and_sigterm_ends_a_teardown_that_hangs():
     assert proc.returncode == -signal.SIGTERM
 
 
-def test_ctrl_c_while_the_node_is_built_stops_it_once_built_and_destroys_all_of_it():
-    proc = start('slow', 10.0)
+def test_ctrl_c_while_the_node_is_built_stops_it_once_built_and_destroys_all_of_it(tmp_path):
+    release = tmp_path / 'release'
+    proc = start('slow', 10.0, str(release))
     wait_line(proc, 'constructing')
     proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)                      # the signal lands during the construction
+    release.touch()
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert out.splitlines()[:2] == ['spinning', 'destroy_node'], (out, err)
 
 
-def test_a_second_ctrl_c_while_the_node_is_built_ends_it_at_once():
-    proc = start('slow', 10.0)
+def test_a_second_ctrl_c_while_the_node_is_built_ends_it_at_once(tmp_path):
+    proc = start('slow', 10.0, str(tmp_path / 'never'))
     wait_line(proc, 'constructing')
     proc.send_signal(signal.SIGINT)
     time.sleep(0.1)
