@@ -5,7 +5,7 @@ recorder as separate processes on localhost. The expert drives the simulated arm
 recorder records; that recording is the demonstration. The IRL node learns from it; then the
 simulation starts again from the same configuration and a learner mpc_node executes the task
 with the learned weights. Prints a summary and writes ``runs/<timestamp>/`` (``runs/latest``
-points to the newest): summary.json, teaching_demo.png, scene.png, the bag, every
+points to the newest that finished): summary.json, teaching_demo.png, scene.png, the bag, every
 process's log.
 """
 
@@ -42,7 +42,24 @@ TAKE_REJECTED = (('recorder', 'demonstration rejected'), ('recorder', 'motion no
 
 
 class DemoError(RuntimeError):
-    """A stage of the teaching demo failed; the message names it."""
+    """A stage of the teaching demo failed; the message names it.
+
+    Attributes:
+        status: the exit status for it: 2 when a node refused its input (it exited 2), else 1.
+    """
+
+    def __init__(self, message: str, *, status: int = 1):
+        super().__init__(message)
+        self.status = status
+
+
+def _last_line(path: pathlib.Path) -> str:
+    """Return the last non-empty line of a log ('' if none): a node's one-line error."""
+    try:
+        lines = path.read_text(errors='replace').splitlines()
+    except OSError:
+        return ''
+    return next((line for line in reversed(lines) if line.strip()), '')
 
 
 def _log(t0: float, text: str) -> None:
@@ -68,8 +85,12 @@ class Processes:
     def check(self) -> None:
         for name, proc in self.running.items():
             if proc.poll() is not None:
-                raise DemoError(f'{name} exited with code {proc.returncode}; see '
-                                f'{self.log_dir / (name + ".log")}')
+                log = self.log_dir / (name + '.log')
+                # Status 2: the node refused its input and said why in its last line.
+                said = _last_line(log) if proc.returncode == 2 else ''
+                raise DemoError(f'{name} exited with code {proc.returncode}'
+                                + (f': {said}' if said else '') + f'; see {log}',
+                                status=2 if proc.returncode == 2 else 1)
 
     def check_logs(self, fails: tuple[tuple[str, str], ...], *, what: str) -> None:
         """Raise DemoError naming the first line of a log that says ``what`` will not come.
@@ -246,12 +267,50 @@ def _run_dir(base: pathlib.Path) -> pathlib.Path:
         run = base / f'{stamp}-{suffix}'
         suffix += 1
     (run / 'logs').mkdir(parents=True)
-    latest = base / 'latest'
+    return run
+
+
+def _point_latest_at(run: pathlib.Path) -> None:
+    """Make <runs>/latest point at ``run`` (atomically), once the run has succeeded.
+
+    A failed run keeps its directory (its logs say why) but not the link: README's by-hand
+    loop reads runs/latest/expert_weights.yaml.
+    """
+    base = run.parent
     tmp = base / f'.latest-{os.getpid()}'
     tmp.unlink(missing_ok=True)
     tmp.symlink_to(run.name)
-    os.replace(tmp, latest)
-    return run
+    os.replace(tmp, base / 'latest')
+
+
+def check_arguments(*, scene_file: pathlib.Path, runs_dir: pathlib.Path,
+                    mpc_params: tuple[str, ...]) -> None:
+    """Refuse what would fail only after the nodes have started, naming it.
+
+    Raises:
+        MoirlError: the scene file cannot be read, is no Kuka task scene or names a robot
+            sim_node cannot simulate; an --mpc-param is not NAME:=VALUE or names no parameter
+            of mpc_node.
+        OSError: the runs directory cannot be created.
+    """
+    import difflib
+
+    from moirl_ros.core.errors import InvalidOptionsError
+    from moirl_ros.core.tasks import get_task
+    from moirl_ros.nodes.mpc_node import PARAMETERS
+
+    for param in mpc_params:
+        name, sep, _ = param.partition(':=')
+        if not sep or not name:
+            raise InvalidOptionsError(f'--mpc-param takes NAME:=VALUE, got {param!r}')
+        if name not in PARAMETERS and name != 'use_sim_time':
+            close = difflib.get_close_matches(name, list(PARAMETERS), n=1)
+            raise InvalidOptionsError(
+                f'--mpc-param {param}: mpc_node has no parameter {name!r}'
+                + (f' (did you mean {close[0]}?)' if close else ''))
+    task = get_task('kuka', scene=str(scene_file))
+    task.robot.mjcf()    # NotImplementedError for an arm without a MuJoCo model
+    runs_dir.mkdir(parents=True, exist_ok=True)
 
 
 def executed_motion(task, joint_states, *, dt: float):
@@ -454,6 +513,7 @@ def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
     summary['wall_time_s'] = time.monotonic() - t0
     summary['run_dir'] = str(run_dir)
     write_json(run_dir / 'summary.json', summary)
+    _point_latest_at(run_dir)
     return summary
 
 
@@ -466,7 +526,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='where runs/<time>/ and the runs/latest link go (default runs)')
     parser.add_argument('--execute-s', type=positive_float, default=2.5,
                         help='how long the learner executes (s, default 2.5)')
-    parser.add_argument('--no-bag', action='store_true', help='do not record the experiment')
+    parser.add_argument('--no-bag', action='store_true',
+                        help='record no bag (neither demonstrations_bag nor experiment_bag)')
     parser.add_argument('--mpc-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='a parameter of both mpc_nodes, e.g. knots:=40 (repeatable)')
     parser.add_argument('--dds-shared-memory', action='store_true',
@@ -476,9 +537,16 @@ def main(argv: list[str] | None = None) -> int:
                         "0.24-0.34 s in 6 of 31 runs); the user's own DDS settings (RMW, "
                         'profile, transports, static peers, range) are kept either way')
     args = parser.parse_args(argv)
-    bad = [p for p in args.mpc_param if ':=' not in p or p.startswith(':=')]
-    if bad:
-        parser.error(f'--mpc-param takes NAME:=VALUE, got {bad}')
+    from moirl_ros.core.errors import MoirlError
+    try:
+        check_arguments(scene_file=args.scene, runs_dir=args.runs,
+                        mpc_params=tuple(args.mpc_param))
+    except (MoirlError, NotImplementedError) as exc:
+        print(f'moirl demo: error: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f'moirl demo: error: --runs {args.runs}: {exc.strerror or exc}', file=sys.stderr)
+        return 2
     # Before any DDS participant, this process's too (the observer); children inherit it.
     udp = not args.dds_shared_memory and use_udp_loopback()
     # A domain no other run on this machine holds (make test's, a benchmark's), unless the
@@ -496,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except DemoError as exc:
         print(f'moirl demo: {exc}', file=sys.stderr)
-        return 1
+        return exc.status
     width = max(len(k) for k in summary)
     print('\nsummary')
     for key, value in summary.items():

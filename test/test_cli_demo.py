@@ -7,14 +7,58 @@ from moirl_ros import cli, teaching_demo
 import pytest
 
 
-def test_options_reach_the_demo_and_bad_mpc_params_exit_2(capsys):
+def test_options_reach_the_demo_and_bad_mpc_params_exit_2(capsys, tmp_path):
     # Options that come first reach the demo's own parser (argparse's REMAINDER used to drop
     # them: "unrecognized arguments: --no-bag").
-    with pytest.raises(SystemExit) as exc:
-        cli.main(['demo', '--no-bag', '--mpc-param', 'knots'])
-    assert exc.value.code == 2
+    runs = tmp_path / 'runs'
+    assert cli.main(['demo', '--no-bag', '--runs', str(runs), '--mpc-param', 'knots']) == 2
     err = capsys.readouterr().err
-    assert '--mpc-param takes NAME:=VALUE' in err and "'knots'" in err
+    assert "moirl demo: error: --mpc-param takes NAME:=VALUE, got 'knots'" in err, err
+    # A name mpc_node does not have: refused before any node starts, with the near one.
+    assert cli.main(['demo', '--runs', str(runs), '--mpc-param', 'knot:=40']) == 2
+    err = capsys.readouterr().err
+    assert ("moirl demo: error: --mpc-param knot:=40: mpc_node has no parameter 'knot' (did "
+            'you mean knots?)') in err, err
+    assert not runs.exists()
+
+
+def test_a_scene_the_demo_cannot_run_exits_2_before_anything_starts(capsys, tmp_path):
+    """A missing scene, or an arm sim_node cannot simulate: one line, exit 2, no run dir."""
+    runs = tmp_path / 'runs'
+    kuka = (pathlib.Path(__file__).resolve().parent.parent / 'config' / 'kuka.yaml')
+    panda = tmp_path / 'panda.yaml'
+    panda.write_text('\n'.join(
+        'robot: panda' if line.startswith('robot:') else line
+        for line in kuka.read_text().splitlines() if not line.startswith('start:')))
+    cases = [(tmp_path / 'missing.yaml', 'cannot read scene'),
+             (panda, "robot 'panda' has no MuJoCo model in moirl_ros: only iiwa14 can be "
+                     'simulated')]
+    for scene, words in cases:
+        assert cli.main(['demo', '--runs', str(runs), '--scene', str(scene)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith('moirl demo: error: ') and words in err, err
+        assert 'Traceback' not in err
+    assert not runs.exists()
+
+
+def test_a_node_refusing_its_parameter_fails_the_demo_with_its_words(tmp_path):
+    """A value the expert refuses (knots:=abc) ends the demo with the node's words.
+
+    It passes the demo's name check; the demo quotes the node's line, exits 2, and
+    runs/latest stays where the last good run left it.
+    """
+    import subprocess
+    runs = tmp_path / 'runs'
+    done = subprocess.run(
+        [sys.executable, '-m', 'moirl_ros.cli', 'demo', '--runs', str(runs), '--no-bag',
+         '--dds-shared-memory', '--mpc-param', 'knots:=abc'],
+        capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert ('moirl demo: expert exited with code 2: mpc_node: invalid parameters: parameter '
+            "knots must be an integer, got 'abc'; see ") in done.stderr, done.stderr
+    assert not (runs / 'latest').exists()
+    (failed,) = list(runs.iterdir())
+    assert (failed / 'logs' / 'expert.log').exists()     # its logs stay
 
 
 def test_demo_help_lists_its_options(capsys):
