@@ -289,7 +289,8 @@ def plot_teaching_demo(path, task, status, arrays, *,
     its = [s.iteration for s in status]
     ax = axes[0]
     ax.semilogy(its, [max(s.m2, 1e-12) for s in status], 'o-',
-                label='feature distance, per-feature normalised (m2)')
+                # Not irl_node's logged 'feature distance', which is m2 / ||Phi*||.
+                label='m2: normalised ||Phi* - Phi||')
     ax.semilogy(its, [max(abs(s.cost_gap), 1e-12) for s in status], 's-',
                 label='|cost gap| (relative; converged below 1 %)')
     for s in status:
@@ -297,7 +298,7 @@ def plot_teaching_demo(path, task, status, arrays, *,
             ax.axvline(s.iteration, color='r', alpha=0.2)
     ax.set_xlabel('MO-IRL iteration')
     ax.set_title('learning curves (red: rejected steps)')
-    ax.legend()
+    ax.legend(fontsize='small')
     demo_colour, exec_colour = colours
     for ax, (view, ij) in zip(axes[1:], _ARM_VIEWS):
         _boxes(ax, task.scene.boxes, ij)
