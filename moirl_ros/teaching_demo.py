@@ -284,8 +284,12 @@ def _point_latest_at(run: pathlib.Path) -> None:
 
 
 def check_arguments(*, scene_file: pathlib.Path, runs_dir: pathlib.Path,
-                    mpc_params: tuple[str, ...]) -> None:
+                    mpc_params: tuple[str, ...]):
     """Refuse what would fail only after the nodes have started, naming it.
+
+    Returns:
+        The KukaTask of the scene file (the experimenter's view: the expert's weights known),
+        for :func:`run`.
 
     Raises:
         MoirlError: the scene file cannot be read, is no Kuka task scene or names a robot
@@ -311,6 +315,7 @@ def check_arguments(*, scene_file: pathlib.Path, runs_dir: pathlib.Path,
     task = get_task('kuka', scene=str(scene_file))
     task.robot.mjcf()    # NotImplementedError for an arm without a MuJoCo model
     runs_dir.mkdir(parents=True, exist_ok=True)
+    return task
 
 
 def executed_motion(task, joint_states, *, dt: float):
@@ -412,22 +417,22 @@ def render_scene(path: pathlib.Path, task, arrays) -> None:
         title=f'{task.name}: the learner at the end of its run')
 
 
-def run(*, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
+def run(*, task, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: float,
         record_bag: bool, mpc_params: tuple[str, ...] = ()) -> dict:
     """Run the teaching loop once; returns the summary (also in summary.json).
 
     Args:
+        task: the KukaTask of ``scene_file`` (:func:`check_arguments` returns it).
+        scene_file: the scene file sim_node simulates.
         mpc_params: 'name:=value' parameters given to both mpc_nodes (expert and learner).
     """
     from moirl_ros import conversions, plots
     from moirl_ros.core.errors import RenderError
-    from moirl_ros.core.tasks import get_task
     from moirl_ros.core.weights import save_weights_file
 
     t0 = time.monotonic()
     run_dir = _run_dir(runs_dir)
     _log(t0, f'run directory {run_dir}')
-    task = get_task('kuka', scene=str(scene_file))  # the experimenter's view: expert known
     expert_file = run_dir / 'expert_weights.yaml'
     save_weights_file(expert_file, task.feature_names, task.expert_weights)
     processes = Processes(run_dir / 'logs')
@@ -539,8 +544,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from moirl_ros.core.errors import MoirlError
     try:
-        check_arguments(scene_file=args.scene, runs_dir=args.runs,
-                        mpc_params=tuple(args.mpc_param))
+        task = check_arguments(scene_file=args.scene, runs_dir=args.runs,
+                               mpc_params=tuple(args.mpc_param))
     except (MoirlError, NotImplementedError) as exc:
         print(f'moirl demo: error: {exc}', file=sys.stderr)
         return 2
@@ -556,7 +561,7 @@ def main(argv: list[str] | None = None) -> int:
                                        f'{UDP_LOOPBACK_PROFILE.name})' if udp else ''),
           flush=True)
     try:
-        summary = run(scene_file=args.scene.resolve(), runs_dir=args.runs,
+        summary = run(task=task, scene_file=args.scene.resolve(), runs_dir=args.runs,
                       execute_s=args.execute_s, record_bag=not args.no_bag,
                       mpc_params=tuple(args.mpc_param))
     except KeyboardInterrupt:
