@@ -31,6 +31,11 @@ if TYPE_CHECKING:
 
 #: Topics every node has; recording them by default would only add noise.
 NOISE_TOPICS = frozenset({'/rosout', '/parameter_events'})
+#: How long a replay waits by default, before its first message, for DDS discovery to match
+#: its publishers with the subscribers already running (s; ``--wait-for-subscribers``). On
+#: this project's loaded 2-core machine a publisher matched a running subscriber after
+#: 0.04-3.0 s (20 tries; bench/bench_replay_discovery.py prints the replay's own figures).
+DEFAULT_SUBSCRIBER_WAIT_S = 5.0
 #: How long a replay waits at its end for subscribers to acknowledge reliable messages.
 ACK_TIMEOUT_S = 5.0
 #: moirl record --topics: after this long, name each topic no publisher has offered yet
@@ -48,7 +53,10 @@ def register_commands(subparsers: Any) -> None:
         'replay', help='publish a bag on its topics with the recorded timing',
         description='Publish the messages of a rosbag2 bag (MCAP or sqlite3, e.g. from '
         '`ros2 bag record` or `moirl record`) on their topics, at the recorded times scaled '
-        'by --rate. Topics whose message type is not installed are skipped with a note.')
+        'by --rate. Topics whose message type is not installed are skipped with a note. '
+        'Before the first message it waits (by default up to '
+        f'{DEFAULT_SUBSCRIBER_WAIT_S:g} s) until DDS discovery has matched a subscriber on '
+        'every topic: see --wait-for-subscribers.')
     p.add_argument('bag', help='bag directory (or a .mcap / .db3 file)')
     p.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
     p.add_argument('--rate', type=positive_float, default=1.0,
@@ -56,13 +64,18 @@ def register_commands(subparsers: Any) -> None:
     p.add_argument('--start', type=nonnegative_float, default=0.0, metavar='S',
                    help='start S seconds into the bag (default 0)')
     p.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
-    p.add_argument('--wait-for-subscribers', type=nonnegative_float, default=0.0,
-                   metavar='TIMEOUT',
-                   help='first wait up to TIMEOUT s until every topic has --subscribers '
-                   'subscribers (default 0: do not wait)')
+    p.add_argument('--wait-for-subscribers', type=nonnegative_float,
+                   default=DEFAULT_SUBSCRIBER_WAIT_S, metavar='TIMEOUT',
+                   help='before the first message, wait up to TIMEOUT s (default '
+                   f'{DEFAULT_SUBSCRIBER_WAIT_S:g}) until every replayed topic has --subscribers '
+                   'matched subscribers, then replay at once: DDS discovery takes a while '
+                   '(up to 3 s measured here) to match the replay with subscribers that '
+                   'already run, and what goes out before reaches no one. A topic nobody '
+                   'subscribes to delays the start by TIMEOUT (noted); 0: do not wait')
     p.add_argument('--subscribers', type=positive_int, default=1, metavar='N',
                    help='how many subscribers per topic --wait-for-subscribers waits for '
-                   '(default 1)')
+                   '(default 1; give the number of nodes that subscribe to a topic, so the '
+                   'replay does not start once the first of them has matched)')
     p.add_argument('--start-paused', action='store_true',
                    help='after that, wait until the ~/resume service (std_srvs/Trigger, '
                    '/moirl_replay/resume) is called, e.g. once the subscribers see the topics')
@@ -181,7 +194,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float = 1.0,
-               start_s: float = 0.0, loop: bool = False, wait_for_subscribers_s: float = 0.0,
+               start_s: float = 0.0, loop: bool = False,
+               wait_for_subscribers_s: float = DEFAULT_SUBSCRIBER_WAIT_S,
                min_subscribers: int = 1,
                start_paused: bool = False, progress_interval_s: float = 1.0,
                clock_hz: float | None = None,
@@ -192,6 +206,10 @@ def replay_bag(reader: bags.BagReader, classes: dict[str, type], *, rate: float 
     as the subscriber of use_sim_time expects).
 
     Initialises rclpy (and shuts it down) unless it already is; Ctrl-C ends the replay cleanly.
+    Before the first message it waits up to ``wait_for_subscribers_s`` (0: not at all) until
+    every topic has ``min_subscribers`` matched subscribers: DDS discovery matches the
+    publishers with subscribers that already run only after a while, and a message sent
+    before reaches no one.
     ``start_paused`` waits for a call of the node's ``~/resume`` service (std_srvs/Trigger):
     a subscriber that sees the publisher calls it, so no message goes out before both ends of
     every topic have matched (DDS discovery is not symmetric in time).
@@ -330,7 +348,8 @@ def _note_unreceived(publishers: dict[str, Any], unmatched: dict[str, int]) -> N
         if count and not (latched and publisher.get_subscription_count()):
             print(f'moirl replay: note: {name}: {count} message(s) went out before any '
                   'subscriber had matched and reached no one; start the subscribers first '
-                  'and give --wait-for-subscribers TIMEOUT', file=sys.stderr)
+                  '(the replay waits --wait-for-subscribers TIMEOUT s for them)',
+                  file=sys.stderr)
 
 
 def _wait_for_acks(publishers: dict[str, Any], timeout_s: float) -> None:
@@ -354,13 +373,16 @@ def _wait_for_subscribers(publishers: dict[str, Any], timeout_s: float,
     import rclpy
 
     # Counted by our own publishers: what matters is that *they* matched every subscriber.
-    deadline = time.monotonic() + timeout_s
+    began = time.monotonic()
+    deadline = began + timeout_s
     try:
         while time.monotonic() < deadline:
             counts = [_unless_shut_down(p.get_subscription_count) for p in publishers.values()]
             if not rclpy.ok():
                 return False
             if all(c >= minimum for c in counts):
+                print(f'moirl replay: subscribers matched after {time.monotonic() - began:.2f} '
+                      f's ({minimum} or more on every topic)', file=sys.stderr, flush=True)
                 return True
             time.sleep(0.02)
     except KeyboardInterrupt:

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 import statistics
 import subprocess
+import sys
 import time
 
 from moirl_msgs.msg import Demonstration
@@ -25,6 +27,7 @@ import yaml
 JS_TOPIC = '/replay/joint_states'
 DEMO_TOPIC = '/replay/demonstration'
 N = 51  # joint states per replayed bag
+SUPPORT = Path(__file__).resolve().parent / 'support'
 #: Recorded spacing per rate: replayed, 20 ms at rate 1 and 10 ms at rate 10. Shorter spacings
 #: measure the scheduler of a loaded 2-core machine more than the replay (the bench does 0.4 ms).
 STEP_NS = {1.0: 20_000_000, 10.0: 100_000_000}
@@ -129,14 +132,62 @@ def test_replay_without_subscribers_says_its_messages_reached_no_one(tmp_path):
     path = tmp_path / 'bag'
     write_replay_bag(path, STEP_NS[10.0])
     proc = subprocess.run(python_module('moirl_ros.cli', 'replay', str(path), '--rate', '10',
-                                        '--progress', '0'),
+                                        '--progress', '0', '--wait-for-subscribers', '0'),
                           capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 0, proc.stderr
+    assert 'subscriber(s) after' not in proc.stderr, proc.stderr   # it did not wait
     assert f'sent {N + 1}/{N + 1} messages' in proc.stdout, proc.stdout
     for topic, count in ((JS_TOPIC, N), (DEMO_TOPIC, 1)):
         assert (f'moirl replay: note: {topic}: {count} message(s) went out before any '
-                'subscriber had matched and reached no one; start the subscribers first and '
-                'give --wait-for-subscribers TIMEOUT') in proc.stderr, proc.stderr
+                'subscriber had matched and reached no one; start the subscribers first (the '
+                'replay waits --wait-for-subscribers TIMEOUT s for them)') in proc.stderr, \
+            proc.stderr
+
+
+REPLAY_N = 500  # joint states of the bag replayed into a running subscriber
+
+
+@pytest.mark.parametrize('attempt', [1, 2, 3])
+def test_replay_into_a_running_subscriber_delivers_every_message(tmp_path, attempt):
+    """The commonest case: the subscriber runs, then `moirl replay BAG` with its defaults.
+
+    Without the default wait for discovery the replay (0.2 s at rate 10) went out before its
+    publisher had matched the subscriber: 0 of 500 delivered in 9 of 10 tries
+    (bench/bench_replay_discovery.py). Three attempts: it failed in some tries, not all.
+    """
+    path = tmp_path / 'bag'
+    with bags.BagWriter(path, storage='mcap') as bag:
+        bag.add_topic(JS_TOPIC, bags.JOINT_STATE_TYPE, qos=[bags.JOINT_STATE_QOS])
+        for stamp, raw in m.joint_stream(0, REPLAY_N):
+            bag.write(JS_TOPIC, raw, stamp)
+    sub_log = tmp_path / 'subscriber.log'
+
+    def received() -> int:
+        lines = [line for line in sub_log.read_text().splitlines() if line.startswith('received')]
+        return int(lines[-1].split()[1]) if lines else 0
+
+    argv = [sys.executable, str(SUPPORT / 'count_messages.py'), JS_TOPIC]
+    with process(argv, log_path=sub_log) as subscriber:
+        wait_for(lambda: 'ready' in sub_log.read_text(), timeout=DISCOVERY_TIMEOUT_S,
+                 what='the subscriber to subscribe')
+        replay = subprocess.run(python_module('moirl_ros.cli', 'replay', str(path), '--rate',
+                                              '10', '--progress', '0'),
+                                capture_output=True, text=True, timeout=60, check=False)
+        assert replay.returncode == 0, replay.stderr
+        # The replay ended once every message was acknowledged: the subscriber has them all,
+        # its callbacks may still be printing.
+
+        def delivered() -> bool:
+            assert subscriber.poll() is None, sub_log.read_text()
+            return received() >= REPLAY_N
+
+        with contextlib.suppress(TimeoutError):
+            wait_for(delivered, timeout=DISCOVERY_TIMEOUT_S, what='every message')
+    print(f'attempt {attempt}: {received()}/{REPLAY_N} delivered; {replay.stderr.strip()}')
+    assert f'sent {REPLAY_N}/{REPLAY_N} messages' in replay.stdout, replay.stdout
+    assert 'moirl replay: subscribers matched after' in replay.stderr, replay.stderr
+    assert 'reached no one' not in replay.stderr, replay.stderr
+    assert received() == REPLAY_N, replay.stderr
 
 
 @pytest.mark.parametrize('wait', ['--wait-for-subscribers', '--start-paused'])
