@@ -335,8 +335,9 @@ def executed_motion(task, joint_states, *, dt: float):
     times, q, v, tau = (np.array(column) for column in zip(*joint_states))
     moving = np.flatnonzero(np.abs(v).max(axis=1) > RECORDER_PARAMETERS['velocity_threshold'][0])
     start = max(int(moving[0]) - 1, 0) if moving.size else 0
+    # The simulator's exact log: interpolated, as the cut above is of exact velocities.
     return samples_to_trajectory(times[start:], q[start:], v[start:], tau[start:], dt=dt,
-                                 model=task.model)
+                                 model=task.model, estimator='interpolate')
 
 
 def mpc_rate_hz(windows: list[dict]) -> float | None:

@@ -1,10 +1,13 @@
 """moirl_ros.core.recording: segmentation, resampling, velocities and RNEA torques (no ROS)."""
 
+from moirl_ros.core import recording
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    RecordingInterruptedError)
-from moirl_ros.core.recording import (knot_times, MotionSegmenter, SampleBuffer,
-                                      samples_to_trajectory, validate_samples, zoh_interval_means)
+from moirl_ros.core.recording import (CONTEXT_S, knot_times, motion_span, MotionSegmenter,
+                                      position_noise, SampleBuffer, samples_to_trajectory,
+                                      smooth_positions, SPEED_WINDOW_MIN_SAMPLES,
+                                      SPEED_WINDOW_S, validate_samples, zoh_interval_means)
 from moirl_ros.robots import load_robot
 import numpy as np
 import pinocchio as pin
@@ -46,27 +49,31 @@ def run_segmenter(seg, t, q, v=None):
 
 
 @pytest.mark.parametrize('with_velocity', [True, False])
-def test_segmenter_finds_start_and_stop_of_a_still_move_still_signal(with_velocity):
+def test_segmenter_cuts_a_still_move_still_signal_with_its_rest_around_it(with_velocity):
     t, q, v = still_move_still()
     thr, still_time = 0.05, 0.25
     seg = MotionSegmenter(velocity_threshold=thr, still_time=still_time)
     found = run_segmenter(seg, t, q, v if with_velocity else None)
     assert len(found) == 1
     motion = found[0]
-    # The same rule, written out: speed per sample, first moving one, first still one after.
-    if with_velocity:
-        speed = np.abs(v).max(axis=1)
-    else:
-        speed = np.r_[0.0, np.abs(np.diff(q, axis=0)).max(axis=1) * RATE_HZ]
-    first_moving = int(np.argmax(speed > thr))
-    last_moving = len(t) - 1 - int(np.argmax(speed[::-1] > thr))
-    assert motion.payloads[0] == first_moving - 1  # the last still sample before the motion
-    assert motion.payloads[-1] == last_moving + 1  # the first still sample after it
-    assert list(motion.payloads) == list(range(first_moving - 1, last_moving + 2))
-    # Close to the true motion [0.5, 1.5] s: the threshold is crossed near both ends.
-    assert abs(motion.times[0] - 100.5) < 0.1 and abs(motion.times[-1] - 101.5) < 0.1
-    np.testing.assert_array_equal(motion.q, q[first_moving - 1:last_moving + 2])
+    # The true motion: the first and last samples whose speed exceeds the threshold.
+    moving = np.flatnonzero(np.abs(v).max(axis=1) > thr)
+    t_on, t_off = t[moving[0]], t[moving[-1]]
+    # Handed over with the CONTEXT_S before the fit saw it move (the fit lags by less than
+    # its window) and its still tail after it, contiguous.
+    assert motion.times[0] <= t_on - (CONTEXT_S - SPEED_WINDOW_S)
+    assert motion.times[-1] >= t_off + still_time
+    assert list(motion.payloads) == list(range(motion.payloads[0], motion.payloads[-1] + 1))
+    np.testing.assert_array_equal(motion.q, q[motion.payloads[0]:motion.payloads[-1] + 1])
     assert (motion.v is not None) == with_velocity and motion.tau is None
+    # The span brackets the motion: from the speed fit's window that saw it move to the
+    # first still sample (the fit lags by at most its window).
+    start, stop = motion.span
+    assert t_on - SPEED_WINDOW_S - 1.0 / RATE_HZ <= start <= t_on
+    assert t_off <= stop <= t_off + SPEED_WINDOW_S + 1.0 / RATE_HZ
+    # On the smoothed signal both ends are found within a sample of the true crossing.
+    start, stop = motion_span(smooth_positions(motion.times, motion.q), thr)
+    assert abs(start - t_on) < 1.5 / RATE_HZ and abs(stop - t_off) < 1.5 / RATE_HZ
     assert seg.state == MotionSegmenter.ARMED
 
 
@@ -151,12 +158,12 @@ def test_segmenter_after_a_restart_records_only_a_motion_it_saw_start(with_veloc
     assert seg.state == MotionSegmenter.ARMED
     # The source restarts 32 s later and its first sample is already moving (the recorder
     # saw it late): the motion's start is lost, so it is not recorded, not even partly.
-    # Without velocities, the second sample after the gap is the first with a speed.
+    # The speed fit needs SPEED_WINDOW_MIN_SAMPLES samples after the gap to say so.
     later = t + 32.0
     start = int(0.7 * RATE_HZ)
     found, k, text = feed_until_interrupted(seg, later[start:], q[start:],
                                             None if v is None else v[start:])
-    assert k == (0 if with_velocity else 1) and 'its start was not seen' in text
+    assert k == SPEED_WINDOW_MIN_SAMPLES - 1 and 'its start was not seen' in text
     assert text.startswith('no joint state for 32.')
     rest = start + k + 1
     assert run_segmenter(seg, later[rest:], q[rest:], None if v is None else v[rest:]) == []
@@ -182,20 +189,24 @@ def cubic(t, coeffs):
     return powers @ coeffs, dpowers @ coeffs
 
 
-@pytest.mark.parametrize('with_velocity', [True, False])
-def test_resampling_is_exact_on_a_cubic(with_velocity, robot):
+@pytest.mark.parametrize('estimator, with_velocity, atol_q, atol_v', [
+    ('interpolate', True, 1e-10, 1e-8), ('interpolate', False, 1e-10, 1e-8),
+    # Smoothing: a noiseless cubic is fitted to within round-off of GCV's smallest lambda.
+    ('smoothing', False, 1e-6, 1e-3)])
+def test_resampling_reproduces_a_cubic(estimator, with_velocity, atol_q, atol_v, robot):
     rng = np.random.default_rng(1)
     coeffs = rng.normal(size=(4, N))
     # Jittered, non-uniform stamps starting at an odd time.
     t = 3.0007 + np.cumsum(rng.uniform(0.002, 0.006, 300))
     q, v = cubic(t - 3.0, coeffs)
     tau = np.zeros_like(q)
-    traj = samples_to_trajectory(t, q, v if with_velocity else None, tau, dt=0.01)
+    traj = samples_to_trajectory(t, q, v if with_velocity else None, tau, dt=0.01,
+                                 estimator=estimator)
     k = np.arange(traj.xs.shape[0])
     assert traj.xs.shape[0] == int(np.floor((t[-1] - t[0]) / 0.01 + 1e-9)) + 1
     q_true, v_true = cubic(t[0] + k * 0.01 - 3.0, coeffs)
-    np.testing.assert_allclose(traj.xs[:, :N], q_true, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(traj.xs[:, N:], v_true, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(traj.xs[:, :N], q_true, rtol=0, atol=atol_q)
+    np.testing.assert_allclose(traj.xs[:, N:], v_true, rtol=0, atol=atol_v)
     assert traj.dt == 0.01 and traj.us.shape == (traj.horizon, N)
 
 
@@ -208,7 +219,7 @@ def test_knot_grid():
 
 def test_rnea_efforts_equal_pinocchio_rnea_on_the_samples(robot):
     t, q, v = still_move_still(still=0.1, tail=0.1)
-    traj = samples_to_trajectory(t, q, v, dt=0.01, model=robot.model)
+    traj = samples_to_trajectory(t, q, v, dt=0.01, model=robot.model, estimator='interpolate')
     data = robot.model.createData()
     xs = traj.xs
     for k in range(traj.horizon):
@@ -223,7 +234,7 @@ def test_rnea_efforts_equal_pinocchio_rnea_on_the_samples(robot):
     measured = samples_to_trajectory(t, q, v, tau, dt=0.01, model=robot.model)
     np.testing.assert_allclose(measured.us, np.tile(np.arange(N), (measured.horizon, 1)))
     forced = samples_to_trajectory(t, q, v, tau, dt=0.01, model=robot.model,
-                                   effort_source='rnea')
+                                   effort_source='rnea', estimator='interpolate')
     np.testing.assert_allclose(forced.us, traj.us)
 
 
@@ -266,6 +277,9 @@ def good_samples(k=50):
     ('rnea_without_model', 'no robot model'),
     ('wrong_model', 'nq=7'),
     ('effort_source', 'effort_source must be one of'),
+    ('estimator', 'estimator must be one of'),
+    ('rest_missing', 'moves at the first sample'),
+    ('no_motion', 'smoothed speed stays below 0.05 rad/s'),
     ('measured_missing', "'measured' but the samples carry no efforts"),
 ])
 def test_each_bad_recording_raises_naming_the_problem(case, match, robot):
@@ -281,8 +295,10 @@ def test_each_bad_recording_raises_naming_the_problem(case, match, robot):
         tau[1, 1] = np.nan
     elif case == 'backwards':
         t[20] = t[18]
+        kwargs['estimator'] = 'interpolate'
     elif case == 'repeated_stamp':
         t[21] = t[20]
+        kwargs['estimator'] = 'interpolate'
     elif case == 'nan_time':
         t[5] = np.nan
     elif case == 'few_samples':
@@ -301,9 +317,16 @@ def test_each_bad_recording_raises_naming_the_problem(case, match, robot):
         tau, q = None, q[:, :6]
     elif case == 'effort_source':
         kwargs['effort_source'] = 'guess'
+    elif case == 'estimator':
+        kwargs['estimator'] = 'guess'
+    elif case == 'rest_missing':
+        kwargs['motion_threshold'] = 0.05      # sin(t) moves from its first sample on
+    elif case == 'no_motion':
+        q, kwargs['motion_threshold'] = np.zeros_like(q) + 1e-4 * np.sin(t)[:, None], 0.05
     elif case == 'measured_missing':
         tau, kwargs['effort_source'] = None, 'measured'
-    error = InvalidOptionsError if case in ('rnea_without_model', 'effort_source') \
+    error = InvalidOptionsError if case in ('rnea_without_model', 'effort_source',
+                                            'estimator') \
         else InvalidDemonstrationError
     with pytest.raises(error, match=match):
         samples_to_trajectory(t, q, v, tau, **kwargs)
@@ -315,3 +338,101 @@ def test_validate_samples_returns_float_arrays():
     assert times.dtype == float and qq.shape == (50, N) and v is None and tau is None
     traj = samples_to_trajectory(t, q, None, np.zeros_like(q), dt=0.01)
     assert isinstance(traj, Trajectory) and traj.nx == 2 * N and traj.nu == N
+
+
+# ---------------------------------------------------------------------------------------------
+# Streams as real drivers and people produce them (docs/recording.md)
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def kuka():
+    from moirl_ros.core.tasks import get_task
+    return get_task('kuka')
+
+
+def segment(stamps, q, **options):
+    """Motions a recorder cuts from samples in arrival order: time-ordered, repeats dropped."""
+    order = np.argsort(stamps, kind='stable')
+    seg = MotionSegmenter(velocity_threshold=0.05, still_time=0.25, max_gap=0.1, **options)
+    found, last = [], None
+    for k in order:
+        if stamps[k] != last:
+            out = seg.update(stamps[k], q[k])
+            if out is not None:
+                found.append(out)
+        last = stamps[k]
+    return found, seg
+
+
+def feature_error(kuka, estimate, truth, t_start):
+    """Largest |phi - phi_true| / max(|phi_true|, unit) over the task's features."""
+    from moirl_ros.core import takes
+    traj = estimate.trajectory
+    true = takes.truth_trajectory(truth, kuka.model, t0=estimate.start - t_start, dt=traj.dt,
+                                  horizon=traj.horizon)
+    ocp = kuka.make_ocp(x0=true.xs[0], horizon=traj.horizon)
+    phi, phi_true = ocp.features(traj), ocp.features(true)
+    return float(np.max(np.abs(phi - phi_true) / np.maximum(np.abs(phi_true),
+                                                            np.abs(ocp.knot_units()))))
+
+
+@pytest.mark.parametrize('rate_hz, jitter_s, noise_rad', [
+    (100.0, 2e-3, 2e-4), (250.0, 1e-3, 5e-5), (500.0, 2e-3, 2e-4), (1000.0, 2e-3, 2e-4)])
+def test_a_jittered_noisy_positions_only_take_is_estimated_within_10_percent(
+        kuka, rate_hz, jitter_s, noise_rad):
+    from moirl_ros.core import takes
+    rng = np.random.default_rng(7)
+    truth = takes.expert_take(kuka, rng=rng)
+    spec = takes.StreamSpec(rate_hz=rate_hz, jitter_s=jitter_s, noise_rad=noise_rad,
+                            drop_fraction=0.05, duplicate_fraction=0.02)
+    names = kuka.robot.joint_names
+    stamps, q = takes.to_arrays(takes.sample_stream(truth, names, spec, rng, t_start=50.0),
+                                names)
+    if jitter_s and rate_hz >= 500:
+        assert (np.diff(stamps) < 0).any()      # the stream does come out of order
+    found, _ = segment(stamps, q)
+    assert len(found) == 1
+    motion = found[0]
+    est = recording.estimate_trajectory(motion.times, motion.q, dt=0.01, model=kuka.model,
+                                        span=motion.span, motion_threshold=0.05)
+    assert feature_error(kuka, est, truth, 50.0) < 0.10
+
+
+def test_position_noise_is_measured_on_a_moving_jittered_stream(kuka):
+    from moirl_ros.core import takes
+    rng = np.random.default_rng(3)
+    truth = takes.expert_take(kuka, rng=rng)
+    for noise in (5e-5, 2e-4):
+        spec = takes.StreamSpec(rate_hz=250.0, jitter_s=2e-3, noise_rad=noise)
+        _, q = takes.to_arrays(takes.sample_stream(truth, kuka.robot.joint_names, spec, rng,
+                                                   t_start=0.0), kuka.robot.joint_names)
+        np.testing.assert_allclose(position_noise(q), noise, rtol=0.2)
+    assert position_noise(np.zeros((5, 7))).tolist() == [0.0] * 7
+
+
+def test_the_segmenter_arms_on_noise_that_raw_differences_take_for_motion():
+    rng = np.random.default_rng(0)
+    t = 10.0 + np.arange(400) / 200.0
+    q = 0.3 + 1e-4 * rng.standard_normal((t.size, N))
+    # Sample-to-sample differences of this still arm exceed 0.05 rad/s so often that they
+    # would never stay below it for still_time (50 samples).
+    assert (np.abs(np.diff(q, axis=0)).max(axis=1) * 200.0 > 0.05).mean() > 0.3
+    found, seg = segment(t, q)
+    status = seg.status()
+    assert found == [] and status.state == MotionSegmenter.ARMED
+    assert status.threshold == 0.05 and 0.0 < status.noise_floor < 0.01
+    assert status.position_noise == pytest.approx(1e-4, rel=0.3)
+    # Noise far above the threshold's speed raises the threshold instead of faking motion.
+    found, seg = segment(t, 0.3 + 3e-3 * rng.standard_normal((t.size, N)))
+    assert found == [] and seg.state == MotionSegmenter.ARMED
+    assert seg.status().threshold > 0.05
+
+
+def test_a_stream_that_never_rests_reports_how_long_it_waited():
+    t = np.arange(1000) / 250.0
+    q = np.tile(np.sin(2.0 * t)[:, None], (1, N))
+    found, seg = segment(t, q)
+    status = seg.status()
+    assert found == [] and status.state == MotionSegmenter.SETTLING
+    assert status.waited == pytest.approx(t[-1] - t[0])
+    assert status.speed > status.threshold

@@ -1,14 +1,20 @@
 """From a stream of joint samples to a demonstration on the optimal control time grid.
 
-Three steps, none of which knows about ROS:
+Four steps, none of which knows about ROS (docs/recording.md says why each is as it is):
 
 1. :class:`MotionSegmenter` cuts one motion out of a continuous stream: the expert's arm is
-   still, moves, and is still again.
-2. :func:`validate_samples` checks the recorded samples (monotonic stamps, finite values,
-   matching shapes, enough of them, no gaps).
-3. :func:`samples_to_trajectory` resamples them onto knots 0..T at a constant dt and fills
-   what the stream did not carry: velocities by differentiating a cubic spline of the
-   positions, joint torques by inverse dynamics (Pinocchio RNEA).
+   still, moves, and is still again. Its speed is the slope of a local linear fit of the
+   positions, and its threshold stays above the speed that the stream's own noise makes.
+2. :func:`validate_samples` checks the recorded samples (finite values, matching shapes,
+   enough of them, no gaps, stamps in order or, for the smoothing estimator, sortable).
+3. :func:`smooth_positions` fits a penalised quintic spline to the positions, its smoothing
+   chosen per joint by generalised cross-validation (the noise the stream carries, stamp
+   jitter included), and :func:`motion_span` cuts the motion where the smoothed speed
+   crosses the threshold.
+4. :func:`samples_to_trajectory` puts it on knots 0..T at a constant dt: positions and
+   velocities from the fit, joint torques from the measured efforts or by inverse dynamics
+   (Pinocchio RNEA) of the fit, so positions, velocities and torques agree with the robot's
+   dynamics. ``estimator='interpolate'`` keeps the exact cubic interpolation of clean streams.
 
 The result is a :class:`moirl_ros.core.demo.Trajectory` with xs = [q, v] (T+1, 2 n) and
 us = joint torques (T, n).
@@ -16,6 +22,7 @@ us = joint torques (T, n).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from typing import Any, Sequence
@@ -24,12 +31,40 @@ from moirl_ros.core.demo import MIN_KNOTS, Trajectory, validate_trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
                                    RecordingInterruptedError)
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline
+from scipy.interpolate import BSpline, CubicHermiteSpline, CubicSpline
+from scipy.linalg import eigh, solve_triangular
 
 #: Fewest raw samples a recording may have; a cubic spline needs 4 points to be a cubic.
 MIN_SAMPLES = 4
 #: Where torques of a demonstration come from.
 EFFORT_SOURCES = ('auto', 'measured', 'rnea')
+#: How positions and velocities are estimated from the samples (docs/recording.md).
+ESTIMATORS = ('smoothing', 'interpolate')
+#: Knot spacing (s) of the smoothing spline: it resolves motion up to ~10 Hz, and at 50 Hz
+#: a knot interval still holds a sample (docs/recording.md#smoothing).
+SMOOTHING_KNOT_SPACING = 0.02
+#: Degree of the smoothing spline: quintic, so accelerations (for RNEA) are smooth.
+SMOOTHING_DEGREE = 5
+#: Order of the coefficient differences penalised (a P-spline penalty on the third
+#: derivative, whose null space holds every quadratic motion).
+SMOOTHING_PENALTY_ORDER = 3
+#: GCV's degrees-of-freedom factor: 1.4 (Kim and Gu 2004, mgcv's gamma) keeps GCV from the
+#: undersmoothing plain GCV (1.0) showed on jittered stamps (docs/recording.md#smoothing).
+GCV_GAMMA = 1.4
+#: Smoothing parameters GCV chooses from (relative to the data's scale, see smooth_positions).
+GCV_LAMBDAS = np.logspace(-16, 8, 49)
+#: Shortest window (s) and fewest samples of the segmenter's local linear speed fit.
+SPEED_WINDOW_S = 0.05
+SPEED_WINDOW_MIN_SAMPLES = 5
+#: The segmenter's threshold is at least this many standard deviations of the speed that
+#: the measured position noise alone makes (the max over 7 joints of a Gaussian exceeds 5
+#: standard deviations about once in 250 000 samples).
+NOISE_FLOOR_FACTOR = 5.0
+#: Samples (the latest) over which the position noise is estimated.
+NOISE_SAMPLES = 200
+#: Samples kept before a motion's start and handed to the estimator with it: the spline
+#: needs the rest before the motion to place the start (s).
+CONTEXT_S = 0.2
 
 
 # =============================================================================================
@@ -47,6 +82,8 @@ class Samples:
         v: (K, n) measured velocities (rad/s), or None when not every sample carried them.
         tau: (K, n) measured efforts (Nm), or None when not every sample carried them.
         payloads: K opaque objects given with the samples (e.g. the raw messages, for a bag).
+        span: (start, stop) in s of the motion inside the samples, as the segmenter saw it
+            (the samples hold rest on both sides, for the estimator); None: all of them.
     """
 
     times: np.ndarray
@@ -54,6 +91,7 @@ class Samples:
     v: np.ndarray | None = None
     tau: np.ndarray | None = None
     payloads: tuple = ()
+    span: tuple[float, float] | None = None
 
     def __len__(self) -> int:
         return int(self.times.shape[0])
@@ -95,8 +133,9 @@ class SampleBuffer:
         """Time from the first to the last sample, s."""
         return self._t[-1] - self._t[0] if len(self._t) > 1 else 0.0
 
-    def samples(self, stop: int | None = None) -> Samples:
-        """Return the first ``stop`` samples as arrays; all by default.
+    def samples(self, stop: int | None = None, *,
+                span: tuple[float, float] | None = None) -> Samples:
+        """Return the first ``stop`` samples as arrays; all by default; ``span`` as Samples'.
 
         Velocities (efforts) are kept only if every one of these samples carried them: a
         spline through a mix of measured and missing values would be meaningless.
@@ -112,7 +151,7 @@ class SampleBuffer:
         return Samples(times=np.array(self._t[:stop], dtype=float),
                        q=_stack(self._q[:stop]) if stop else np.zeros((0, 0)),
                        v=stacked(self._v), tau=stacked(self._tau),
-                       payloads=tuple(self._payloads[:stop]))
+                       payloads=tuple(self._payloads[:stop]), span=span)
 
 
 def _stack(rows: Sequence[np.ndarray]) -> np.ndarray:
@@ -129,31 +168,141 @@ def _stack(rows: Sequence[np.ndarray]) -> np.ndarray:
 # =============================================================================================
 
 
+def position_noise(q: np.ndarray) -> np.ndarray:
+    """(n,) standard deviation of the white noise on positions sampled at a steady rate.
+
+    From third differences, which cancel any quadratic motion and keep 20 sigma^2 of white
+    noise; their median absolute deviation ignores the few that a dropped sample or a
+    motion's jerk makes large. Stamps do not enter: their jitter does not bias it.
+
+    Args:
+        q: (K, n) positions in arrival order.
+
+    Returns:
+        (n,) noise (rad); zeros for fewer than 8 samples.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[0] < 8:
+        return np.zeros(q.shape[1] if q.ndim == 2 else 0)
+    d3 = np.diff(q, n=3, axis=0)
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return 1.4826 * mad / math.sqrt(20.0)
+
+
+def local_speed(times: np.ndarray, q: np.ndarray, noise: np.ndarray | None = None
+                ) -> tuple[float, float]:
+    """Largest joint speed of a local linear fit, and the speed the noise alone makes.
+
+    Args:
+        times: (K,) sample times (s), K >= 2, not all equal.
+        q: (K, n) positions.
+        noise: (n,) position noise (rad), or None for none.
+
+    Returns:
+        (max_j |slope_j|, max_j noise_j / sqrt(sum (t - mean t)^2)), both rad/s.
+    """
+    dt = times - times.mean()
+    stt = float(dt @ dt)
+    if stt <= 0.0:
+        return 0.0, 0.0
+    slope = dt @ (q - q.mean(axis=0)) / stt
+    floor = 0.0 if noise is None or not noise.size else float(noise.max()) / math.sqrt(stt)
+    return float(np.max(np.abs(slope))) if slope.size else 0.0, floor
+
+
+class _LineSums:
+    """Running sums of a least-squares line through samples (t, q): count, t, t^2, q, t q."""
+
+    def __init__(self) -> None:
+        self.n = 0.0
+        self.t = 0.0
+        self.tt = 0.0
+        self.q: np.ndarray | float = 0.0
+        self.tq: np.ndarray | float = 0.0
+        self.updates = 0
+
+    @classmethod
+    def of(cls, samples) -> '_LineSums':
+        sums = cls()
+        for t, q in samples:
+            sums.add(t, q)
+        return sums
+
+    def add(self, t: float, q: np.ndarray, sign: float = 1.0) -> None:
+        self.n += sign
+        self.t += sign * t
+        self.tt += sign * t * t
+        self.q = self.q + sign * q
+        self.tq = self.tq + (sign * t) * q
+
+    def speed(self, noise: np.ndarray) -> tuple[float, float]:
+        """As :func:`local_speed` of the samples summed."""
+        stt = self.tt - self.t * self.t / self.n
+        if stt <= 0.0:
+            return 0.0, 0.0
+        slope = (self.tq - self.t * self.q / self.n) / stt
+        floor = float(noise.max()) / math.sqrt(stt) if noise.size else 0.0
+        return float(np.max(np.abs(slope))), floor
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmenterStatus:
+    """What the segmenter sees, for a user told why nothing is recorded.
+
+    Attributes:
+        state: MotionSegmenter.SETTLING, ARMED or MOVING.
+        since: time (s, the stream's clock) the state was entered, or None before a sample.
+        last: time of the latest sample, or None.
+        speed: latest speed of the local fit (rad/s), or None while it has too few samples.
+        threshold: speed above which the arm moves (rad/s): the larger of the parameter and
+            NOISE_FLOOR_FACTOR x noise_floor.
+        noise_floor: speed (rad/s) the measured position noise alone makes.
+        position_noise: largest joint's position noise (rad).
+    """
+
+    state: str
+    since: float | None
+    last: float | None
+    speed: float | None
+    threshold: float
+    noise_floor: float
+    position_noise: float
+
+    @property
+    def waited(self) -> float:
+        """Time (s) in this state, 0 before a sample."""
+        return 0.0 if self.since is None or self.last is None else self.last - self.since
+
+
 class MotionSegmenter:
     """Finds the start and the stop of a motion in a stream of joint samples.
 
     The arm must first be still for ``still_time`` (so a recorder started while the arm is
-    moving never records half a motion). A motion starts at the first sample whose speed
-    (the largest joint speed) exceeds ``velocity_threshold``; the recording starts one sample
-    earlier, at the last still one, so the demonstration begins at rest. The motion stops
-    once the speed has stayed at or below the threshold for ``still_time``; the recording
-    ends at the first of those still samples (the still tail is not part of the motion).
-    The segmenter then re-arms at once: the tail was still long enough.
+    moving never records half a motion). The speed of a sample is the largest joint speed
+    of a linear fit to the positions of the last ``speed_window`` seconds (at least
+    SPEED_WINDOW_MIN_SAMPLES samples): differentiated sample to sample, encoder noise alone
+    would look like motion. The arm moves while that speed exceeds the threshold, the larger
+    of ``velocity_threshold`` and NOISE_FLOOR_FACTOR times the speed the measured position
+    noise makes (:func:`position_noise`, measured while the arm is not recording). A motion
+    stops once the speed has stayed at or below the threshold for ``still_time``.
 
-    Speeds come from measured velocities when a sample has them, else from the finite
-    difference to the previous sample.
+    A recorded motion is returned with CONTEXT_S of the samples before it and its still
+    tail, and its ``span`` from the start of the fit window that saw it move to its first
+    still sample; :func:`motion_span` then finds both ends on the smoothed signal. The
+    segmenter re-arms at once: the tail was still long enough.
 
     With ``max_gap``, a stream that breaks for longer (a source restarted, a lost link) ends
-    what it interrupts: a motion in progress is dropped, and a motion already under way in
-    the first sample after the gap (its start was never seen) is not recorded; either way
-    update() raises RecordingInterruptedError and the arm must be still for still_time again.
-    A gap while the arm is still changes nothing: the next still sample is the rest start.
+    what it interrupts: a motion in progress is dropped, and a motion already under way when
+    the speed is known again after the gap (its start was never seen) is not recorded;
+    either way update() raises RecordingInterruptedError and the arm must be still for
+    still_time again. A gap while the arm is still changes nothing.
 
     Args:
         velocity_threshold: speed (rad/s) above which the arm moves, > 0.
         still_time: time (s) the arm must stay still to end (and arm) a motion, > 0.
         max_gap: largest time (s) between samples of a motion, > 0; None: no check (the
             recording's validation still rejects a motion with a gap).
+        speed_window: length (s) of the speed fit, > 0.
     """
 
     SETTLING = 'settling'  #: waiting for the arm to be still for still_time
@@ -161,8 +310,9 @@ class MotionSegmenter:
     MOVING = 'moving'  #: recording
 
     def __init__(self, *, velocity_threshold: float, still_time: float,
-                 max_gap: float | None = None) -> None:
-        checked = [('velocity_threshold', velocity_threshold), ('still_time', still_time)]
+                 max_gap: float | None = None, speed_window: float = SPEED_WINDOW_S) -> None:
+        checked = [('velocity_threshold', velocity_threshold), ('still_time', still_time),
+                   ('speed_window', speed_window)]
         if max_gap is not None:
             checked.append(('max_gap', max_gap))
         for name, value in checked:
@@ -171,8 +321,17 @@ class MotionSegmenter:
         self.velocity_threshold = float(velocity_threshold)
         self.still_time = float(still_time)
         self.max_gap = None if max_gap is None else float(max_gap)
+        self.speed_window = float(speed_window)
         self._buffer = SampleBuffer()
-        self._prev: tuple[float, np.ndarray] | None = None
+        self._window: collections.deque = collections.deque()       # (t, q) of the fit
+        self._sums = _LineSums()
+        self._t_ref = 0.0
+        self._noise_q: collections.deque = collections.deque(maxlen=NOISE_SAMPLES)
+        self._noise = np.zeros(0)
+        self._noise_age = 0
+        self._noise_floor = 0.0
+        self._speed: float | None = None
+        self._last_t: float | None = None
         self.abort()
 
     @property
@@ -190,31 +349,86 @@ class MotionSegmenter:
         """Length (s) of the recording in progress, 0 when not recording."""
         return self._buffer.duration if self.recording else 0.0
 
+    @property
+    def threshold(self) -> float:
+        """Speed (rad/s) above which the arm moves, noise floor included."""
+        return max(self.velocity_threshold, NOISE_FLOOR_FACTOR * self._noise_floor)
+
+    def status(self) -> SegmenterStatus:
+        """Return what the segmenter sees now."""
+        return SegmenterStatus(
+            state=self._state, since=self._since, last=self._last_t, speed=self._speed,
+            threshold=self.threshold, noise_floor=self._noise_floor,
+            position_noise=float(self._noise.max()) if self._noise.size else 0.0)
+
     def abort(self) -> None:
         """Drop any recording in progress; wait for the arm to be still again before arming."""
-        self._state = self.SETTLING
+        self._enter(self.SETTLING)
         self._still_since: float | None = None
-        self._first_still = -1
+        self._first_still: float | None = None
+        self._moved_from: float | None = None
         self._buffer.clear()
-        self._pre_roll: tuple | None = None
-        self._unseen_gap: float | None = None   # gap before the last sample, speed unknown
+        self._context: collections.deque = collections.deque()
+        self._clear_window()
+        self._speed = None
+        self._unseen_gap: float | None = None   # a gap after which no speed is known yet
+
+    def _clear_window(self) -> None:
+        self._window.clear()
+        self._sums = _LineSums()
+
+    def _enter(self, state: str) -> None:
+        self._state = state
+        self._since = self._last_t
 
     def _interrupt(self, sample: tuple, moving: bool, gap: float, where: str) -> None:
         """Wait for stillness again from ``sample`` on, and raise RecordingInterruptedError."""
+        window = list(self._window)
         self.abort()
+        if window:
+            self._t_ref = window[0][0]
+            self._window.extend(window)
+            self._sums = _LineSums.of([(s[0] - self._t_ref, s[1]) for s in window])
         self._still_since = None if moving else float(sample[0])
-        self._pre_roll = sample
+        self._remember(sample)
         raise RecordingInterruptedError(
             f'no joint state for {gap:.3f} s (more than max_gap {self.max_gap:g} s) {where}; '
             f'the arm must be still for {self.still_time:g} s before the next recording')
 
-    def speed(self, t: float, q: np.ndarray, v: np.ndarray | None = None) -> float:
-        """Largest joint speed of a sample (rad/s): from v, or the difference to the previous."""
-        if v is not None:
-            return float(np.max(np.abs(v))) if np.size(v) else 0.0
-        if self._prev is None or t <= self._prev[0]:
-            return 0.0
-        return float(np.max(np.abs(q - self._prev[1]))) / (t - self._prev[0])
+    def _remember(self, sample: tuple) -> None:
+        """Keep a sample as context for the next motion (the last CONTEXT_S of them)."""
+        self._context.append(sample)
+        while self._context and self._context[0][0] < sample[0] - CONTEXT_S:
+            self._context.popleft()
+
+    def _fit_speed(self, t: float, q: np.ndarray) -> float | None:
+        """Speed of the local fit with this sample, or None while it has too few samples.
+
+        The fit's sums are kept as samples enter and leave the window (a fast stream would
+        otherwise spend a third of a core here), recomputed now and then against round-off.
+        """
+        window = self._window
+        if not window:
+            self._t_ref = t
+        window.append((t, q))
+        self._sums.add(t - self._t_ref, q)
+        while len(window) > SPEED_WINDOW_MIN_SAMPLES and window[0][0] < t - self.speed_window:
+            old_t, old_q = window.popleft()
+            self._sums.add(old_t - self._t_ref, old_q, sign=-1.0)
+        self._sums.updates += 1
+        if self._sums.updates >= 500:
+            self._t_ref = window[0][0]
+            self._sums = _LineSums.of([(s[0] - self._t_ref, s[1]) for s in window])
+        if self._state != self.MOVING:
+            self._noise_q.append(q)
+            self._noise_age += 1
+            if self._noise_age >= 10 or not self._noise.size:
+                self._noise = position_noise(np.array(self._noise_q))
+                self._noise_age = 0
+        if len(window) < SPEED_WINDOW_MIN_SAMPLES:
+            return None
+        speed, self._noise_floor = self._sums.speed(self._noise)
+        return speed
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray | None = None,
                tau: np.ndarray | None = None, payload: Any = None) -> Samples | None:
@@ -223,13 +437,13 @@ class MotionSegmenter:
         Args:
             t: sample time (s), increasing from call to call.
             q: (n,) positions.
-            v: (n,) measured velocities, or None.
+            v: (n,) measured velocities, or None (kept with the samples).
             tau: (n,) measured efforts, or None.
             payload: anything to carry along (returned in Samples.payloads).
 
         Returns:
-            The motion's samples (from the last still sample before it to the first still
-            sample after it), or None.
+            The motion's samples (CONTEXT_S of rest before it to its still tail, with its
+            span), or None.
 
         Raises:
             RecordingInterruptedError: with max_gap, this sample came after a gap that broke
@@ -237,42 +451,50 @@ class MotionSegmenter:
                 for the arm to be still.
         """
         q = np.asarray(q, dtype=float)
-        gap = t - self._prev[0] if self._prev is not None else 0.0
+        t = float(t)
+        gap = t - self._last_t if self._last_t is not None else 0.0
         broke = self.max_gap is not None and gap > self.max_gap
+        self._last_t = t
+        if self._since is None:
+            self._since = t
         if broke:
-            self._prev = None               # no finite-difference speed across the gap
-        moving = self.speed(t, q, v) > self.velocity_threshold
-        self._prev = (float(t), q)
+            self._clear_window()                # no speed across the gap
+            self._unseen_gap = gap
         sample = (t, q, v, tau, payload)
-        # Without measured velocities the first sample after a gap has no speed: the next
-        # one tells whether the arm was already moving when the stream resumed.
-        after_gap, self._unseen_gap = self._unseen_gap, (gap if broke and v is None else None)
         if broke and self._state == self.MOVING:
-            self._interrupt(sample, moving, gap, 'in the middle of a motion: the motion is '
+            self._interrupt(sample, True, gap, 'in the middle of a motion: the motion is '
                             'dropped')
-        if self._state == self.ARMED and moving and (broke or after_gap is not None):
-            self._interrupt(sample, moving, gap if broke else after_gap,
-                            'and the arm was moving when they resumed: that motion is not '
-                            'recorded (its start was not seen)')
+        self._speed = speed = self._fit_speed(t, q)
+        if speed is None:                       # too few samples since the start or a gap
+            self._still_since = None
+            self._remember(sample)
+            return None
+        moving = speed > self.threshold
+        after_gap, self._unseen_gap = self._unseen_gap, None
+        if self._state == self.ARMED and moving and after_gap is not None:
+            self._interrupt(sample, moving, after_gap, 'and the arm was moving when they '
+                            'resumed: that motion is not recorded (its start was not seen)')
         if self._state == self.SETTLING:
             if moving:
                 self._still_since = None
             else:
                 self._still_since = t if self._still_since is None else self._still_since
                 if t - self._still_since >= self.still_time:
-                    self._state = self.ARMED
-            self._pre_roll = sample
+                    self._enter(self.ARMED)
+            self._remember(sample)
             return None
         if self._state == self.ARMED:
-            if moving:
-                self._state = self.MOVING
-                self._still_since = None
-                self._buffer.clear()
-                if self._pre_roll is not None:
-                    self._buffer.append(*self._pre_roll)
-                self._buffer.append(*sample)
-            else:
-                self._pre_roll = sample
+            if not moving:
+                self._remember(sample)
+                return None
+            self._enter(self.MOVING)
+            self._still_since = None
+            self._moved_from = self._window[0][0]
+            self._buffer.clear()
+            for old in self._context:
+                self._buffer.append(*old)
+            self._buffer.append(*sample)
+            self._context.clear()
             return None
         # MOVING
         self._buffer.append(*sample)
@@ -280,15 +502,19 @@ class MotionSegmenter:
             self._still_since = None
             return None
         if self._still_since is None:
-            self._still_since = t
-            self._first_still = len(self._buffer)
+            self._still_since = self._first_still = t
         if t - self._still_since < self.still_time:
             return None
-        motion = self._buffer.samples(stop=self._first_still)
+        motion = self._buffer.samples(span=(self._moved_from, self._first_still))
         self._buffer.clear()
-        self._state = self.ARMED
+        self._enter(self.ARMED)
         self._still_since = None
-        self._pre_roll = sample
+        for k in range(len(motion)):            # the still tail is the next motion's context
+            if motion.times[k] >= t - CONTEXT_S:
+                self._remember((motion.times[k], motion.q[k],
+                                None if motion.v is None else motion.v[k],
+                                None if motion.tau is None else motion.tau[k],
+                                motion.payloads[k] if motion.payloads else None))
         return motion
 
 
@@ -298,7 +524,8 @@ class MotionSegmenter:
 
 
 def validate_samples(times, q, v=None, tau=None, *, min_samples: int = MIN_SAMPLES,
-                     max_gap: float | None = None) -> tuple[np.ndarray, ...]:
+                     max_gap: float | None = None, sort: bool = False
+                     ) -> tuple[np.ndarray, ...]:
     """Check raw samples of a recording and return them as float arrays.
 
     Args:
@@ -308,9 +535,12 @@ def validate_samples(times, q, v=None, tau=None, *, min_samples: int = MIN_SAMPL
         tau: (K, n) efforts, or None.
         min_samples: fewest samples accepted (at least MIN_SAMPLES).
         max_gap: largest time (s) allowed between consecutive samples, or None for any.
+        sort: put the samples in time order (stable) instead of requiring strictly
+            increasing times: jittered stamps of a fast stream come out of order, and a
+            smoothing fit takes repeated times.
 
     Returns:
-        (times, q, v, tau) as float arrays (v, tau None when given None).
+        (times, q, v, tau) as float arrays (v, tau None when given None), in time order.
 
     Raises:
         InvalidDemonstrationError: naming the first problem found.
@@ -326,8 +556,10 @@ def validate_samples(times, q, v=None, tau=None, *, min_samples: int = MIN_SAMPL
             f'recording has {k} samples; at least {min_samples} are needed')
     if not np.isfinite(times).all():
         raise InvalidDemonstrationError('sample times hold NaN or infinite values')
+    order = np.argsort(times, kind='stable') if sort else np.arange(k)
+    times = times[order]
     steps = np.diff(times)
-    if (steps <= 0.0).any():
+    if not sort and (steps <= 0.0).any():
         i = int(np.argmax(steps <= 0.0))
         raise InvalidDemonstrationError(
             f'sample times are not strictly increasing: sample {i + 1} at {times[i + 1]:.6f} s '
@@ -340,14 +572,16 @@ def validate_samples(times, q, v=None, tau=None, *, min_samples: int = MIN_SAMPL
     if q.ndim != 2 or q.shape[0] != k or q.shape[1] == 0:
         raise InvalidDemonstrationError(
             f'positions must be ({k}, n) for {k} sample times, got shape {q.shape}')
-    out = [times, q]
+    out = [times, q[order]]
     for name, arr in (('velocities', v), ('efforts', tau)):
         if arr is not None:
             arr = np.asarray(arr, dtype=float)
             if arr.shape != q.shape:
                 raise InvalidDemonstrationError(
                     f'{name} have shape {arr.shape}, positions {q.shape}')
+            arr = arr[order]
         out.append(arr)
+    q = out[1]
     for name, arr in (('positions', q), ('velocities', out[2]), ('efforts', out[3])):
         if arr is not None and not np.isfinite(arr).all():
             row = int(np.argwhere(~np.isfinite(arr))[0][0])
@@ -421,20 +655,169 @@ def rnea_efforts(model, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
                       for k in range(acc.shape[0])])
 
 
-def samples_to_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
-                          effort_source: str = 'auto', min_samples: int = MIN_SAMPLES,
-                          max_gap: float | None = None) -> Trajectory:
-    """Validate raw samples and turn them into a Trajectory on knots t0 + k dt, k = 0..T.
+@dataclasses.dataclass(frozen=True)
+class SmoothedPositions:
+    """A penalised spline fit of a recording's positions (:func:`smooth_positions`).
 
-    Positions are interpolated by a cubic spline (Hermite through the measured velocities
-    when there are any, else not-a-knot through the positions alone), so a cubic motion is
-    reproduced exactly. Velocities are the spline of the measured ones, or the derivative of
-    the position spline. Torques are the interval means of the measured efforts, or RNEA.
+    Attributes:
+        spline: scipy BSpline of t (s) with values (n,): the positions.
+        velocity: its derivative.
+        lam: (n,) smoothing parameter GCV chose per joint (relative to the data's scale).
+        edf: (n,) effective degrees of freedom of each joint's fit.
+        residual: (n,) standard deviation of the samples about the fit (rad): the noise the
+            fit saw, stamp jitter included.
+        t_range: (first, last) sample time (s).
+    """
+
+    spline: BSpline
+    velocity: BSpline
+    lam: np.ndarray
+    edf: np.ndarray
+    residual: np.ndarray
+    t_range: tuple[float, float]
+
+
+def smooth_positions(times: np.ndarray, q: np.ndarray, *,
+                     knot_spacing: float = SMOOTHING_KNOT_SPACING,
+                     gcv_gamma: float = GCV_GAMMA) -> SmoothedPositions:
+    """Fit each joint's positions with a penalised quintic spline, smoothing chosen by GCV.
+
+    A P-spline (Eilers and Marx 1996): B-splines of degree SMOOTHING_DEGREE on knots
+    ``knot_spacing`` apart, coefficients c minimising ||q - B c||^2 / K + lam ||D c||^2
+    with D the SMOOTHING_PENALTY_ORDER-th difference. lam is chosen per joint from
+    GCV_LAMBDAS by generalised cross-validation, K rss / (K - gamma edf)^2, all of them at
+    once through the Demmler-Reinsch basis (Ruppert, Wand and Carroll 2003, sec. 5.4). The
+    smoothing thereby follows the noise the samples carry: sensor noise, and the position
+    error v * e that a stamp late by e makes. Repeated and unordered times are fine.
 
     Args:
-        times: (K,) sample times in s, strictly increasing.
+        times: (K,) sample times (s), finite.
+        q: (K, n) positions.
+        knot_spacing: spline knot spacing (s), > 0.
+        gcv_gamma: GCV's factor on the degrees of freedom (1 is plain GCV).
+
+    Returns:
+        SmoothedPositions.
+    """
+    times = np.asarray(times, dtype=float)
+    q = np.asarray(q, dtype=float)
+    k = SMOOTHING_DEGREE
+    t0, t1 = float(times.min()), float(times.max())
+    segments = max(int(math.ceil((t1 - t0) / knot_spacing - 1e-9)), 1)
+    h = max(t1 - t0, 1e-9) / segments
+    knots = t0 + h * np.arange(-k, segments + k + 1)
+    basis = BSpline.design_matrix(times, knots, k, extrapolate=True)
+    m = basis.shape[1]
+    n_samples = times.size
+    gram = (basis.T @ basis).toarray() / n_samples
+    gram += 1e-10 * np.trace(gram) / m * np.eye(m)       # a knot interval without samples
+    penalty = np.diff(np.eye(m), n=SMOOTHING_PENALTY_ORDER, axis=0)
+    chol = np.linalg.cholesky(gram)
+    inv = solve_triangular(chol, np.eye(m), lower=True)
+    s, u = eigh(inv @ (penalty.T @ penalty) @ inv.T)
+    s = np.clip(s, 0.0, None)
+    z = u.T @ (inv @ (basis.T @ q)) / n_samples          # (m, n) in the Demmler-Reinsch basis
+    shrink = 1.0 / (1.0 + np.outer(GCV_LAMBDAS, s))      # (L, m)
+    edf = shrink.sum(axis=1)                             # (L,)
+    to_coeffs = inv.T @ u
+    # ||q - B c||^2 / K = (the unpenalised fit's residual) + sum (1 - f)^2 z^2, for every
+    # lambda and joint at once, without the cancellation of mean(q^2) - sum (2f - f^2) z^2.
+    rss0 = np.mean((q - basis @ (to_coeffs @ z)) ** 2, axis=0)
+    rss = rss0[None, :] + (1.0 - shrink) ** 2 @ (z * z)
+    denom = 1.0 - gcv_gamma * edf / n_samples
+    gcv = np.where(denom[:, None] > 0, rss / np.maximum(denom, 1e-12)[:, None] ** 2, np.inf)
+    best = np.argmin(gcv, axis=0)                        # (n,)
+    coeffs = to_coeffs @ (shrink[best].T * z)
+    spline = BSpline(knots, coeffs, k, extrapolate=True)
+    dof = edf[best]
+    residual = np.sqrt(rss[best, np.arange(q.shape[1])] * n_samples
+                       / np.maximum(n_samples - dof, 1.0))
+    return SmoothedPositions(spline=spline, velocity=spline.derivative(),
+                             lam=GCV_LAMBDAS[best], edf=dof, residual=residual,
+                             t_range=(t0, t1))
+
+
+def motion_span(fit: SmoothedPositions, threshold: float, *, resolution: float = 1e-3
+                ) -> tuple[float, float]:
+    """Return the motion's ends in a fit: where the smoothed speed crosses ``threshold``.
+
+    From the last time before the motion to the first time after it that the smoothed
+    speed (the largest joint speed) is at or below the threshold.
+
+    Args:
+        fit: the smoothed positions of a recording.
+        threshold: speed (rad/s) above which the arm moves.
+        resolution: time step (s) of the search.
+
+    Returns:
+        (start, stop) in s, inside fit.t_range.
+
+    Raises:
+        InvalidDemonstrationError: the smoothed speed never exceeds the threshold (the
+            motion was noise), or the arm moves at the first or last sample.
+    """
+    t0, t1 = fit.t_range
+    grid = np.linspace(t0, t1, max(int(round((t1 - t0) / resolution)), 1) + 1)
+    speed = np.abs(fit.velocity(grid)).max(axis=1)
+    moving = np.flatnonzero(speed > threshold)
+    if not moving.size:
+        raise InvalidDemonstrationError(
+            f'no motion: the smoothed speed stays below {threshold:g} rad/s (at most '
+            f'{speed.max():.3g} rad/s); what looked like motion was noise')
+    if moving[0] == 0 or moving[-1] == grid.size - 1:
+        end = 'first' if moving[0] == 0 else 'last'
+        raise InvalidDemonstrationError(
+            f'the arm moves at the {end} sample (smoothed speed above {threshold:g} rad/s): '
+            'the recording does not hold the rest on both sides of the motion')
+    return float(grid[moving[0] - 1]), float(grid[moving[-1] + 1])
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A demonstration estimated from samples (:func:`estimate_trajectory`).
+
+    Attributes:
+        trajectory: the Trajectory on knots start + k dt.
+        start: time (s, the samples' clock) of knot 0.
+        fit: the smoothing fit, or None for the interpolating estimator.
+    """
+
+    trajectory: Trajectory
+    start: float
+    fit: SmoothedPositions | None
+
+
+def samples_to_trajectory(times, q, v=None, tau=None, **options) -> Trajectory:
+    """Return :func:`estimate_trajectory`'s trajectory (same arguments)."""
+    return estimate_trajectory(times, q, v, tau, **options).trajectory
+
+
+def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
+                        effort_source: str = 'auto', min_samples: int = MIN_SAMPLES,
+                        max_gap: float | None = None, estimator: str = 'smoothing',
+                        span: tuple[float, float] | None = None,
+                        motion_threshold: float | None = None) -> Estimate:
+    """Validate raw samples and turn them into a Trajectory on knots t0 + k dt, k = 0..T.
+
+    With ``estimator='smoothing'`` (the default) positions are a penalised spline fit of the
+    positions (:func:`smooth_positions`), velocities its derivative: both consistent, and
+    robust to noise, stamp jitter, drops, repeated and unordered stamps. Measured velocities
+    are not used (a driver's are filtered differences with their own delay and noise). With
+    ``motion_threshold``, the knots cover :func:`motion_span` of the fit inside ``span``'s
+    place (the samples' rest on both sides is context for the fit, not motion).
+
+    With ``estimator='interpolate'`` positions are interpolated by a cubic spline (Hermite
+    through the measured velocities when there are any, else not-a-knot through the
+    positions alone), so a cubic motion is reproduced exactly: for clean, exactly stamped
+    streams (a simulator's). Velocities are the spline of the measured ones, or the
+    derivative of the position spline; times must be strictly increasing.
+
+    Torques are the interval means of the measured efforts, or RNEA of the knots.
+
+    Args:
+        times: (K,) sample times in s.
         q: (K, n) positions (rad), joints in the model's order.
-        v: (K, n) measured velocities, or None to differentiate.
+        v: (K, n) measured velocities, or None.
         tau: (K, n) measured efforts, or None to use inverse dynamics.
         dt: knot spacing of the result in s.
         model: pinocchio.Model of the robot (nq == nv == n); needed for RNEA.
@@ -442,27 +825,44 @@ def samples_to_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
             'rnea' (ignore tau).
         min_samples: fewest samples accepted.
         max_gap: largest time (s) allowed between samples, or None.
+        estimator: one of ESTIMATORS.
+        span: (start, stop) of the motion as the segmenter saw it (Samples.span), or None.
+        motion_threshold: speed (rad/s) that :func:`motion_span` cuts the motion at
+            (smoothing only); None: the knots cover ``span``, or all samples.
 
     Returns:
-        Trajectory with xs (T+1, 2n) = [q, v] and us (T, n), dt.
+        Estimate: the Trajectory with xs (T+1, 2n) = [q, v] and us (T, n), dt; the time of
+        its knot 0.
 
     Raises:
         InvalidDemonstrationError: naming the problem with the samples.
-        InvalidOptionsError: an unknown effort_source, or RNEA without a model.
+        InvalidOptionsError: an unknown effort_source or estimator, or RNEA without a model.
     """
     if effort_source not in EFFORT_SOURCES:
         raise InvalidOptionsError(
             f'effort_source must be one of {EFFORT_SOURCES}, got {effort_source!r}')
+    if estimator not in ESTIMATORS:
+        raise InvalidOptionsError(f'estimator must be one of {ESTIMATORS}, got {estimator!r}')
+    smoothing = estimator == 'smoothing'
     times, q, v, tau = validate_samples(times, q, v, tau, min_samples=min_samples,
-                                        max_gap=max_gap)
-    knots = knot_times(times[0], times[-1], dt)
-    if v is not None:
-        q_spline = CubicHermiteSpline(times, q, v, axis=0)
-        v_knots = CubicSpline(times, v, axis=0)(knots)
+                                        max_gap=max_gap, sort=smoothing)
+    start, stop = (times[0], times[-1]) if span is None else span
+    fit = None
+    if smoothing:
+        fit = smooth_positions(times, q)
+        if motion_threshold is not None:
+            start, stop = motion_span(fit, motion_threshold)
+        knots = knot_times(start, stop, dt)
+        q_knots, v_knots = fit.spline(knots), fit.velocity(knots)
     else:
-        q_spline = CubicSpline(times, q, axis=0)
-        v_knots = q_spline.derivative()(knots)
-    q_knots = q_spline(knots)
+        knots = knot_times(start, stop, dt)
+        if v is not None:
+            q_spline = CubicHermiteSpline(times, q, v, axis=0)
+            v_knots = CubicSpline(times, v, axis=0)(knots)
+        else:
+            q_spline = CubicSpline(times, q, axis=0)
+            v_knots = q_spline.derivative()(knots)
+        q_knots = q_spline(knots)
     if effort_source == 'measured' and tau is None:
         raise InvalidDemonstrationError(
             "effort_source is 'measured' but the samples carry no efforts")
@@ -473,4 +873,5 @@ def samples_to_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
             raise InvalidOptionsError('efforts are missing and no robot model was given for RNEA')
         us = rnea_efforts(model, q_knots, v_knots, dt)
     traj = Trajectory(xs=np.hstack([q_knots, v_knots]), us=us, dt=dt)
-    return validate_trajectory(traj, nx=2 * q.shape[1], nu=q.shape[1], dt=dt)
+    traj = validate_trajectory(traj, nx=2 * q.shape[1], nu=q.shape[1], dt=dt)
+    return Estimate(trajectory=traj, start=float(knots[0]), fit=fit)
