@@ -14,7 +14,7 @@ INSTALL := install
 STAMPS := $(VENV)/.moirl-stamps
 MSG_FILES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml
 NATIVE_FILES := $(wildcard moirl_ros/native/*.cpp moirl_ros/native/*.hpp)
-PY_BUILD_FILES := setup.py setup.cfg package.xml $(wildcard config/*.yaml)
+PY_BUILD_FILES := setup.py setup.cfg package.xml $(wildcard config/*.yaml) $(wildcard launch/*.launch.py)
 # Each run of make picks its own DDS domain and never leaves the host.
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 PYTEST_ARGS ?= -q
@@ -82,7 +82,7 @@ lock: $(STAMPS)/venv
 
 # ament_flake8 as colcon test runs it (test/test_flake8.py, part of make test, runs the same).
 lint: $(STAMPS)/workspace
-	$(VENV)/bin/ament_flake8 moirl_ros sim_bridge test bench tools setup.py
+	$(VENV)/bin/ament_flake8 moirl_ros sim_bridge test bench tools launch setup.py
 
 clean:
 	rm -rf build install log

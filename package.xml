@@ -23,6 +23,9 @@
   <depend>rcl_interfaces</depend>
   <depend>rosgraph_msgs</depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- the launch files of launch/ (ros2 launch moirl_ros ...) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -113,6 +113,10 @@ setup(
         ('share/' + PACKAGE + '/config',
          sorted(os.path.relpath(f, HERE)
                 for f in glob.glob(os.path.join(HERE, 'config', '*.yaml')))),
+        # ros2 launch moirl_ros <file> (README: With ros2 launch)
+        ('share/' + PACKAGE + '/launch',
+         sorted(os.path.relpath(f, HERE)
+                for f in glob.glob(os.path.join(HERE, 'launch', '*.launch.py')))),
     ],
     package_data={'moirl_ros': ['robots/*.yaml', 'msg/*.msg', 'dds/*.xml']},
     ext_modules=native_extensions(),

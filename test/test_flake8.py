@@ -10,7 +10,7 @@ from pathlib import Path
 from ament_flake8.main import main_with_errors
 
 ROOT = Path(__file__).resolve().parent.parent
-PATHS = ('moirl_ros', 'sim_bridge', 'test', 'bench', 'tools', 'setup.py')
+PATHS = ('moirl_ros', 'sim_bridge', 'test', 'bench', 'tools', 'launch', 'setup.py')
 
 
 def test_flake8():
