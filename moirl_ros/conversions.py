@@ -349,7 +349,7 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
 
 
 def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: str,
-                         stamp=None):
+                         stamp=None, start: float | None = None):
     """Return a moirl_msgs/Demonstration of a trajectory.
 
     Args:
@@ -358,6 +358,8 @@ def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: s
         joint_names: (n,) joint names, the order of q, v and u.
         demo_id: the demonstration's id (e.g. ``'demo-0003'``).
         stamp: builtin_interfaces/Time of the header, or None for zero.
+        start: time (s) of knot 0 on the recorded stream's clock, the trajectory header's
+            stamp (JointTrajectory's meaning: when the trajectory starts); None: ``stamp``.
 
     Returns:
         moirl_msgs.msg.Demonstration; knot k has positions q_k, velocities v_k, efforts u_k
@@ -367,7 +369,7 @@ def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: s
         InvalidDemonstrationError: the trajectory's shapes do not fit n joints, or it fails
             validate_trajectory (NaN, fewer than MIN_KNOTS knots, bad dt).
     """
-    from builtin_interfaces.msg import Duration
+    from builtin_interfaces.msg import Duration, Time
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from moirl_msgs.msg import Demonstration
@@ -381,7 +383,12 @@ def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: s
         msg.header.stamp = stamp
     msg.header.frame_id = scene_msg.header.frame_id
     trajectory = JointTrajectory(joint_names=names)
-    trajectory.header = msg.header
+    trajectory.header.frame_id = msg.header.frame_id
+    if start is None:
+        trajectory.header.stamp = msg.header.stamp
+    else:
+        sec, nanosec = _time_parts(start)
+        trajectory.header.stamp = Time(sec=sec, nanosec=nanosec)
     for k in range(traj.xs.shape[0]):
         x = traj.xs[k]
         u = traj.us[min(k, traj.horizon - 1)]

@@ -134,18 +134,30 @@ class Teacher:
 
 
 def expected_segment(stamps, q):
-    """Cut by the segmentation rule written out: last still sample before, first still after."""
-    speed = np.r_[0.0, np.abs(np.diff(q, axis=0)).max(axis=1) / np.diff(stamps)]
-    moving = np.flatnonzero(speed > THRESHOLD)
-    return stamps[moving[0] - 1], stamps[moving[-1] + 1]
+    """The motion's ends: where the speed of the exact positions crosses THRESHOLD."""
+    spline = CubicSpline(stamps, q, axis=0)
+    grid = np.arange(stamps[0], stamps[-1], 1e-4)
+    moving = grid[np.abs(spline(grid, 1)).max(axis=1) > THRESHOLD]
+    return moving[0], moving[-1]
 
 
-def check_demonstration(msg, robot, *, t0, t1, q_of_t):
-    """Knots 0..T at DT over [t0, t1], positions on the motion, RNEA efforts, scene."""
+def check_demonstration(msg, robot, *, t0, t1, q_of_t, exact_ends=False):
+    """Knots 0..T at DT over [t0, t1], positions on the motion, RNEA efforts, scene.
+
+    The trajectory's header stamp is knot 0's time: t0 itself with exact_ends (a recording
+    between ~/start and ~/stop), else within a sample of it (where the smoothed speed
+    crosses the threshold).
+    """
     n = robot.nq
-    knots = int(math.floor((t1 - t0) / DT + 1e-9)) + 1
+    start = msg.trajectory.header.stamp.sec + 1e-9 * msg.trajectory.header.stamp.nanosec
     points = msg.trajectory.points
-    assert len(points) == knots
+    knots = len(points)
+    if exact_ends:
+        assert start == pytest.approx(t0, abs=1e-9)
+        assert knots == int(math.floor((t1 - t0) / DT + 1e-9)) + 1
+    else:
+        assert abs(start - t0) < 1.5 / RATE_HZ
+        assert abs(start + (knots - 1) * DT - t1) < DT + 1.5 / RATE_HZ
     assert [p.time_from_start.sec * 10**9 + p.time_from_start.nanosec for p in points] \
         == [k * 10_000_000 for k in range(knots)]
     assert list(msg.joint_names) == list(robot.joint_names)  # reordered from the stream's
@@ -155,7 +167,8 @@ def check_demonstration(msg, robot, *, t0, t1, q_of_t):
     tau = np.array([p.effort for p in points])
     assert q.shape == v.shape == tau.shape == (knots, n)
     assert np.isfinite(v).all() and np.isfinite(tau).all()
-    np.testing.assert_allclose(q, q_of_t(t0 + DT * np.arange(knots)), atol=1e-5)
+    # Smoothed, not interpolated: exact samples are met to a small fraction of a degree.
+    np.testing.assert_allclose(q, q_of_t(start + DT * np.arange(knots)), atol=1e-4)
     assert np.abs(v).max() > 0.3  # the motion is there, not zeros
     data = robot.model.createData()
     for k in range(knots - 1):
@@ -233,8 +246,9 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
         unstamped = teacher.joint_state(q, stamp=0.0)
         teacher.stream(still, bad={0: repeated, 10: nan, 20: short, 30: unknown, 40: backwards,
                                    50: JointState(), 60: unstamped})
-        # 3: a blip of motion too short to be a demonstration: rejected with its reason.
-        blip = np.vstack([still[-1] + 0.02 * i for i in (1, 2, 3)])
+        # 3: a blip of motion too short to be a demonstration (4 mrad in 24 ms: faster than
+        # the threshold for about 5 samples): rejected with its reason.
+        blip = still[-1] + 0.004 * min_jerk(np.arange(1, 7) / 6.0)[:, None]
         teacher.stream(np.vstack([blip, np.repeat(blip[-1:], int(0.3 * RATE_HZ), axis=0)]))
         # 4: a later good demonstration still arrives, with a NaN sample inside its motion
         # (dropped; the recording goes on), and the first one is still there for late joiners.
@@ -274,7 +288,8 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
     assert any('(6 rejected so far): JointState header.stamp is zero' in line
                for line in rejected), text
     assert len(rejected) == 7, text  # the repeated sample is not one
-    assert re.search(r'demonstration rejected, 5 samples .*at least 10 are needed', text), text
+    assert re.search(r'demonstration rejected, .* holds \d samples; at least 10 are needed',
+                     text), text
     assert len(re.findall(r'published test-000\d', text)) == 2, text
     assert ("Scene 'kuka_broken' ignored: scene 'kuka_broken' obstacle 0 ('pillar'): "
             'dimensions must be 3 positive numbers, got [0.1, -0.2, 0.1]') in text, text
@@ -333,7 +348,7 @@ def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teach
         demo = teacher.demos[0]
         assert demo.id == 'svc-0001'
         check_demonstration(demo, robot, t0=stamps[0], t1=stamps[-1],
-                            q_of_t=CubicSpline(stamps, rows, axis=0))
+                            q_of_t=CubicSpline(stamps, rows, axis=0), exact_ends=True)
         # max_demonstrations 1: the take is complete, and ~/start says so.
         response = call(start)
         assert not response.success and response.message == (
@@ -481,3 +496,90 @@ def test_a_take_outside_the_joint_limits_is_published_with_a_warning(tmp_path, t
     # The knots resample the step (a spline's overshoot), so the value is not 3.2 itself.
     assert re.search(r'iiwa_joint_1 3\.\d+ rad not in \[-2\.967, 2\.967\]; irl_node rejects it',
                      text), text
+
+
+def publish_take(teacher, samples, *, start):
+    """Publish takes.StreamSample messages at their true times (from ``start``, monotonic)."""
+    t_first = samples[0].time
+    for s in samples:
+        deadline = start + (s.time - t_first)
+        while (now := time.monotonic()) < deadline:
+            teacher.spin(deadline - now)
+        msg = JointState(name=list(s.names), position=s.position.tolist(),
+                         velocity=s.velocity.tolist(), effort=s.effort.tolist())
+        msg.header.stamp.sec = int(s.stamp)
+        msg.header.stamp.nanosec = int(round((s.stamp - int(s.stamp)) * 1e9))
+        teacher.js_pub.publish(msg)
+
+
+def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the_truth(
+        tmp_path, teacher, robot):
+    """A driver's stream: 500 Hz, 2 ms stamp jitter, 2e-4 rad noise, drops, repeats, names
+    shuffled, a gripper joint, positions only: one motion is cut, every feature within 10 %.
+    """
+    from moirl_ros.core import takes
+    from moirl_ros.core.tasks import get_task
+    kuka = get_task('kuka')
+    rng = np.random.default_rng(11)
+    truth = takes.expert_take(kuka, rng=rng)
+    spec = takes.StreamSpec(rate_hz=500.0, jitter_s=2e-3, noise_rad=2e-4, drop_fraction=0.05,
+                            duplicate_fraction=0.02, extra_joints=('gripper_finger_joint',),
+                            shuffle_names=True, rest_before_s=0.6, rest_after_s=0.6)
+    t_start = 2000.0
+    samples = takes.sample_stream(truth, robot.joint_names, spec, rng, t_start=t_start)
+    assert any(b.stamp < a.stamp for a, b in zip(samples, samples[1:]))   # out of order
+    params = write_params(tmp_path / 'recorder.yaml', mode='auto', dt=DT, id_prefix='real')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log) as proc:
+        teacher.publish_scene()
+        teacher.wait_for_recorder()
+        publish_take(teacher, samples, start=time.monotonic() + 0.05)
+        teacher.wait_for_demos(1, 'the demonstration of the take')
+        # Names without positions, a NaN, a stamp far back: dropped; what was published stays.
+        bad = [JointState(name=list(robot.joint_names)),
+               teacher.joint_state(np.r_[teacher.q[:-1], np.nan], stamp=t_start + 10.0),
+               teacher.joint_state(teacher.q, stamp=t_start + 1.0)]
+        for msg in bad:
+            teacher.js_pub.publish(msg)
+        wait_for(lambda: 'goes back in time' in log.read_text(), timeout=DISCOVERY_TIMEOUT_S,
+                 what='the late sample to be rejected', spin=teacher.spin)
+        assert proc.poll() is None
+    text = log.read_text()
+    assert len(teacher.demos) == 1 and 'published real-0001' in text, text
+    assert '7 names but 0 position values' in text and 'NaN' in text, text
+    demo = teacher.demos[0]
+    traj, names, _ = conversions_demo(demo)
+    start = demo.trajectory.header.stamp.sec + 1e-9 * demo.trajectory.header.stamp.nanosec
+    true = takes.truth_trajectory(truth, robot.model, t0=start - t_start, dt=DT,
+                                  horizon=traj.horizon)
+    ocp = kuka.make_ocp(x0=true.xs[0], horizon=traj.horizon)
+    phi, phi_true = ocp.features(traj), ocp.features(true)
+    error = np.abs(phi - phi_true) / np.maximum(np.abs(phi_true), np.abs(ocp.knot_units()))
+    assert error.max() < 0.10, dict(zip(ocp.feature_names, error.round(3)))
+    # Cut where the true speed crosses the threshold (to within a knot), not in the rest.
+    grid = np.arange(0.0, truth.duration, 1e-3)
+    moving = grid[np.abs(truth.v(grid)).max(axis=1) > THRESHOLD]
+    assert abs(start - t_start - moving[0]) < DT
+    assert abs(start + traj.horizon * DT - t_start - moving[-1]) < 2 * DT
+
+
+def conversions_demo(msg):
+    from moirl_ros import conversions
+    return conversions.demonstration_from_msg(msg)
+
+
+def test_a_stream_that_never_rests_is_never_silent(tmp_path, teacher):
+    params = write_params(tmp_path / 'recorder.yaml', mode='auto', dt=DT, id_prefix='busy',
+                          status_period=0.5)
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log):
+        teacher.publish_scene()
+        teacher.wait_for_recorder()
+        t = np.arange(int(1.5 * RATE_HZ)) / RATE_HZ
+        teacher.stream(teacher.q + 0.2 * np.sin(3.0 * t)[:, None])     # a 0.6 rad/s sway
+        wait_for(lambda: 'no motion segmented' in log.read_text(), timeout=DISCOVERY_TIMEOUT_S,
+                 what='the recorder to say why nothing is cut', spin=teacher.spin)
+    line = next(x for x in log.read_text().splitlines() if 'no motion segmented' in x)
+    assert re.search(r'for \d+\.\d s the arm has not been still for still_time \(0\.25 s\)', line)
+    assert re.search(r'speed 0\.\d+ rad/s, threshold 0\.050 rad/s; position noise', line), line
+    assert teacher.demos == []

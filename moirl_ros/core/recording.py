@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import heapq
 import math
 from typing import Any, Sequence
 
 from moirl_ros.core.demo import MIN_KNOTS, Trajectory, validate_trajectory
-from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
-                                   RecordingInterruptedError)
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
+                                   InvalidOptionsError, RecordingInterruptedError)
 import numpy as np
 from scipy.interpolate import BSpline, CubicHermiteSpline, CubicSpline
 from scipy.linalg import eigh, solve_triangular
@@ -152,6 +153,68 @@ class SampleBuffer:
                        q=_stack(self._q[:stop]) if stop else np.zeros((0, 0)),
                        v=stacked(self._v), tau=stacked(self._tau),
                        payloads=tuple(self._payloads[:stop]), span=span)
+
+
+class StampOrder:
+    """Puts samples back in stamp order within a window, for a stream whose stamps jitter.
+
+    A fast source's stamps (1 kHz, 2 ms of jitter) arrive out of order; a sample is held
+    until ``window`` of newer stamps has arrived, then released in order. A stamp equal to
+    one already held or released is a repeat (a republished sample) and is dropped; one
+    older than the last released is late beyond the window and rejected.
+
+    Args:
+        window: time (s) a sample is held, >= 0 (0 releases each sample at once, as a
+            stream in order needs).
+    """
+
+    def __init__(self, window: float) -> None:
+        if not (math.isfinite(window) and window >= 0):
+            raise InvalidOptionsError(f'window must be >= 0, got {window!r}')
+        self.window = float(window)
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the held samples and the last released stamp."""
+        self._held: list[tuple[float, int, Any]] = []
+        self._count = 0
+        self._newest: float | None = None
+        self.last_released: float | None = None
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+    def push(self, stamp: float, item: Any) -> list[tuple[float, Any]] | None:
+        """Take one sample; returns the samples it releases, in order, or None for a repeat.
+
+        Raises:
+            InvalidJointStateError: the stamp is older than the last released one.
+        """
+        if self.last_released is not None and stamp <= self.last_released:
+            if stamp == self.last_released:
+                return None
+            raise InvalidJointStateError(
+                f'stamp {stamp:.6f} s goes back in time: the stream was at '
+                f'{self.last_released:.6f} s, {self.last_released - stamp:.4f} s later '
+                f'(more than the {self.window:g} s the recorder reorders)')
+        if any(stamp == held[0] for held in self._held):
+            return None
+        heapq.heappush(self._held, (stamp, self._count, item))
+        self._count += 1
+        self._newest = stamp if self._newest is None else max(self._newest, stamp)
+        return self._release(self._newest - self.window)
+
+    def flush(self) -> list[tuple[float, Any]]:
+        """Release every held sample, in order."""
+        return self._release(math.inf)
+
+    def _release(self, before: float) -> list[tuple[float, Any]]:
+        out = []
+        while self._held and self._held[0][0] <= before:
+            stamp, _, item = heapq.heappop(self._held)
+            out.append((stamp, item))
+            self.last_released = stamp
+        return out
 
 
 def _stack(rows: Sequence[np.ndarray]) -> np.ndarray:
@@ -852,6 +915,11 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
         fit = smooth_positions(times, q)
         if motion_threshold is not None:
             start, stop = motion_span(fit, motion_threshold)
+            inside = int(np.count_nonzero((times >= start) & (times <= stop)))
+            if inside < min_samples:
+                raise InvalidDemonstrationError(
+                    f'the motion ({stop - start:.3f} s) holds {inside} samples; at least '
+                    f'{max(int(min_samples), MIN_SAMPLES)} are needed')
         knots = knot_times(start, stop, dt)
         q_knots, v_knots = fit.spline(knots), fit.velocity(knots)
     else:

@@ -4,12 +4,16 @@ Subscribes sensor_msgs/JointState (``joint_states_topic``) and the scene on ``/m
 (moirl_msgs/Scene, transient_local). It records either between the ``~/start`` and
 ``~/stop`` services (std_srvs/Trigger, ``mode: service``) or one motion at a time, cut out
 of the stream when the arm starts and stops moving (``mode: auto``: the expert's arm is
-still, moves, and is still again). Each recording is validated, resampled onto the optimal
-control time step ``dt``, completed (velocities by differentiation, efforts by Pinocchio RNEA
-when the stream has none) and published with the latest scene as moirl_msgs/Demonstration on
-``/moirl/demonstration``. A malformed JointState is rejected and logged (rate-limited per
-kind of problem); a recording that fails validation is rejected with its reason. Neither
-stops the node nor touches what was published before.
+still, moves, and is still again; the threshold stays above the stream's measured noise).
+Samples are put back in stamp order within ``reorder_window``. Each recording is validated,
+estimated on the optimal control time step ``dt`` (positions smoothed as the stream's noise
+and jitter ask, velocities their derivative, efforts measured or by Pinocchio RNEA; see
+docs/recording.md) and published with the latest scene as moirl_msgs/Demonstration on
+``/moirl/demonstration``, its trajectory's header stamped with the time of knot 0. A
+malformed JointState is rejected and logged (rate-limited per kind of problem); a recording
+that fails validation is rejected with its reason. Neither stops the node nor touches what
+was published before. While no motion can be cut (the arm never rests, or never stops), the
+node says why every ``status_period`` seconds.
 """
 
 from __future__ import annotations
@@ -50,14 +54,22 @@ PARAMETERS = {
     'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic to record'),
     'dt': (0.01, 'time step (s) of the demonstration: the optimal control time step'),
     'robot_name': ('iiwa14', 'robot for joint names and RNEA when the Scene names none'),
-    'velocity_threshold': (0.05, 'auto mode: joint speed (rad/s) above which the arm moves'),
+    'velocity_threshold': (0.05, 'auto mode: joint speed (rad/s) above which the arm moves '
+                                 '(raised above the speed the measured noise makes)'),
     'still_time': (0.25, 'auto mode: time (s) below the threshold that ends a motion'),
+    'speed_window': (recording.SPEED_WINDOW_S, 'auto mode: length (s) of the local linear fit '
+                                               'that measures the speed'),
     'min_samples': (10, 'fewest JointState samples a demonstration may have (>= 4)'),
     'max_gap': (0.1, 'largest time (s) between samples of a demonstration (lost samples)'),
     'max_duration': (60.0, 'longest recording (s); a longer one is discarded'),
     'effort_source': ('auto', "'auto': measured efforts if every sample has them, else RNEA; "
                               "'rnea': always RNEA; 'measured': require measured efforts"),
     'use_receive_time': (False, 'stamp samples with the arrival time instead of header.stamp'),
+    'reorder_window': (0.01, 'samples up to this much (s) older than the newest are put back '
+                             'in stamp order; older ones are dropped (0: stamps must increase)'),
+    'estimator': ('smoothing', "'smoothing': a spline smoothed as the noise asks; "
+                               "'interpolate': exact interpolation, for clean streams"),
+    'status_period': (5.0, 'seconds between the lines that say why no motion is cut'),
     'id_prefix': ('', "demonstration ids are '<id_prefix>-0001', ...; '' = "
                       "'demo-<UTC start time>', unique across recorder runs"),
     'bag_path': ('', "rosbag2 directory to record accepted demonstrations to; '' = off"),
@@ -103,11 +115,14 @@ class DemoRecorder(Node):
         self._pending: list[tuple[tuple[str, ...], recording.Samples, str]] = []
         self._segmenter = recording.MotionSegmenter(
             velocity_threshold=float(p['velocity_threshold']), still_time=float(p['still_time']),
-            max_gap=self._max_gap)
+            max_gap=self._max_gap, speed_window=float(p['speed_window']))
+        self._estimator = p['estimator']
+        self._order = recording.StampOrder(float(p['reorder_window']))
         self._buffer = recording.SampleBuffer()
         self._recording = False  # service mode: between ~/start and ~/stop
-        self._last_stamp: float | None = None
         self._backwards = 0
+        self._status_period = float(p['status_period'])
+        self._samples_seen = 0
         self._rejections = RejectionLog(self.get_logger().warning, what='JointState',
                                         period_s=REJECT_LOG_PERIOD_S)
         self._n_published = 0
@@ -117,6 +132,7 @@ class DemoRecorder(Node):
         joint_states = self.create_subscription(
             JointState, p['joint_states_topic'], self._on_joint_state, JOINT_STATE_QOS)
         self._max_demonstrations = int(p['max_demonstrations'])
+        self._joint_states_topic = joint_states.topic_name
         self._bag = None
         self._typestore = None  # rosbags' decoder, for _cdr
         if p['bag_path']:
@@ -127,6 +143,7 @@ class DemoRecorder(Node):
                                          scene_topic=SCENE_TOPIC).open()
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
+        self.create_timer(self._status_period, self._report_status)
         how = ('segmenting motions (speed > %g rad/s, still for %g s)'
                % (self._segmenter.velocity_threshold, self._segmenter.still_time)
                if self._mode == 'auto' else 'recording between ~/start and ~/stop')
@@ -140,8 +157,13 @@ class DemoRecorder(Node):
         check_parameter('effort_source', p['effort_source'],
                         p['effort_source'] in recording.EFFORT_SOURCES,
                         f'one of {recording.EFFORT_SOURCES}')
-        for name in ('dt', 'velocity_threshold', 'still_time', 'max_gap', 'max_duration'):
+        check_parameter('estimator', p['estimator'], p['estimator'] in recording.ESTIMATORS,
+                        f'one of {recording.ESTIMATORS}')
+        for name in ('dt', 'velocity_threshold', 'still_time', 'max_gap', 'max_duration',
+                     'speed_window', 'status_period'):
             check_positive(name, p[name])
+        check_parameter('reorder_window', p['reorder_window'], p['reorder_window'] >= 0,
+                        '>= 0')
         check_parameter('max_gap', p['max_gap'], p['max_gap'] >= p['dt'] / 100.0,
                         f"at least dt / 100 ({p['dt'] / 100.0:g} s)")
         check_parameter('min_samples', p['min_samples'],
@@ -173,6 +195,7 @@ class DemoRecorder(Node):
                     'progress is discarded')
             self._segmenter.abort()
             self._buffer.clear()
+            self._order.clear()
             self._recording = False
         self._robot, self._joint_names, self._scene = robot, names, msg
         self.get_logger().info(f'scene {msg.name!r} (robot {name!r}) received')
@@ -201,30 +224,33 @@ class DemoRecorder(Node):
                 raise InvalidJointStateError(
                     'JointState header.stamp is zero (set use_receive_time for unstamped '
                     'sources)')
-            if stamp == self._last_stamp:
-                # A republished sample (e.g. the sim's start state before the first command,
-                # sent again with its stamp): nothing new, and nothing wrong either.
-                return
-            if self._last_stamp is not None and stamp < self._last_stamp:
-                self._backwards += 1
-                raise InvalidJointStateError(
-                    f'stamp {stamp:.6f} s goes back in time: the previous sample was at '
-                    f'{self._last_stamp:.6f} s')
+            # Only a bag needs the raw messages (with their arrival time), so only keep them
+            # then.
+            payload = ((self.get_clock().now().nanoseconds, msg) if self._bag is not None
+                       else None)
+            # None: a republished sample (e.g. the sim's start state before the first
+            # command, sent again with its stamp): nothing new, and nothing wrong either.
+            released = self._order.push(stamp, (q, v, tau, payload))
         except InvalidJointStateError as exc:
+            if 'back in time' in str(exc):
+                self._backwards += 1
             self._rejections.reject(str(exc))
             if self._backwards >= CLOCK_RESTART_SAMPLES:
                 self.get_logger().warning(
                     f"{self._backwards} samples in a row went back in time: the source's "
                     'clock restarted; discarding any recording in progress')
-                self._last_stamp = None
                 self._backwards = 0
+                self._order.clear()
                 self._segmenter.abort()
                 self._buffer.clear()
             return
         self._backwards = 0
-        self._last_stamp = stamp
-        # Only a bag needs the raw messages (with their arrival time), so only keep them then.
-        payload = (self.get_clock().now().nanoseconds, msg) if self._bag is not None else None
+        self._samples_seen += 1
+        for stamp, sample in released or ():
+            self._take(stamp, *sample)
+
+    def _take(self, stamp: float, q, v, tau, payload) -> None:
+        """One sample in stamp order: to the segmenter or the service mode's buffer."""
         if self._mode == 'auto':
             try:
                 samples = self._segmenter.update(stamp, q, v, tau, payload)
@@ -235,7 +261,8 @@ class DemoRecorder(Node):
             if self._segmenter.duration > self._max_duration:
                 self.get_logger().error(
                     f'recording discarded: the arm has moved for more than max_duration '
-                    f'({self._max_duration} s) without stopping')
+                    f'({self._max_duration} s) without coming to rest'
+                    + self._speed_text(self._segmenter.status()))
                 self._segmenter.abort()
             if samples is not None:
                 self._finish(samples, 'motion')
@@ -248,6 +275,35 @@ class DemoRecorder(Node):
                 self._recording = False
                 self._buffer.clear()
 
+    @staticmethod
+    def _speed_text(status: recording.SegmenterStatus) -> str:
+        speed = 'unknown' if status.speed is None else f'{status.speed:.3f} rad/s'
+        return (f' (speed {speed}, threshold {status.threshold:.3f} rad/s; position noise '
+                f'{status.position_noise:.1e} rad, which alone makes {status.noise_floor:.4f} '
+                'rad/s)')
+
+    def _report_status(self) -> None:
+        """Say why no motion is cut: the arm never rests, or never stops."""
+        if self._mode != 'auto' or self._take_complete:
+            return
+        status = self._segmenter.status()
+        if self._samples_seen == 0:
+            self.get_logger().info(f'no JointState on {self._joint_states_topic} yet',
+                                   throttle_duration_sec=60.0)
+            return
+        if status.waited < self._status_period:
+            return
+        if status.state == recording.MotionSegmenter.SETTLING:
+            self.get_logger().warning(
+                f'no motion segmented: for {status.waited:.1f} s the arm has not been still '
+                f'for still_time ({self._segmenter.still_time:g} s), which a motion must '
+                'start from' + self._speed_text(status))
+        elif status.state == recording.MotionSegmenter.MOVING:
+            self.get_logger().warning(
+                f'motion in progress for {status.waited:.1f} s: it has not come to rest (below '
+                f'the threshold for {self._segmenter.still_time:g} s); discarded after '
+                f'max_duration ({self._max_duration:g} s)' + self._speed_text(status))
+
     # ------------------------------------------------------------------ services
     def _on_start(self, request, response):
         if self._mode != 'service':
@@ -255,7 +311,9 @@ class DemoRecorder(Node):
             response.message = "mode is 'auto': motions are recorded when the arm moves"
         elif self._recording:
             response.success = False
-            response.message = f'already recording ({len(self._buffer)} samples)'
+            # The samples held for reordering are the recording's too.
+            response.message = (f'already recording ({len(self._buffer) + len(self._order)} '
+                                'samples)')
         elif self._take_complete:
             response.success = False
             response.message = (f'the take is complete: {self._n_published} demonstration(s) '
@@ -274,6 +332,8 @@ class DemoRecorder(Node):
             response.message = ('not recording: call ~/start first' if self._mode == 'service'
                                 else "mode is 'auto': there is nothing to stop")
             return response
+        for stamp, sample in self._order.flush():    # the held newest samples are the take's
+            self._take(stamp, *sample)
         self._recording = False
         samples = self._buffer.samples()
         self._buffer.clear()
@@ -286,19 +346,26 @@ class DemoRecorder(Node):
         what = f'{len(samples)} samples over {samples.duration:.3f} s ({how})'
         try:
             # What needs no robot model first: a bad recording is rejected even without a scene.
-            recording.validate_samples(samples.times, samples.q, samples.v, samples.tau,
-                                       min_samples=self._min_samples, max_gap=self._max_gap)
-            recording.knot_times(samples.times[0], samples.times[-1], self._dt)
+            smoothing = self._estimator == 'smoothing'
+            times = recording.validate_samples(
+                samples.times, samples.q, samples.v, samples.tau, min_samples=self._min_samples,
+                max_gap=self._max_gap, sort=smoothing)[0]
+            recording.knot_times(times[0], times[-1], self._dt)
             if self._scene is None:
                 self._pending.append((self._joint_names, samples, how))
                 text = (f'recording of {what} held: no scene on {SCENE_TOPIC} yet; it is '
                         'published when one arrives')
                 self.get_logger().warning(text)
                 return True, text
-            traj = recording.samples_to_trajectory(
+            # A segmented motion is cut where the smoothed speed crosses the threshold.
+            cut = samples.span is not None and smoothing
+            estimate = recording.estimate_trajectory(
                 samples.times, samples.q, samples.v, samples.tau, dt=self._dt,
                 model=self._robot.model, effort_source=self._effort_source,
-                min_samples=self._min_samples, max_gap=self._max_gap)
+                min_samples=self._min_samples, max_gap=self._max_gap,
+                estimator=self._estimator, span=samples.span,
+                motion_threshold=self._segmenter.velocity_threshold if cut else None)
+            traj = estimate.trajectory
         except (InvalidDemonstrationError, InvalidOptionsError) as exc:
             text = f'demonstration rejected, {what}: {exc}'
             self.get_logger().error(text)
@@ -307,16 +374,21 @@ class DemoRecorder(Node):
         demo_id = f'{self._id_prefix}-{self._n_published:04d}'
         msg = conversions.demonstration_to_msg(
             traj, scene_msg=self._scene, joint_names=self._joint_names, demo_id=demo_id,
-            stamp=self.get_clock().now().to_msg())
+            stamp=self.get_clock().now().to_msg(), start=estimate.start)
         # Bag first: once a subscriber has the demonstration, it is also durable in the bag.
         self._record_to_bag(samples, msg)
         self._pub.publish(msg)
         efforts = ('measured' if samples.tau is not None and self._effort_source != 'rnea'
                    else 'RNEA')
-        velocities = 'measured' if samples.v is not None else 'differentiated'
+        if estimate.fit is not None:
+            how_q = (f'positions smoothed (residual up to {estimate.fit.residual.max():.1e} '
+                     'rad), velocities their derivative')
+        else:
+            how_q = ('positions interpolated, velocities '
+                     + ('measured' if samples.v is not None else 'differentiated'))
         text = (f'published {demo_id}: {traj.horizon + 1} knots at dt={self._dt} s '
-                f'({traj.horizon * self._dt:.2f} s) from {what}; velocities {velocities}, '
-                f'efforts {efforts}')
+                f'({traj.horizon * self._dt:.2f} s from {estimate.start:.3f} s) from {what}; '
+                f'{how_q}, efforts {efforts}')
         self.get_logger().info(text)
         problem = demonstration_limit_problem(self._robot, traj)
         if problem:
