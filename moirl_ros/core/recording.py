@@ -943,3 +943,84 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
     traj = Trajectory(xs=np.hstack([q_knots, v_knots]), us=us, dt=dt)
     traj = validate_trajectory(traj, nx=2 * q.shape[1], nu=q.shape[1], dt=dt)
     return Estimate(trajectory=traj, start=float(knots[0]), fit=fit)
+
+
+# =============================================================================================
+# What a stream carries (moirl take-info)
+# =============================================================================================
+
+
+@dataclasses.dataclass(frozen=True)
+class StreamStatistics:
+    """Rate, stamp jitter, losses and noise of a JointState stream, as the recorder sees it.
+
+    Attributes:
+        samples: messages with positions of the robot's joints.
+        duration: first to last stamp (s).
+        rate_hz: 1 / the median stamp step in arrival order (the source's rate).
+        jitter_s: standard deviation of a stamp about the steady clock (robust: from the
+            median absolute deviation of the steps, which holds sqrt(2) of it).
+        dropped: samples the steady clock has and the stream lacks.
+        repeated: stamps equal to the one before.
+        out_of_order: stamps older than the one before.
+        gaps: steps longer than max_gap.
+        position_noise: (n,) :func:`position_noise` of the samples (rad).
+        noise_floor: speed (rad/s) that noise makes in the segmenter's fit of speed_window.
+        threshold: the segmenter's threshold for this noise (rad/s).
+    """
+
+    samples: int
+    duration: float
+    rate_hz: float
+    jitter_s: float
+    dropped: int
+    repeated: int
+    out_of_order: int
+    gaps: int
+    position_noise: np.ndarray
+    noise_floor: float
+    threshold: float
+
+
+def stream_statistics(stamps: np.ndarray, q: np.ndarray, *, velocity_threshold: float,
+                      speed_window: float = SPEED_WINDOW_S,
+                      max_gap: float | None = None) -> StreamStatistics:
+    """Describe a stream: rate, jitter, losses, noise and the threshold the segmenter uses.
+
+    Args:
+        stamps: (K,) stamps (s) in arrival order.
+        q: (K, n) positions, the robot's joints.
+        velocity_threshold: the segmenter's parameter (rad/s).
+        speed_window: the segmenter's speed fit length (s).
+        max_gap: steps longer than this (s) are counted as gaps; None: none.
+
+    Returns:
+        StreamStatistics.
+    """
+    stamps = np.asarray(stamps, dtype=float)
+    q = np.asarray(q, dtype=float)
+    steps = np.diff(stamps)
+    # In arrival order a step is the period plus the difference of two jitters, whatever
+    # their size: its median is the period, its spread sqrt(2) jitters (drops are few).
+    moved = steps[steps != 0]
+    period = float(np.median(moved)) if moved.size else math.nan
+    ok = moved.size and period > 0
+    jitter = (1.4826 * float(np.median(np.abs(moved - period))) / math.sqrt(2.0)) if ok else 0.0
+    duration = float(stamps.max() - stamps.min()) if stamps.size else 0.0
+    unique = np.unique(stamps).size
+    dropped = max(int(round(duration / period)) + 1 - unique, 0) if ok else 0
+    noise = position_noise(q)
+    # The noise floor of a fit over speed_window of samples at this rate.
+    n_fit = (max(SPEED_WINDOW_MIN_SAMPLES, int(round(speed_window / period)) + 1) if ok
+             else SPEED_WINDOW_MIN_SAMPLES)
+    offsets = (np.arange(n_fit) - (n_fit - 1) / 2.0) * (period if ok else 0.0)
+    stt = float(offsets @ offsets)
+    floor = float(noise.max()) / math.sqrt(stt) if stt > 0 and noise.size else 0.0
+    ordered = np.diff(np.sort(stamps))
+    return StreamStatistics(
+        samples=int(stamps.size), duration=duration, rate_hz=1.0 / period if ok else 0.0,
+        jitter_s=jitter, dropped=dropped, repeated=int(np.sum(steps == 0)),
+        out_of_order=int(np.sum(steps < 0)),
+        gaps=int(np.sum(ordered > max_gap)) if max_gap is not None else 0,
+        position_noise=noise, noise_floor=floor,
+        threshold=max(float(velocity_threshold), NOISE_FLOOR_FACTOR * floor))
