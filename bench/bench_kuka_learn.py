@@ -31,7 +31,8 @@ kuka.JOINT_LIMIT_SCALE: --experts 15 --joint-limit-scales none 10 30 100 1000
 --local-optima 0 --no-pointmass --repeats 1.
 
 With --preset-ablation, the robustness table of the task preset with one of its choices
-changed at a time (the check behind kuka.DEFAULT_IRL_OPTIONS).
+changed at a time (the check behind kuka.DEFAULT_IRL_OPTIONS), with the count of the tests
+that stopped the runs (IrlResult.stop_test: cost_gap, stall, no_step, cap).
 
 Usage: python bench/bench_kuka_learn.py [--repeats 3] [--experts 5] [--local-optima 3]
        [--no-pointmass] [--joint-limit-scales SCALE ...] [--preset-ablation]
@@ -109,21 +110,24 @@ def local_optima_row(task, demo) -> tuple[str, object]:
     return line, cheaper
 
 
-def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float]]:
+def robustness_row(tasks, demos, options) -> tuple[int, float, float, list[float], dict]:
     """Run MO-IRL with options on each (task, demonstration).
 
-    Returns successes, median cost ratio, median wall time (s) and each cold rollout's
-    distance outside the joint limits (rad).
+    Returns successes, median cost ratio, median wall time (s), each cold rollout's
+    distance outside the joint limits (rad) and how many runs each test stopped
+    (IrlResult.stop_test -> count).
     """
     n_ok, ratios, walls, violations = 0, [], [], []
+    stops = {}
     for t, d in zip(tasks, demos):
         res, wall, _, _ = learn_timed(t, d, options)
+        stops[res.stop_test] = stops.get(res.stop_test, 0) + 1
         ev = evaluate(t, res.weights, rng=np.random.default_rng(0), n_rollouts=0, demo=d)
         n_ok += ok(ev)
         ratios.append(ev.cost_ratio)
         walls.append(wall)
         violations.append(ev.limit_violation)
-    return n_ok, statistics.median(ratios), statistics.median(walls), violations
+    return n_ok, statistics.median(ratios), statistics.median(walls), violations, stops
 
 
 def preset_ablation_table(names, n_experts: int, seed: int) -> None:
@@ -139,11 +143,13 @@ def preset_ablation_table(names, n_experts: int, seed: int) -> None:
                     'shrink <= 50 %': preset.replace(shrink_floor=0.5),
                     'no sign-flip damping': preset.replace(sign_flip_damping=False),
                     'two-sided gap stop': preset.replace(cost_gap_one_sided=False),
-                    '10 trials': preset.replace(max_trials=10)}
+                    '10 trials': preset.replace(max_trials=10),
+                    'no stall test': preset.replace(stall_window=None)}
         for label, options in variants.items():
-            n_ok, ratio, wall, _ = robustness_row(tasks, demos, options)
+            n_ok, ratio, wall, _, stops = robustness_row(tasks, demos, options)
             print(f'  {name:12} {label:22} success {n_ok:2d}/{len(tasks)}  median ratio '
-                  f'{ratio:7.4f}  median wall {wall:5.2f} s', flush=True)
+                  f'{ratio:7.4f}  median wall {wall:5.2f} s  stops {stops}',
+                  flush=True)
 
 
 def joint_limit_scale(text: str) -> str:
@@ -171,7 +177,8 @@ def joint_limit_table(names, n_experts: int, scales, seed: int) -> None:
             tasks = [get_task(name, joint_limits=scale)] + [
                 perturbed_task(name, rng, joint_limits=scale) for _ in range(n_experts - 1)]
             demos = [t.demonstration() for t in tasks]
-            n_ok, ratio, wall, violations = robustness_row(tasks, demos, tasks[0].irl_options())
+            n_ok, ratio, wall, violations, _ = robustness_row(tasks, demos,
+                                                              tasks[0].irl_options())
             outside = sum(v > 0 for v in violations)
             print(f'  {name:12} scale {text:>6}  success {n_ok:2d}/{len(tasks)}  median ratio '
                   f'{ratio:7.4f}  median wall {wall:5.2f} s  outside {outside:2d}/{len(tasks)} '
@@ -253,8 +260,8 @@ def main(argv=None) -> int:
                                         for _ in range(args.experts - 1)]
             demos = [t.demonstration() for t in tasks]
             for variant in VARIANTS:
-                n_ok, ratio, wall, _ = robustness_row(tasks, demos,
-                                                      tasks[0].irl_options(variant))
+                n_ok, ratio, wall, _, _ = robustness_row(tasks, demos,
+                                                         tasks[0].irl_options(variant))
                 print(f'  {name:12} {variant:8} success {n_ok}/{len(tasks)}  median ratio '
                       f'{ratio:8.4f}  median wall {wall:6.2f} s', flush=True)
     if args.experts and args.preset_ablation:

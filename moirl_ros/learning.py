@@ -7,7 +7,9 @@ problems, and the same seed gives the same weights.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import time
 
 from moirl_ros import conversions
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, MIN_KNOTS, Trajectory
@@ -17,6 +19,23 @@ from moirl_ros.core.irl.result import IrlResult, IterationRecord
 from moirl_ros.core.ocp import FeatureOCP
 from moirl_ros.core.tasks import check_arm_task, get_task
 import numpy as np
+
+
+#: Threads of Crocoddyl's per-knot evaluation in a learning problem.
+LEARNING_THREADS = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class AddTiming:
+    """Where the wall time of DemonstrationLearner.add went (s).
+
+    Attributes:
+        problem_s: decoding the message, checking it and building (or reusing) its problem.
+        first_solve_s: the learner's part: units and the OC solve tau_0 (Algorithm 1 line 2).
+    """
+
+    problem_s: float
+    first_solve_s: float
 
 
 class DemonstrationLearner:
@@ -66,6 +85,7 @@ class DemonstrationLearner:
         # id -> fingerprint of the trajectory learned from under that id.
         self._seen: dict[str, str] = {}
         self.duration_s = 0.0  # of the latest demonstration: the problem the weights are for
+        self.add_timing: AddTiming | None = None   # of the latest demonstration added
         self._ocps: dict = {}
 
     def add(self, msg) -> Trajectory | None:
@@ -101,8 +121,10 @@ class DemonstrationLearner:
         if knots > self.max_knots:
             raise InvalidDemonstrationError(f'it has {knots} knots; at most {self.max_knots} '
                                             'are learned from (max_knots)')
+        started = time.perf_counter()
         trajectory, _, scene = conversions.demonstration_from_msg(msg)
         ocp = self._ocp(scene, trajectory)
+        built = time.perf_counter()
         if self.learner is None:
             weights0 = self._weights0
             if weights0 is not None and len(weights0) != ocp.n_features:
@@ -114,6 +136,8 @@ class DemonstrationLearner:
             oc=ocp.oc(x0=trajectory.xs[0], max_iter=self.oc_max_iter, tol=self.oc_tol))
         self._seen[msg.id] = _fingerprint(trajectory)
         self.duration_s = trajectory.horizon * trajectory.dt
+        self.add_timing = AddTiming(problem_s=built - started,
+                                    first_solve_s=time.perf_counter() - built)
         return trajectory
 
     def _ocp(self, scene, trajectory: Trajectory) -> FeatureOCP:
@@ -127,6 +151,10 @@ class DemonstrationLearner:
         task.check_demonstration(trajectory, any_horizon=True)
         if ocp is None:
             ocp = task.make_ocp(x0=trajectory.xs[0], horizon=trajectory.horizon)
+            # Crocoddyl's default 2 OpenMP threads per problem: on a 2-core machine shared with
+            # the simulation and the recorder, one thread solved the same iterates in half
+            # the wall time (docs/learning_stop.md).
+            ocp.problem.nthreads = LEARNING_THREADS
             self._ocps[key] = (task, ocp)
         return ocp
 

@@ -125,6 +125,36 @@ def test_first_step_is_fast_and_accepted(task, demo):
     assert record.accepted and record.trials == 1 and record.oc_solves == 2
 
 
+def test_one_learner_learns_one_cost_from_takes_of_two_speeds_and_paths(task):
+    """Takes of 1.0 s from the start and 1.4 s from another start, learned one after the other.
+
+    As irl_node learns them: each on its own problem (horizon), the second continuing from the
+    weights of the first. The one weight vector learned is usable on each take: its cold
+    rollout from the take's start, over the take's horizon, reaches the goal without
+    collision, within the limits, at < 1.1 times the take's cost under the hidden weights.
+    """
+    from moirl_ros.core.irl.metrics import cost_ratio, rollout, usable
+    other_start = task.rollout_starts(np.random.default_rng(0), 1)[0]
+    takes = []
+    for x0, horizon in ((task.x0, 100), (other_start, 140)):
+        ocp = task.make_ocp(x0=x0, horizon=horizon)
+        takes.append((ocp.solve(task.expert_weights, max_iter=task.demo_max_iter,
+                                tol=task.demo_tol).trajectory, ocp))
+    (a, _), (b, _) = takes
+    assert (a.horizon, b.horizon) == (100, 140)
+    assert np.abs(task.ee_positions(a)[50] - task.ee_positions(b)[70]).max() > 0.05
+    learner = MoIrl(task.feature_names, options=task.irl_options(), rng=np.random.default_rng(0))
+    for take, ocp in takes:
+        learner.add_demonstration(take, features=ocp)
+        result = learner.run()
+        assert result.stop_test in ('cost_gap', 'stall', 'no_step'), result.message
+    assert learner.n_demonstrations == 2 and len(result.trajectories) == 2
+    for take, ocp in takes:
+        main = rollout(task, ocp, result.weights, take.xs[0])
+        ratio = cost_ratio(ocp, task.expert_weights, main.trajectory, take)
+        assert usable(main, ratio), (ratio, main.goal_distance, main.collisions)
+
+
 # ---------------------------------------------------------------------------- identifiability
 NAMES = ('running/goal', 'running/obstacle_0', 'running/obstacle_1', 'running/obstacle_2',
          'terminal/goal', 'terminal/obstacle_0', 'terminal/obstacle_1')

@@ -4,7 +4,7 @@ import dataclasses
 
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
-                                   InvalidWeightsError, LearningFinishedError,
+                                   InvalidWeightsError, LearningFinishedError, MoirlError,
                                    SolverDivergedError)
 from moirl_ros.core.irl import MoIrl, moirl, MoIrlOptions
 from moirl_ros.core.irl.metrics import cost_ratio, evaluate, time_to_usable
@@ -185,15 +185,16 @@ def test_options_variants_and_validation():
     ('m2_initial', 'zero', "'inf' or 'current'"), ('feature_tol', -1.0, '>= 0'),
     ('weight_tol', -1.0, '>= 0'), ('cost_gap_tol', -1.0, '>= 0 or None'),
     ('lbfgs_max_iter', 0, '>= 1'), ('lbfgs_gtol', 0.0, '> 0'), ('w0_jitter', -1.0, '>= 0'),
-    ('unidentified_prior', 'mean', "None or 'family_max'"),
+    ('unidentified_prior', 'mean', "None or 'family_max'"), ('stall_window', 0, '>= 1 or None'),
+    ('stall_tol', 1.0, 'in [0, 1)'), ('stall_tol', float('nan'), 'in [0, 1)'),
 ])
 def test_each_option_out_of_range_is_named_with_its_requirement_and_value(option, value,
                                                                           requirement):
     with pytest.raises(InvalidOptionsError) as info:
         MoIrlOptions(**{option: value})
     assert str(info.value) == f'MoIrlOptions: {option} must be {requirement}, got {value!r}'
-    assert (info.value.option, info.value.requirement, info.value.value) == (
-        option, requirement, value)
+    assert (info.value.option, info.value.requirement) == (option, requirement)
+    assert info.value.value == value or np.isnan(value)
 
 
 def test_bad_inputs_raise_package_errors(task, demo):
@@ -280,3 +281,63 @@ def test_relative_m1_does_not_fall_when_every_weight_shrinks_alike():
         numeric = (learner._merits(w + h * dw, phis)[0]
                    - learner._merits(w - h * dw, phis)[0]) / (2 * h)
         assert learner._dm1(w, dw, phis) == pytest.approx(numeric, rel=1e-5)
+
+
+@pytest.fixture(scope='module')
+def imperfect_take():
+    """PM3's demonstration with its controls at 70 %: a take that is no optimum of any weighting.
+
+    Its states no longer follow from its controls, so no weighting's OC solution matches it.
+    """
+    task = get_task('pm3')
+    demo = task.demonstration()
+    return task, Trajectory(xs=demo.xs, us=0.7 * demo.us, dt=demo.dt)
+
+
+def test_the_stall_test_ends_an_imperfect_take_at_its_best_attainable_match(imperfect_take):
+    """Without the stall test the take runs to the cap; with it, learning ends by its own test.
+
+    The test only ends learning: the iterations until then are those of the run without it.
+    """
+    task, take = imperfect_take
+    options = task.irl_options()
+    assert (options.stall_window, options.stall_tol) == (4, 0.15) == (
+        MoIrlOptions().stall_window, MoIrlOptions().stall_tol)
+    stalled = moirl(take, features=task.make_ocp(), options=options,
+                    rng=np.random.default_rng(0))
+    capped = moirl(take, features=task.make_ocp(), options=options.replace(stall_window=None),
+                   rng=np.random.default_rng(0))
+    assert (capped.stop_test, capped.converged) == ('cap', False)
+    assert capped.message == 'iteration cap 30 reached'
+    assert (stalled.stop_test, stalled.converged) == ('stall', True)
+    assert stalled.message.startswith('converged: best attainable match, the best feature '
+                                      'distance ')
+    assert stalled.message.endswith('fell by less than 0.15 of their values over the last 4 '
+                                    'iterations')
+    assert stalled.iterations < capped.iterations
+    for a, b in zip(stalled.history, capped.history):
+        np.testing.assert_array_equal(a.weights, b.weights)
+    # The test's own condition holds at the stop: neither best fell by 15 % in 4 iterations.
+    bests = np.minimum.accumulate([[r.feature_distance, abs(r.cost_gap)]
+                                   for r in stalled.history], axis=0)
+    assert (bests[-1] >= 0.85 * bests[-5]).all()
+    assert not (bests[-2] >= 0.85 * bests[-6]).all()
+
+
+def test_the_result_says_which_test_stopped_learning(task, demo, learned):
+    """cost_gap, cap and no_step on PM1; the paper's options have no stall test."""
+    assert learned.stop_test == 'cost_gap' and learned.message.startswith('converged: cost gap')
+    capped = moirl(demo, features=task.make_ocp(), rng=np.random.default_rng(0),
+                   options=MoIrlOptions(max_iter=1, cost_gap_tol=None))
+    assert (capped.stop_test, capped.message) == ('cap', 'iteration cap 1 reached')
+    assert MoIrlOptions.paper().stall_window is None
+    learner = MoIrl(task.make_ocp().feature_names)
+    assert learner.stop_test == ''
+    learner.add_demonstration(demo, features=task.make_ocp())
+    learner.stop('solve failed')
+    assert (learner.stop_test, learner.result().stop_test) == ('stopped', 'stopped')
+    with pytest.raises(MoirlError, match="unknown stop test 'soon'"):
+        learner.stop('x', test='soon')
+    # A new demonstration starts the stall test afresh, as it does the cap.
+    learner.add_demonstration(demo, features=task.make_ocp())
+    assert learner.stop_test == '' and not learner.done

@@ -317,6 +317,17 @@ def test_demonstration_yields_weights_and_the_feature_distance_falls(irl, learne
                          and f'cost gap={status[-1].cost_gap:.3g}' in line
                          for line in log_lines(irl.log)),
              timeout=5.0, what="the last iteration's log line with its cost gap")
+    # The log says which test stopped learning, and the latency of the first and last weights
+    # from the demonstration's arrival (figures for the bench, never asserted).
+    lines = log_lines(irl.log)
+    assert any(re.search(r'demonstration .*\(problem \d+ ms, first solve \d+ ms, \d+ ms since '
+                         r'it arrived\)', line) for line in lines)
+    assert any(re.search(r'iteration 1: .*, first weights \d+ ms after the demonstration '
+                         r'arrived\)', line) for line in lines)
+    done = [line for line in lines if f'iteration {status[-1].iteration}: ' in line]
+    assert re.search(r'last weights \d+ ms after the demonstration arrived\) - stopped by the '
+                     r'(cost-gap test|stall test|step acceptance): ', done[-1]), done
+    assert done[-1].endswith(status[-1].message)
     first, best, last = m2[0], m2.min(), m2[-1]
     print(f'{len(status)} iterations; m2 first {first:.4g}, best {best:.4g}, last {last:.4g}')
     assert best < first and last < first

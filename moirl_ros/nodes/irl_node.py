@@ -49,6 +49,12 @@ def _base_type(annotation: str) -> str:
     return names[0]
 
 
+#: How the log names each MoIrl.stop_test.
+STOP_TEST_NAMES = {'cost_gap': 'cost-gap test', 'feature_distance': 'feature-distance test',
+                   'weight_change': 'weight-change test', 'several': 'convergence tests',
+                   'stall': 'stall test', 'no_step': 'step acceptance', 'cap': 'iteration cap',
+                   'stopped': 'node', '': 'learner'}
+
 #: The latest weights are state: a late joiner needs them.
 WEIGHTS_QOS = LATCHED
 
@@ -156,6 +162,10 @@ class IrlNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         self._inbox: queue.Queue = queue.Queue()
+        # time.monotonic() of the latest demonstration's arrival (None: restored), and
+        # whether weights learned from it were published yet: the latency in the log.
+        self._arrived: float | None = None
+        self._first_published = False
         self._stop = threading.Event()
         self._seed = p['seed']
         self._n_saved = 0
@@ -252,10 +262,16 @@ class IrlNode(Node):
         if self._state is not None and arrived is not None:
             self._state.save_demonstration(self._n_saved, msg.id, serialize_message(msg))
             self._n_saved += 1
+        self._arrived = arrived
+        self._first_published = False
+        timing = self._learning.add_timing
         self.get_logger().info(
             ('restored ' if arrived is None else '')
             + f'demonstration {msg.id!r}: {trajectory.horizon + 1} knots, learning from '
-            f'{self._learning.learner.n_demonstrations} demonstration(s)')
+            f'{self._learning.learner.n_demonstrations} demonstration(s) (problem '
+            f'{timing.problem_s * 1e3:.0f} ms, first solve {timing.first_solve_s * 1e3:.0f} ms'
+            + ('' if arrived is None else
+               f', {(time.monotonic() - arrived) * 1e3:.0f} ms since it arrived') + ')')
 
     def _resumed(self, finished: str) -> None:
         """After the saved demonstrations: leave learning that had finished over them be."""
@@ -329,6 +345,7 @@ class IrlNode(Node):
                 demonstrations=learner.n_demonstrations,
                 finished=learner.message if learner.done else None)
         if record.accepted:
+            # After the save (~4 ms): weights a subscriber got survive a kill -9.
             self._publish_weights(iteration)
         status = IrlStatus(iteration=iteration, step_accepted=record.accepted,
                            alpha=float(record.alpha), m1=float(record.m1), m2=float(record.m2),
@@ -340,11 +357,19 @@ class IrlNode(Node):
                            wall_time_s=float(record.wall_time_s))
         status.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(status)
+        since = ''
+        if self._arrived is not None and (learner.done or (
+                record.accepted and not self._first_published)):
+            since = (f', {"last" if learner.done else "first"} weights '
+                     f'{(time.monotonic() - self._arrived) * 1e3:.0f} ms after the '
+                     'demonstration arrived')
+        self._first_published |= record.accepted
         self.get_logger().info(
             f'iteration {iteration}: accepted={record.accepted} alpha={record.alpha:.3g} '
             f'feature distance={record.feature_distance:.3g} cost gap={record.cost_gap:.3g} '
-            f'({record.wall_time_s * 1e3:.0f} ms)'
-            + (f' - {learner.message}' if learner.done else ''))
+            f'({record.wall_time_s * 1e3:.0f} ms{since})'
+            + (f' - stopped by the {STOP_TEST_NAMES[learner.stop_test]}: {learner.message}'
+               if learner.done else ''))
 
     def _publish_weights(self, iteration: int) -> None:
         learner = self._learning.learner

@@ -94,6 +94,14 @@ class MoIrlOptions:
             means the demonstration is cheaper under w than the OC solution: the solver sits
             in a worse local minimum (e.g. the wrong side of an obstacle), so w does not yet
             reproduce the demonstration.
+        stall_window: K of the stall test: stop at the best attainable match when, over the
+            last K iterations, neither the best feature distance nor the best |cost gap|
+            (since the latest demonstration) fell by more than stall_tol of its value K
+            iterations before. A take that is no optimum of any weighting (a person's, a
+            recorded MPC run) keeps a cost gap > 0 that no weighting removes; the paper has
+            no convergence test for it (docs/learning_stop.md). None disables the test.
+        stall_tol: relative improvement over stall_window iterations below which a merit
+            has stalled.
         lbfgs_max_iter: L-BFGS-B iteration cap of the step direction.
         lbfgs_gtol: L-BFGS-B projected-gradient tolerance.
         w0_jitter: relative uniform jitter of w0 drawn from the rng (0: deterministic).
@@ -126,6 +134,8 @@ class MoIrlOptions:
     weight_tol: float = 1e-3
     cost_gap_tol: float | None = 1e-2
     cost_gap_one_sided: bool = False
+    stall_window: int | None = 4
+    stall_tol: float = 0.15
     lbfgs_max_iter: int = 200
     lbfgs_gtol: float = 1e-8
     w0_jitter: float = 0.0
@@ -155,6 +165,9 @@ class MoIrlOptions:
         check('weight_tol', self.weight_tol >= 0, '>= 0')
         check('cost_gap_tol', self.cost_gap_tol is None or self.cost_gap_tol >= 0,
               '>= 0 or None')
+        check('stall_window', self.stall_window is None or self.stall_window >= 1,
+              '>= 1 or None')
+        check('stall_tol', np.isfinite(self.stall_tol) and 0 <= self.stall_tol < 1, 'in [0, 1)')
         check('lbfgs_max_iter', self.lbfgs_max_iter >= 1, '>= 1')
         check('lbfgs_gtol', self.lbfgs_gtol > 0, '> 0')
         check('w0_jitter', self.w0_jitter >= 0, '>= 0')
@@ -166,9 +179,12 @@ class MoIrlOptions:
 
     @classmethod
     def paper(cls, **changes) -> 'MoIrlOptions':
-        """Return the paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits."""
+        """Return the paper-literal method (Section IV-A): L = 1, N = 20, dw > -w, raw merits.
+
+        The paper has no stall test (stall_window None).
+        """
         base = {'window': 1, 'shrink_floor': 0.0, 'skip_m1_if_ascent': False, 'm2_initial': 'inf',
-                'normalize_merits': False, 'relative_m1': False}
+                'normalize_merits': False, 'relative_m1': False, 'stall_window': None}
         return cls(**{**base, **changes})
 
     ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
@@ -283,6 +299,13 @@ def box_vertex_step(diff: np.ndarray, p_ub: np.ndarray, q_ub: np.ndarray) -> np.
     return np.where(up, p_ub, np.where(diff < 0, -q_ub, 0.0))
 
 
+#: What ends MO-IRL, as IrlResult.stop_test names it: the converged tests (cost gap,
+#: feature distance, weight change, 'several' of them at once, the stall test), no acceptable
+#: step size, the iteration cap, or a stop from outside (MoIrl.stop).
+STOP_TESTS = ('cost_gap', 'feature_distance', 'weight_change', 'several', 'stall', 'no_step',
+              'cap', 'stopped')
+
+
 @dataclasses.dataclass
 class _Demo:
     """Per-demonstration state of the learner."""
@@ -349,6 +372,8 @@ class MoIrl:
         self._done = False
         self._converged = False
         self._message = 'no demonstration yet'
+        self._stop_test = ''
+        self._bests: list[tuple[float, float]] = []   # stall test: (distance, |gap|) bests
         self._wall = 0.0
         self._history_at_add = 0            # len(history) when the latest demo was added
 
@@ -366,17 +391,29 @@ class MoIrl:
     def converged(self) -> bool:
         return self._converged
 
-    def stop(self, message: str) -> None:
+    def stop(self, message: str, *, test: str = 'stopped') -> None:
         """End learning (e.g. after a failed OC solve); the accepted weights stay.
 
         A new demonstration starts it again.
+
+        Args:
+            message: why.
+            test: the STOP_TESTS entry it counts as ('stopped': from outside the learner).
         """
+        if test not in STOP_TESTS:
+            raise MoirlError(f'unknown stop test {test!r}; known {STOP_TESTS}')
         self._done = True
         self._message = message
+        self._stop_test = test
 
     @property
     def message(self) -> str:
         return self._message
+
+    @property
+    def stop_test(self) -> str:
+        """Which test ended learning (STOP_TESTS); '' while it runs."""
+        return self._stop_test
 
     @property
     def history(self) -> tuple[IterationRecord, ...]:
@@ -453,6 +490,8 @@ class MoIrl:
         self._done = False
         self._converged = False
         self._message = 'running'
+        self._stop_test = ''
+        self._bests = []
         self._history_at_add = len(self._history)
         return len(self._demos) - 1
 
@@ -638,23 +677,28 @@ class MoIrl:
                 d.current, d.phi = t, phi_d[0]
                 self._add_sample(d, t, phi_d)            # line 19
             weight_change = np.linalg.norm(step) / max(np.linalg.norm(w), 1e-300)
-            reasons = []
+            reasons = {}
             if dist < o.feature_tol:
-                reasons.append(f'feature distance {dist:.3g} < {o.feature_tol}')
+                reasons['feature_distance'] = f'feature distance {dist:.3g} < {o.feature_tol}'
             if weight_change < o.weight_tol:
-                reasons.append(f'weight change {weight_change:.3g} < {o.weight_tol}')
+                reasons['weight_change'] = f'weight change {weight_change:.3g} < {o.weight_tol}'
             if o.cost_gap_tol is not None and abs(gap) < o.cost_gap_tol and not (
                     o.cost_gap_one_sided and gap < 0):
-                reasons.append(f'cost gap {gap:.3g} < {o.cost_gap_tol}')
+                reasons['cost_gap'] = f'cost gap {gap:.3g} < {o.cost_gap_tol}'
             if reasons:
                 self._done = self._converged = True
-                self._message = 'converged: ' + '; '.join(reasons)
+                self._message = 'converged: ' + '; '.join(reasons.values())
+                self._stop_test = next(iter(reasons)) if len(reasons) == 1 else 'several'
+            else:
+                self._stall_test(dist, gap)
         else:
             self._done = True
+            self._stop_test = 'no_step'
             self._message = f'no acceptable step in {o.max_trials} trials'
         # The cap is per demonstration set: a demonstration added later gets its own budget.
         if not self._done and len(self._history) + 1 - self._history_at_add >= o.max_iter:
             self._done = True
+            self._stop_test = 'cap'
             self._message = f'iteration cap {o.max_iter} reached'
         wall = time.perf_counter() - t0
         self._wall += wall
@@ -670,6 +714,29 @@ class MoIrl:
             self.callback(record)
         return record
 
+    def _stall_test(self, dist: float, gap: float) -> None:
+        """Stop at the best attainable match when both merits' bests have stalled.
+
+        The bests (feature distance, |cost gap|) since the latest demonstration, after each
+        accepted step, are compared with theirs stall_window steps before (docs/learning_stop.md).
+        """
+        o = self.options
+        if o.stall_window is None:
+            return
+        best = (min(dist, self._bests[-1][0]) if self._bests else dist,
+                min(abs(gap), self._bests[-1][1]) if self._bests else abs(gap))
+        self._bests.append(best)
+        if len(self._bests) <= o.stall_window:
+            return
+        before = self._bests[-1 - o.stall_window]
+        if all(now >= (1.0 - o.stall_tol) * then for now, then in zip(best, before)):
+            self._done = self._converged = True
+            self._stop_test = 'stall'
+            self._message = (
+                f'converged: best attainable match, the best feature distance {best[0]:.3g} and '
+                f'|cost gap| {best[1]:.3g} fell by less than {o.stall_tol:g} of their values '
+                f'over the last {o.stall_window} iterations')
+
     def run(self) -> IrlResult:
         """Step until done; returns the result."""
         while not self._done:
@@ -682,7 +749,7 @@ class MoIrl:
                          converged=self._converged, message=self._message,
                          trajectories=tuple(d.current for d in self._demos),
                          samples=tuple(tuple(d.samples) for d in self._demos),
-                         wall_time_s=self._wall)
+                         wall_time_s=self._wall, stop_test=self._stop_test)
 
 
 def moirl(demonstrations: Trajectory | Sequence[Trajectory], *, features: FeatureMap,

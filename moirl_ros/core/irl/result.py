@@ -63,6 +63,8 @@ class IrlResult:
         trajectories: the final OC solution per demonstration.
         samples: per demonstration, every trajectory sampled (tau_0 first).
         wall_time_s: total wall time of the learning loop.
+        stop_test: which test stopped it, for MO-IRL one of moirl.STOP_TESTS ('cost_gap',
+            'stall', 'cap', ...); '' where the learner does not say.
     """
 
     weights: np.ndarray
@@ -74,6 +76,7 @@ class IrlResult:
     trajectories: tuple[Trajectory, ...] = ()
     samples: tuple[tuple[Trajectory, ...], ...] = ()
     wall_time_s: float = 0.0
+    stop_test: str = ''
 
     @property
     def iterations(self) -> int:

@@ -311,11 +311,15 @@ PAPER_IRL_OPTIONS = MoIrlOptions.paper(n_subsets=1, l1=0.0, l2=0.0, upper_bound=
 #: --preset-ablation): each change alone does no better (kuka /
 #: kuka_changed: no prior 9/15 and 15/15, growth x2 9/15 and 15/15, no sign-flip damping
 #: 9/15 and 13/15, shrink at most 50 % 7/15 and 15/15; a two-sided gap stop and 10 trials
-#: tie at 10/15 and 15/15).
+#: tie at 10/15 and 15/15). The stall test (K = 4 iterations, 15 %; docs/learning_stop.md)
+#: ends learning from a take that is no optimum (a recorded or warped one keeps a cost gap of
+#: 5-10 %): chosen on 2 recorded and 12 warped takes (caps at 30: 7/14 -> 0/14, all usable)
+#: and on the 30 expert weightings above (it cut none short of a usable cost).
 DEFAULT_IRL_OPTIONS = MoIrlOptions(
     window=1, n_subsets=1, l1=0.0, l2=0.0, max_growth=4.0, shrink_floor=0.75,
     upper_bound=None, sign_flip_damping=True, normalize_merits=True, cost_gap_tol=1e-2,
-    cost_gap_one_sided=True, unidentified_prior='family_max', max_trials=4)
+    cost_gap_one_sided=True, unidentified_prior='family_max', max_trials=4, stall_window=4,
+    stall_tol=0.15)
 
 
 def _knots(n: int) -> str:
