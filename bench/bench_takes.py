@@ -180,6 +180,7 @@ class Cell:
     iterations: int | None = None
     first_s: float | None = None
     final_s: float | None = None
+    next_matched: int | None = None
 
 
 def publish_take(observer: TakeObserver, samples, truth, t_start: float,
@@ -291,30 +292,46 @@ def reset_learner(observer, processes) -> None:
                   processes=processes)
 
 
-def start_recorder(observer, processes, tail: LogTail, index: int) -> None:
-    """Start a demo_recorder of its own for a cell; wait until it has the scene and the stream.
+def launch_recorder(observer, processes, index: int) -> int:
+    """Start the demo_recorder of cell ``index`` (log recorder<index>.log).
 
     A recorder per cell: a take is then recorded as it would be alone, not after the gap of
-    the learning before it, nor in a state an earlier cell's stream left.
+    the learning before it, nor in a state an earlier cell's stream left. The next cell's
+    recorder starts while this cell learns, so its start-up costs no time.
+
+    Returns:
+        The stream's match count before it, for :func:`await_recorder`.
     """
     with observer.lock:
         matched = observer.stream_matches
-    processes.start('recorder', 'demo_recorder', '--ros-args', '--log-level', 'info',
+    processes.start(f'recorder{index}', 'demo_recorder', '--ros-args', '--log-level', 'info',
                     '-p', 'mode:=auto', '-p', f'joint_states_topic:={JOINT_STATES_TOPIC}',
                     '-p', f'id_prefix:=bench{index:02d}')
+    return matched
+
+
+def await_recorder(observer, processes, tail: LogTail, matched: int) -> None:
+    """Wait until a launched recorder has the scene and has matched the stream."""
     observer.wait(lambda: observer.stream_matches > matched
                   and any('received' in ln for ln in tail.lines()),
                   timeout=DISCOVERY_WAIT_S, what='the recorder to take the scene and stream',
                   processes=processes)
 
 
-def run_cell(cell: Cell, *, task, truth, observer, processes, tails, scales, seed: int,
-             index: int) -> Cell:
-    """Stream one take, wait for its demonstration and learning, and score them."""
+def run_cell(cell: Cell, *, task, truth, observer, processes, log_dir: pathlib.Path,
+             scales, seed: int, index: int, matched: int, launch_next: bool) -> Cell:
+    """Stream one take, wait for its demonstration and learning, and score them.
+
+    The cell's recorder was launched (``matched``: see :func:`launch_recorder`); it is
+    stopped once the take is recorded or not, and with ``launch_next`` the next cell's is
+    launched then (not in the full loop: its start-up would load the machine while the
+    latencies are measured).
+    """
     n = task.model.nq
-    for tail in tails.values():
-        tail.__init__(tail.path)
-    start_recorder(observer, processes, tails['recorder'], index)
+    tails = {'recorder': LogTail(log_dir / f'recorder{index}.log'),
+             'irl': LogTail(log_dir / 'irl.log')}
+    tails['recorder'].offset = 0
+    await_recorder(observer, processes, tails['recorder'], matched)
     spec = takes.StreamSpec(rate_hz=cell.rate_hz, jitter_s=cell.jitter_s,
                             noise_rad=cell.noise_rad, drop_fraction=0.05,
                             rest_before_s=REST_BEFORE_S, rest_after_s=REST_AFTER_S,
@@ -333,8 +350,11 @@ def run_cell(cell: Cell, *, task, truth, observer, processes, tails, scales, see
     failed = wait(observer, processes, lambda: len(observer.demonstration_log) > n_demos,
                   timeout=DEMONSTRATION_WAIT_S, what='the demonstration',
                   tails=((tails['recorder'], ('[ERROR]',)),))
+    lines = [ln for ln in tails['recorder'].lines() if any(t in ln for t in RECORDER_FAILS)]
+    processes.stop(f'recorder{index}')
+    if launch_next:
+        cell.next_matched = launch_recorder(observer, processes, index + 1)
     if failed is not None:
-        lines = [ln for ln in tails['recorder'].lines() if any(t in ln for t in RECORDER_FAILS)]
         cell.note = lines[-1] if lines else 'the recorder logged nothing'
         return cell
     cell.recorded = True
@@ -488,28 +508,24 @@ def main(argv=None) -> int:
                       and (not args.full_loop
                            or observer.subscribed('mpc_node', '/moirl/weights')),
                       timeout=DISCOVERY_WAIT_S, what='the nodes', processes=processes)
-        tails = {name: LogTail(log_dir / f'{name}.log') for name in ('recorder', 'irl')}
+        grid = [(v, r, j, z) for v in args.variants for r in args.rates
+                for j in args.jitters for z in args.noises]
+        matched = None
         print(HEADER + (f' {"first":>6} {"final":>6}' if args.full_loop else ''))
-        index = 0
-        for variant in args.variants:
-            for rate in args.rates:
-                for jitter in args.jitters:
-                    for noise in args.noises:
-                        try:
-                            cell = run_cell(Cell(variant, rate, 1e-3 * jitter, noise),
-                                            task=task, truth=truths[variant],
-                                            observer=observer, processes=processes,
-                                            tails=tails, scales=scales, seed=args.seed,
-                                            index=index)
-                        finally:
-                            if 'recorder' in processes.running:
-                                processes.stop('recorder')
-                        index += 1
-                        cells.append(cell)
-                        print(row(cell, args.full_loop), flush=True)
-                        if cell.note:
-                            print(f'    {cell.note[:200]}', flush=True)
-                        reset_learner(observer, processes)
+        for index, (variant, rate, jitter, noise) in enumerate(grid):
+            if matched is None:
+                matched = launch_recorder(observer, processes, index)
+            cell = run_cell(Cell(variant, rate, 1e-3 * jitter, noise), task=task,
+                            truth=truths[variant], observer=observer, processes=processes,
+                            log_dir=log_dir, scales=scales, seed=args.seed, index=index,
+                            matched=matched,
+                            launch_next=not args.full_loop and index < len(grid) - 1)
+            matched = cell.next_matched
+            cells.append(cell)
+            print(row(cell, args.full_loop), flush=True)
+            if cell.note:
+                print(f'    {cell.note[:200]}', flush=True)
+            reset_learner(observer, processes)
     except DemoError as exc:
         print(f'bench_takes: {exc}; logs in {log_dir}', file=sys.stderr)
         return 1
