@@ -230,12 +230,80 @@ def add_demo(subparsers) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
+def _cmd_take_info(args) -> int:
+    from moirl_ros import take_info
+
+    options = {name: getattr(args, name) for name in TAKE_INFO_OPTIONS}
+    try:
+        info = take_info.take_info(args.bag, topic=args.topic, robot=args.robot,
+                                   scene=args.scene, params=args.params, **options)
+    except InvalidOptionsError as exc:
+        # A value given on the command line is named as its option.
+        flag = TAKE_INFO_FLAGS.get(exc.option or '')
+        if flag is None or getattr(args, flag[0]) is None:
+            raise
+        raise exc.renamed(flag[1]) from exc
+    sys.stdout.write(dumps_json(info.to_json()) if args.json else info.format() + '\n')
+    return 0
+
+
+#: moirl take-info options that set a demo_recorder parameter of the same name.
+TAKE_INFO_OPTIONS = ('dt', 'velocity_threshold', 'still_time', 'speed_window', 'min_samples',
+                     'max_gap', 'max_duration', 'effort_source', 'use_receive_time',
+                     'reorder_window', 'estimator')
+#: Parameter -> (argparse dest, flag) of moirl take-info.
+TAKE_INFO_FLAGS = {'joint_states_topic': ('topic', '--topic'),
+                   'robot_name': ('robot', '--robot'),
+                   **{name: (name, '--' + name.replace('_', '-')) for name in TAKE_INFO_OPTIONS}}
+
+
+def add_take_info(subparsers) -> None:
+    from moirl_ros.argtypes import nonnegative_float, positive_float, positive_int
+
+    p = subparsers.add_parser(
+        'take-info', help="what demo_recorder's auto mode makes of a bag's JointState stream",
+        description="Run demo_recorder's auto mode, without ROS, on the sensor_msgs/JointState "
+        'messages of a rosbag2 bag (moirl record, demo_recorder bag_path, ros2 bag record) '
+        'and print the stream (rate, stamp jitter, drops, repeats, out-of-order stamps, '
+        'gaps, position noise, noise floor, threshold), the messages the recorder rejects '
+        'and why, each motion it cuts with the features of its demonstration (the kuka '
+        "task, in the bag's /moirl/scene, else --scene, else the built-in scene) or the "
+        'reason it is rejected, why nothing is cut when nothing is, and which of the '
+        "bag's demonstrations match a cut take. Each recorder option defaults to --params "
+        "FILE's value, else to demo_recorder's default.")
+    p.add_argument('bag', help='bag directory (or a .mcap / .db3 file)')
+    p.add_argument('--topic', help='JointState topic (parameter joint_states_topic; default '
+                   '/joint_states)')
+    p.add_argument('--robot', help='robot while the bag has no scene naming one (parameter '
+                   'robot_name; default iiwa14)')
+    p.add_argument('--scene', metavar='FILE', help='scene YAML of takes before any '
+                   '/moirl/scene of the bag (default: the built-in kuka scene)')
+    p.add_argument('--params', metavar='FILE', help='demo_recorder params YAML (e.g. '
+                   'config/demo_recorder.yaml) whose values replace the defaults')
+    p.add_argument('--json', action='store_true', help='print the report as JSON')
+    for name, kind in (('dt', positive_float), ('velocity_threshold', positive_float),
+                       ('still_time', positive_float), ('speed_window', positive_float),
+                       ('min_samples', positive_int), ('max_gap', positive_float),
+                       ('max_duration', positive_float),
+                       ('reorder_window', nonnegative_float)):
+        p.add_argument('--' + name.replace('_', '-'), type=kind, metavar='X',
+                       help=f"demo_recorder's {name}")
+    p.add_argument('--effort-source', metavar='SOURCE',
+                   help="demo_recorder's effort_source (auto, measured, rnea)")
+    p.add_argument('--estimator', metavar='NAME',
+                   help="demo_recorder's estimator (smoothing, interpolate)")
+    p.add_argument('--use-receive-time', action='store_true', default=None,
+                   help="demo_recorder's use_receive_time: stamp samples with the bag's "
+                   'receive time')
+    p.set_defaults(func=_cmd_take_info)
+
+
 def add_bag_commands(subparsers) -> None:
     from moirl_ros.bag_commands import register_commands  # rclpy only for these verbs
     register_commands(subparsers)
 
 
-SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_bag_commands]
+SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_bag_commands, add_take_info]
 
 
 def build_parser() -> argparse.ArgumentParser:
