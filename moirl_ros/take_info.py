@@ -307,8 +307,12 @@ class TakeInfo:
         if s is None:
             lines.append('  no accepted sample')
         else:
-            expected = s.samples - s.repeated + s.dropped
-            share = f' ({100.0 * s.dropped / expected:.1f} %)' if expected else ''
+            if s.dropped is None:
+                dropped = 'unknown (the stamps jitter by more than 1/8 of a period)'
+            else:
+                expected = s.samples - s.repeated + s.dropped
+                dropped = f'{s.dropped}' + (f' ({100.0 * s.dropped / expected:.1f} %)'
+                                            if expected else '')
             j = int(np.argmax(s.position_noise)) if s.position_noise.size else 0
             noise = float(s.position_noise[j]) if s.position_noise.size else 0.0
             cause = ('velocity_threshold' if s.threshold <= o['velocity_threshold']
@@ -317,7 +321,7 @@ class TakeInfo:
                 f'  samples         {s.samples} over {s.duration:.3f} s',
                 f'  rate            {s.rate_hz:.1f} Hz',
                 f'  stamp jitter    {s.jitter_s * 1e3:.2f} ms',
-                f'  dropped         {s.dropped}{share}',
+                f'  dropped         {dropped}',
                 f'  repeated        {s.repeated}',
                 f'  out of order    {s.out_of_order}',
                 f"  gaps            {s.gaps} (longer than max_gap {o['max_gap']:g} s)",
@@ -827,7 +831,9 @@ def _report(path, topic: str, messages: int, auto: _AutoMode, options: dict[str,
         parts = [statistics(k0, k1) for k0, k1 in zip([0] + ends[:-1], ends) if k1 > k0]
         stream = dataclasses.replace(
             stream, duration=sum(p.duration for p in parts),
-            dropped=sum(p.dropped for p in parts), gaps=sum(p.gaps for p in parts),
+            dropped=(None if any(p.dropped is None for p in parts)
+                     else sum(p.dropped for p in parts)),
+            gaps=sum(p.gaps for p in parts),
             repeated=sum(p.repeated for p in parts),
             out_of_order=sum(p.out_of_order for p in parts))
     demos = []

@@ -134,7 +134,7 @@ class Teacher:
 
 
 def expected_segment(stamps, q):
-    """The motion's ends: where the speed of the exact positions crosses THRESHOLD."""
+    """Return the motion's ends: where the speed of the exact positions crosses THRESHOLD."""
     spline = CubicSpline(stamps, q, axis=0)
     grid = np.arange(stamps[0], stamps[-1], 1e-4)
     moving = grid[np.abs(spline(grid, 1)).max(axis=1) > THRESHOLD]
@@ -514,8 +514,10 @@ def publish_take(teacher, samples, *, start):
 
 def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the_truth(
         tmp_path, teacher, robot):
-    """A driver's stream: 500 Hz, 2 ms stamp jitter, 2e-4 rad noise, drops, repeats, names
-    shuffled, a gripper joint, positions only: one motion is cut, every feature within 10 %.
+    """A driver's stream gives one demonstration, every feature within 10 % of the truth.
+
+    500 Hz, 2 ms stamp jitter, 2e-4 rad noise, drops, repeats, names shuffled, a gripper
+    joint, positions only.
     """
     from moirl_ros.core import takes
     from moirl_ros.core.tasks import get_task
@@ -552,10 +554,8 @@ def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the
     start = demo.trajectory.header.stamp.sec + 1e-9 * demo.trajectory.header.stamp.nanosec
     true = takes.truth_trajectory(truth, robot.model, t0=start - t_start, dt=DT,
                                   horizon=traj.horizon)
-    ocp = kuka.make_ocp(x0=true.xs[0], horizon=traj.horizon)
-    phi, phi_true = ocp.features(traj), ocp.features(true)
-    error = np.abs(phi - phi_true) / np.maximum(np.abs(phi_true), np.abs(ocp.knot_units()))
-    assert error.max() < 0.10, dict(zip(ocp.feature_names, error.round(3)))
+    error = takes.feature_error(kuka, traj, true)
+    assert error.worst < 0.10, dict(zip(error.names, error.errors.round(3)))
     # Cut where the true speed crosses the threshold (to within a knot), not in the rest.
     grid = np.arange(0.0, truth.duration, 1e-3)
     moving = grid[np.abs(truth.v(grid)).max(axis=1) > THRESHOLD]

@@ -365,15 +365,12 @@ def segment(stamps, q, **options):
 
 
 def feature_error(kuka, estimate, truth, t_start):
-    """Largest |phi - phi_true| / max(|phi_true|, unit) over the task's features."""
+    """Return the largest feature error of an estimate (takes.feature_error)."""
     from moirl_ros.core import takes
     traj = estimate.trajectory
     true = takes.truth_trajectory(truth, kuka.model, t0=estimate.start - t_start, dt=traj.dt,
                                   horizon=traj.horizon)
-    ocp = kuka.make_ocp(x0=true.xs[0], horizon=traj.horizon)
-    phi, phi_true = ocp.features(traj), ocp.features(true)
-    return float(np.max(np.abs(phi - phi_true) / np.maximum(np.abs(phi_true),
-                                                            np.abs(ocp.knot_units()))))
+    return takes.feature_error(kuka, traj, true).worst
 
 
 @pytest.mark.parametrize('rate_hz, jitter_s, noise_rad', [
@@ -436,3 +433,32 @@ def test_a_stream_that_never_rests_reports_how_long_it_waited():
     assert found == [] and status.state == MotionSegmenter.SETTLING
     assert status.waited == pytest.approx(t[-1] - t[0])
     assert status.speed > status.threshold
+
+
+@pytest.mark.parametrize('rate_hz, jitter_s, steady', [
+    (50.0, 2e-3, True), (100.0, 1e-3, True), (250.0, 0.0, True), (250.0, 1e-3, False)])
+def test_jittered_stamps_of_a_steady_source_go_back_on_its_clock(
+        kuka, rate_hz, jitter_s, steady):
+    from moirl_ros.core import takes
+    rng = np.random.default_rng(5)
+    truth = takes.expert_take(kuka, rng=rng)
+    spec = takes.StreamSpec(rate_hz=rate_hz, jitter_s=jitter_s, noise_rad=1e-4,
+                            drop_fraction=0.05)
+    samples = takes.sample_stream(truth, kuka.robot.joint_names, spec, rng, t_start=7.0)
+    stamps, q = takes.to_arrays(samples, kuka.robot.joint_names)
+    true = np.array([s.time for s in samples])
+    clock = recording.steady_clock(np.sort(stamps))
+    stats = recording.stream_statistics(stamps, q, velocity_threshold=0.05)
+    if not steady:                   # a jitter of 1/4 period: not put back, drops unknown
+        assert clock is None and stats.dropped is None
+        return
+    ticks, period = clock
+    assert period == pytest.approx(1.0 / rate_hz, rel=1e-4)
+    # Each stamp on its own tick: the ticks are the true times but for the fitted clock's
+    # offset (the mean jitter, jitter / sqrt(K)) and a drift far below the jitter.
+    offsets = ticks - np.sort(true)
+    assert abs(offsets.mean()) < 4.0 * jitter_s / np.sqrt(true.size) + 1e-9
+    assert np.ptp(offsets) < 0.2 * jitter_s + 1e-9
+    expected_drops = int(round((true[-1] - true[0]) * rate_hz)) + 1 - true.size
+    assert stats.rate_hz == pytest.approx(rate_hz, rel=1e-4)
+    assert stats.dropped == expected_drops > 0

@@ -99,13 +99,12 @@ def two_takes(tmp_path_factory, kuka, stream):
 def test_stream_statistics_near_the_spec(two_takes):
     info = two_takes[1]
     s = info.stream
-    # Within 4 %: the median step of jittered stamps is biased up by the drops (~2 % here).
-    assert s.rate_hz == pytest.approx(RATE, rel=0.04)
+    # A jitter of a quarter period hides which ticks are empty: the rate is the one received
+    # (5 % dropped), the drops unknown.
+    assert s.rate_hz == pytest.approx(RATE * (1.0 - SPEC.drop_fraction), rel=0.03)
+    assert s.dropped is None and 'dropped         unknown' in info.format()
     assert s.jitter_s == pytest.approx(JITTER, rel=0.3)
     assert float(s.position_noise.max()) == pytest.approx(NOISE, rel=0.3)
-    # Some: the rate's bias makes the count of dropped samples low (5 % dropped, ~3 % seen).
-    expected = s.samples - s.repeated + s.dropped
-    assert 0 < s.dropped / expected < 2 * SPEC.drop_fraction
     assert s.gaps == 0 and s.threshold >= 0.05 and 0 < s.noise_floor < 0.01
     # The gripper joint is ignored, names in any order are put in the robot's order.
     assert info.joint_names == tuple(f'iiwa_joint_{i}' for i in range(1, 8))
@@ -139,7 +138,7 @@ def test_two_takes_cut_with_their_features(two_takes, kuka):
     assert f'rate            {info.stream.rate_hz:.1f} Hz' in text
     data = json.loads(json.dumps(info.to_json()))
     assert [t['knots'] for t in data['takes']] == [t.knots for t in info.takes]
-    assert data['stream']['rate_hz'] == pytest.approx(RATE, rel=0.04)
+    assert data['stream']['rate_hz'] == pytest.approx(info.stream.rate_hz)
     assert set(data['takes'][0]['features']) == set(names)
 
 

@@ -718,6 +718,54 @@ def rnea_efforts(model, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
                       for k in range(acc.shape[0])])
 
 
+#: Stamps are taken to come from a steady clock when they scatter about it by less than this
+#: share of its period: then a stamp is put back on its clock tick with a chance of missing
+#: it below 1e-4 (a 4-sigma round-off), docs/recording.md#stamps.
+REGULAR_CLOCK_JITTER = 1.0 / 8.0
+
+
+def steady_clock(times: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Put jittered stamps of a steady-rate source back on the ticks of its clock.
+
+    A driver that stamps each sample when it arrives adds transport jitter to a sensor that
+    samples at a steady rate; at a low rate that jitter is a large position error at speed
+    (2 ms at 1 rad/s: 2 mrad). Each stamp is rounded to the nearest tick of the clock
+    a + P k fitted to them by least squares (drops leave ticks empty); this is done only
+    when the stamps scatter about the clock by less than REGULAR_CLOCK_JITTER of P and no
+    two share a tick, else the stamps are not a steady clock's and None is returned.
+
+    Args:
+        times: (K,) sorted sample times (s).
+
+    Returns:
+        ((K,) the ticks, the period in s), or None.
+    """
+    steps = np.diff(times)
+    steps = steps[steps > 0]
+    if steps.size < 3:
+        return None
+    period = float(np.median(steps))
+    origin = float(times[0])
+    # Fitted on a prefix that doubles: a period a little off (the median step is biased by
+    # drops) would misplace the far ticks of a long stream.
+    n = 8
+    while True:
+        ticks = np.round((times[:n] - origin) / period)
+        design = np.column_stack([np.ones_like(ticks), ticks])
+        (origin, period), *_ = np.linalg.lstsq(design, times[:n], rcond=None)
+        if not period > 0:
+            return None
+        if n >= times.size:
+            break
+        n = min(2 * n, times.size)
+    ticks = np.round((times - origin) / period)
+    scatter = times - (origin + period * ticks)
+    spread = 1.4826 * float(np.median(np.abs(scatter)))
+    if spread > REGULAR_CLOCK_JITTER * period or (np.diff(ticks) == 0).any():
+        return None
+    return origin + period * ticks, float(period)
+
+
 @dataclasses.dataclass(frozen=True)
 class SmoothedPositions:
     """A penalised spline fit of a recording's positions (:func:`smooth_positions`).
@@ -800,16 +848,21 @@ def smooth_positions(times: np.ndarray, q: np.ndarray, *,
                              t_range=(t0, t1))
 
 
-def motion_span(fit: SmoothedPositions, threshold: float, *, resolution: float = 1e-3
+def motion_span(fit: SmoothedPositions, threshold: float, *,
+                within: tuple[float, float] | None = None, resolution: float = 1e-3
                 ) -> tuple[float, float]:
     """Return the motion's ends in a fit: where the smoothed speed crosses ``threshold``.
 
     From the last time before the motion to the first time after it that the smoothed
-    speed (the largest joint speed) is at or below the threshold.
+    speed (the largest joint speed) is at or below the threshold. The motion is every
+    stretch above the threshold that overlaps ``within`` (the segmenter's span, which holds
+    any pause shorter than still_time); a stretch outside it is the fit's wobble at the
+    recording's ends, not motion.
 
     Args:
         fit: the smoothed positions of a recording.
         threshold: speed (rad/s) above which the arm moves.
+        within: (start, stop) in s the motion overlaps; None: the whole fit.
         resolution: time step (s) of the search.
 
     Returns:
@@ -817,22 +870,28 @@ def motion_span(fit: SmoothedPositions, threshold: float, *, resolution: float =
 
     Raises:
         InvalidDemonstrationError: the smoothed speed never exceeds the threshold (the
-            motion was noise), or the arm moves at the first or last sample.
+            motion was noise), or the motion reaches the first or last sample.
     """
     t0, t1 = fit.t_range
     grid = np.linspace(t0, t1, max(int(round((t1 - t0) / resolution)), 1) + 1)
-    speed = np.abs(fit.velocity(grid)).max(axis=1)
-    moving = np.flatnonzero(speed > threshold)
-    if not moving.size:
+    moving = np.abs(fit.velocity(grid)).max(axis=1) > threshold
+    # Stretches [a, b) of consecutive moving grid points.
+    edges = np.flatnonzero(np.diff(np.r_[0, moving.astype(np.int8), 0]))
+    runs = list(zip(edges[::2], edges[1::2]))
+    if within is not None:
+        runs = [(a, b) for a, b in runs if grid[a] <= within[1] and grid[b - 1] >= within[0]]
+    if not runs:
+        speed = np.abs(fit.velocity(grid)).max()
         raise InvalidDemonstrationError(
             f'no motion: the smoothed speed stays below {threshold:g} rad/s (at most '
-            f'{speed.max():.3g} rad/s); what looked like motion was noise')
-    if moving[0] == 0 or moving[-1] == grid.size - 1:
-        end = 'first' if moving[0] == 0 else 'last'
+            f'{speed:.3g} rad/s); what looked like motion was noise')
+    first, last = runs[0][0], runs[-1][1] - 1
+    if first == 0 or last == grid.size - 1:
+        end = 'first' if first == 0 else 'last'
         raise InvalidDemonstrationError(
             f'the arm moves at the {end} sample (smoothed speed above {threshold:g} rad/s): '
             'the recording does not hold the rest on both sides of the motion')
-    return float(grid[moving[0] - 1]), float(grid[moving[-1] + 1])
+    return float(grid[first - 1]), float(grid[last + 1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -859,7 +918,9 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
                         effort_source: str = 'auto', min_samples: int = MIN_SAMPLES,
                         max_gap: float | None = None, estimator: str = 'smoothing',
                         span: tuple[float, float] | None = None,
-                        motion_threshold: float | None = None) -> Estimate:
+                        motion_threshold: float | None = None,
+                        knot_spacing: float = SMOOTHING_KNOT_SPACING,
+                        gcv_gamma: float = GCV_GAMMA, steady: bool = True) -> Estimate:
     """Validate raw samples and turn them into a Trajectory on knots t0 + k dt, k = 0..T.
 
     With ``estimator='smoothing'`` (the default) positions are a penalised spline fit of the
@@ -892,6 +953,9 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
         span: (start, stop) of the motion as the segmenter saw it (Samples.span), or None.
         motion_threshold: speed (rad/s) that :func:`motion_span` cuts the motion at
             (smoothing only); None: the knots cover ``span``, or all samples.
+        knot_spacing, gcv_gamma: as :func:`smooth_positions`'.
+        steady: put the stamps on the ticks of a steady clock first where they are those of
+            one (:func:`steady_clock`; smoothing only).
 
     Returns:
         Estimate: the Trajectory with xs (T+1, 2n) = [q, v] and us (T, n), dt; the time of
@@ -912,9 +976,11 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
     start, stop = (times[0], times[-1]) if span is None else span
     fit = None
     if smoothing:
-        fit = smooth_positions(times, q)
+        clock = steady_clock(times) if steady else None
+        fit = smooth_positions(times if clock is None else clock[0], q,
+                               knot_spacing=knot_spacing, gcv_gamma=gcv_gamma)
         if motion_threshold is not None:
-            start, stop = motion_span(fit, motion_threshold)
+            start, stop = motion_span(fit, motion_threshold, within=span)
             inside = int(np.count_nonzero((times >= start) & (times <= stop)))
             if inside < min_samples:
                 raise InvalidDemonstrationError(
@@ -957,10 +1023,12 @@ class StreamStatistics:
     Attributes:
         samples: messages with positions of the robot's joints.
         duration: first to last stamp (s).
-        rate_hz: 1 / the median stamp step in arrival order (the source's rate).
+        rate_hz: the source's rate, of its steady clock (:func:`steady_clock`), where the
+            stamps are a steady clock's; else the rate received.
         jitter_s: standard deviation of a stamp about the steady clock (robust: from the
             median absolute deviation of the steps, which holds sqrt(2) of it).
-        dropped: samples the steady clock has and the stream lacks.
+        dropped: samples the steady clock has and the stream lacks; None where the stamps
+            are no steady clock's (then drops cannot be told from jitter).
         repeated: stamps equal to the one before.
         out_of_order: stamps older than the one before.
         gaps: steps longer than max_gap.
@@ -973,7 +1041,7 @@ class StreamStatistics:
     duration: float
     rate_hz: float
     jitter_s: float
-    dropped: int
+    dropped: int | None
     repeated: int
     out_of_order: int
     gaps: int
@@ -1003,12 +1071,20 @@ def stream_statistics(stamps: np.ndarray, q: np.ndarray, *, velocity_threshold: 
     # In arrival order a step is the period plus the difference of two jitters, whatever
     # their size: its median is the period, its spread sqrt(2) jitters (drops are few).
     moved = steps[steps != 0]
+    unique = np.unique(stamps)
+    clock = steady_clock(unique) if stamps.size else None
     period = float(np.median(moved)) if moved.size else math.nan
     ok = moved.size and period > 0
     jitter = (1.4826 * float(np.median(np.abs(moved - period))) / math.sqrt(2.0)) if ok else 0.0
     duration = float(stamps.max() - stamps.min()) if stamps.size else 0.0
-    unique = np.unique(stamps).size
-    dropped = max(int(round(duration / period)) + 1 - unique, 0) if ok else 0
+    dropped = None
+    if clock is not None:
+        period = clock[1]
+        dropped = max(int(round(duration / period)) + 1 - unique.size, 0)
+    elif ok and duration > 0:
+        # Jitter beyond an eighth of a period hides which ticks are empty: the rate is the
+        # one received, drops included.
+        period = duration / (unique.size - 1)
     noise = position_noise(q)
     # The noise floor of a fit over speed_window of samples at this rate.
     n_fit = (max(SPEED_WINDOW_MIN_SAMPLES, int(round(speed_window / period)) + 1) if ok

@@ -521,3 +521,52 @@ def to_arrays(samples: Sequence[StreamSample], joint_names: Sequence[str]) -> tu
     stamps = np.array([s.stamp for s in samples])
     q = np.array([[s.position[s.names.index(j)] for j in joint_names] for s in samples])
     return stamps, q
+
+
+#: The error floor of a feature without a unit hint (goal, xreg, ureg), as a share of its
+#: value on the expert's demonstration: a terminal goal distance of a take that ends on the
+#: goal is ~0, where a relative error means nothing.
+UNITLESS_SHARE = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class FeatureError:
+    """How far an estimated demonstration's features are from its truth's.
+
+    Attributes:
+        names: (n,) feature names.
+        errors: (n,) |phi - phi_true| / max(|phi_true|, floor); the floor is the feature's
+            knot unit (one knot at an obstacle's surface) where it has one, else
+            UNITLESS_SHARE of its value on the expert's demonstration.
+    """
+
+    names: tuple[str, ...]
+    errors: np.ndarray
+
+    @property
+    def worst(self) -> float:
+        """The largest error."""
+        return float(self.errors.max())
+
+    @property
+    def worst_name(self) -> str:
+        """The feature with the largest error."""
+        return self.names[int(np.argmax(self.errors))]
+
+
+def feature_error(task, estimate: Trajectory, truth: Trajectory) -> FeatureError:
+    """Compare the task's features of an estimated demonstration with its truth's.
+
+    Args:
+        task: the arm task (its features and expert demonstration).
+        estimate: the recorded demonstration.
+        truth: :func:`truth_trajectory` on the same knots.
+    """
+    ocp = task.make_ocp(x0=truth.xs[0], horizon=estimate.horizon)
+    expert = task.make_ocp()
+    units = ocp.knot_units()
+    floor = np.where(units > 0, units,
+                     UNITLESS_SHARE * np.abs(expert.features(task.demonstration())))
+    phi, phi_true = ocp.features(estimate), ocp.features(truth)
+    return FeatureError(names=tuple(ocp.feature_names),
+                        errors=np.abs(phi - phi_true) / np.maximum(np.abs(phi_true), floor))
