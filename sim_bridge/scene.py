@@ -28,7 +28,7 @@ from moirl_ros.conversions import SceneSpec
 from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.robots import load_robot
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file, one_of,
-                                       scene_name)
+                                       scene_name, shown)
 
 _TOP_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',
              'start_configuration', 'boxes', 'obstacles'}
@@ -51,7 +51,7 @@ def scene_from_dict(data, *, name: str = 'scene') -> tuple[SceneSpec, list[str]]
         raise InvalidSceneError(f'a scene must be a mapping, got {type(data).__name__}')
     robot_name = one_of(data, ('robot', 'robot_name'), 'scene') or 'iiwa14'
     try:
-        robot = load_robot(str(robot_name))
+        robot = load_robot(scene_name(robot_name, 'robot'))
     except KeyError as exc:  # UnknownRobotError
         raise InvalidSceneError(str(exc)) from exc
     start = one_of(data, ('start', 'q0', 'start_configuration'), 'scene')
@@ -60,7 +60,7 @@ def scene_from_dict(data, *, name: str = 'scene') -> tuple[SceneSpec, list[str]]
     goal = data.get('goal')
     boxes_data = one_of(data, ('boxes', 'obstacles'), 'scene') or []
     if not isinstance(boxes_data, (list, tuple)):
-        raise InvalidSceneError(f'boxes must be a list, got {boxes_data!r}')
+        raise InvalidSceneError(f'boxes must be a list, got {shown(boxes_data)}')
     boxes = tuple(box_from_dict(i, b) for i, b in enumerate(boxes_data))
     names = [b.name for b in boxes]
     if len(set(names)) != len(names):
@@ -69,8 +69,8 @@ def scene_from_dict(data, *, name: str = 'scene') -> tuple[SceneSpec, list[str]]
                       boxes=boxes,
                       goal=None if goal is None else finite_vector(goal, 3, 'goal'),
                       joint_names=robot.joint_names, start=q0,
-                      frame_id=str(data.get('frame_id', 'world')))
-    return scene, sorted(set(data) - _TOP_KEYS)
+                      frame_id=scene_name(data.get('frame_id', 'world'), 'frame_id'))
+    return scene, sorted(str(k) for k in set(data) - _TOP_KEYS)   # YAML keys: any type
 
 
 def load_scene(path: str | os.PathLike) -> tuple[SceneSpec, list[str]]:

@@ -4,10 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 import os
+import reprlib
 
 from moirl_ros.core.errors import InvalidWeightsError
 import numpy as np
 import yaml
+
+#: Values in error messages are cut short: YAML anchors can make a short file a value of
+#: billions of numbers, whose full repr would never end.
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlevel, _SHOWN.maxlist, _SHOWN.maxstring, _SHOWN.maxother = 2, 10, 100, 100
 
 
 def load_weights_file(path: str | os.PathLike) -> dict[str, float]:
@@ -18,10 +24,13 @@ def load_weights_file(path: str | os.PathLike) -> dict[str, float]:
             non-negative numbers.
     """
     try:
-        with open(path) as f:
+        with open(path, encoding='utf-8') as f:
             data = yaml.safe_load(f)
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, yaml.YAMLError, ValueError, IndexError, TypeError, OverflowError) as exc:
+        # ValueError: not UTF-8, a date 2001-02-30; IndexError: a bare '!!float' (PyYAML).
         raise InvalidWeightsError(f'weights file {path}: {exc}') from exc
+    except RecursionError:                                 # '[[[[...' nested too deep
+        raise InvalidWeightsError(f'weights file {path}: its YAML nests too deep') from None
     if not isinstance(data, Mapping) or not data:
         raise InvalidWeightsError(f'weights file {path}: expected a map of feature name to '
                                   f'weight, got {type(data).__name__}')
@@ -30,8 +39,8 @@ def load_weights_file(path: str | os.PathLike) -> dict[str, float]:
         try:
             value = float(value)
         except (TypeError, ValueError):
-            raise InvalidWeightsError(f'weights file {path}: {name}: {value!r} is not a '
-                                      'number') from None
+            raise InvalidWeightsError(f'weights file {path}: {name}: {_SHOWN.repr(value)} is '
+                                      'not a number') from None
         if not np.isfinite(value) or value < 0:
             raise InvalidWeightsError(f'weights file {path}: {name}: {value} must be finite '
                                       'and >= 0')

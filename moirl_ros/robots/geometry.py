@@ -6,6 +6,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 import math
 import os
+import reprlib
 import xml.etree.ElementTree as ET
 
 from moirl_ros.core.errors import InvalidSceneError
@@ -159,17 +160,35 @@ class Scene:
 
 
 # ---------------------------------------------------------------------------- scene files
+_SHOWN = reprlib.Repr()     # (Python 3.11's takes no arguments)
+_SHOWN.maxlevel, _SHOWN.maxlist, _SHOWN.maxtuple, _SHOWN.maxdict = 3, 20, 20, 10
+_SHOWN.maxstring = _SHOWN.maxother = _SHOWN.maxlong = 200
+
+
+def shown(value) -> str:
+    """Return the repr of a scene-file value for an error message, cut short.
+
+    YAML anchors can make a file of a few hundred bytes a value of 9 ** 9 numbers (they
+    share their lists): a full repr would never end.
+    """
+    return _SHOWN.repr(value)
+
+
 def finite_vector(value, n: int, what: str) -> np.ndarray:
     """(n,) floats from a scene-file value, or InvalidSceneError naming ``what``."""
     if isinstance(value, bool) or (isinstance(value, (list, tuple))
                                    and any(isinstance(v, bool) for v in value)):
-        raise InvalidSceneError(f'{what} is not numeric: {value!r}')
+        raise InvalidSceneError(f'{what} is not numeric: {shown(value)}')
+    if isinstance(value, (list, tuple)) and (
+            len(value) != n or any(isinstance(v, (list, tuple, Mapping)) for v in value)):
+        # Before numpy reads it: nested lists (YAML anchors) may hold billions of numbers.
+        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {shown(value)}')
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise InvalidSceneError(f'{what} is not numeric: {value!r}') from exc
+        raise InvalidSceneError(f'{what} is not numeric: {shown(value)}') from exc
     if arr.shape != (n,) or not np.isfinite(arr).all():
-        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {value!r}')
+        raise InvalidSceneError(f'{what} must be {n} finite numbers, got {shown(value)}')
     return arr
 
 
@@ -179,7 +198,7 @@ def scene_name(value, what: str = 'name') -> str:
     Else InvalidSceneError naming ``what``.
     """
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise InvalidSceneError(f'{what} must be a string, got {value!r}')
+        raise InvalidSceneError(f'{what} must be a string, got {shown(value)}')
     return str(value)
 
 
@@ -193,9 +212,9 @@ def positive_number(value, what: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
-        raise InvalidSceneError(f'{what} is not a number: {value!r}') from exc
+        raise InvalidSceneError(f'{what} is not a number: {shown(value)}') from exc
     if not (math.isfinite(v) and v > 0):
-        raise InvalidSceneError(f'{what} must be positive and finite, got {value!r}')
+        raise InvalidSceneError(f'{what} must be positive and finite, got {shown(value)}')
     return v
 
 
@@ -223,14 +242,14 @@ def box_from_dict(i: int, data) -> Box:
     """
     what = f'box {i}'
     if not isinstance(data, Mapping):
-        raise InvalidSceneError(f'{what} must be a mapping, got {data!r}')
+        raise InvalidSceneError(f'{what} must be a mapping, got {shown(data)}')
     name = scene_name(data.get('name', f'box_{i}'), f'box {i} name')
     what = f'box {i} ({name!r})'
     pose = data.get('pose', {}) or {}
     if not isinstance(pose, Mapping):
-        raise InvalidSceneError(f'{what}: pose must be a mapping, got {pose!r}')
+        raise InvalidSceneError(f'{what}: pose must be a mapping, got {shown(pose)}')
     merged = {**pose, **{k: v for k, v in data.items() if k != 'pose'}}
-    unknown = sorted(set(merged) - BOX_KEYS)
+    unknown = sorted(set(merged) - BOX_KEYS, key=str)     # YAML keys: not only strings
     if unknown:
         raise InvalidSceneError(f'{what}: unknown keys {unknown}; known {sorted(BOX_KEYS)}')
     position = one_of(merged, ('position', 'centre', 'center', 'pos'), what)
@@ -271,8 +290,13 @@ def read_scene_yaml(path: str | os.PathLike):
     except UnicodeDecodeError as exc:
         raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: not UTF-8 text (byte '
                                 f'{exc.start}); a scene is a YAML file') from exc
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, yaml.YAMLError, ValueError, IndexError, TypeError, OverflowError) as exc:
+        # What PyYAML raises besides YAMLError: ValueError for a date 2001-02-30, IndexError
+        # for a bare '!!float'.
         raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: {exc}') from exc
+    except RecursionError:                                  # '[[[[...' nested too deep
+        raise InvalidSceneError(f'cannot read scene {os.fspath(path)}: its YAML nests too '
+                                'deep') from None
 
 
 def load_scene_file(path: str | os.PathLike, parse: Callable):

@@ -121,7 +121,7 @@ def expert_weights_by_name(weights: Mapping, names: Sequence[str]) -> dict[str, 
         InvalidSceneError: a name that is no feature, a feature without a weight, or a
             weight that is not a finite number >= 0 (all are faults of the scene file).
     """
-    unknown = sorted(set(weights) - set(names))
+    unknown = sorted(set(weights) - set(names), key=str)  # a file's keys: not only strings
     missing = [n for n in names if weights.get(n) is None]
     if unknown or missing:
         raise InvalidSceneError(f'expert_weights: unknown {unknown}, missing {missing}')

@@ -32,7 +32,7 @@ from moirl_ros.core.ocp import Feature, FeatureOCP, Penalty
 from moirl_ros.core.tasks.base import expert_weights_by_name, Task
 from moirl_ros.robots import Box, load_robot, RobotModel
 from moirl_ros.robots.geometry import (box_from_dict, finite_vector, load_scene_file,
-                                       positive_number, scene_name)
+                                       positive_number, scene_name, shown)
 import numpy as np
 import pinocchio as pin
 
@@ -111,11 +111,15 @@ def _expand_weights(ew, names: tuple[str, ...]) -> dict:
     {'running/goal': ..} mapping is accepted too.
     """
     if not isinstance(ew, Mapping):
-        raise InvalidSceneError(f'expert_weights must be a mapping, got {ew!r}')
+        raise InvalidSceneError(f'expert_weights must be a mapping, got {shown(ew)}')
     if set(ew) <= {'running', 'terminal'}:
         out = {}
         for phase in ('running', 'terminal'):
-            given = dict(ew.get(phase) or {})
+            given = ew.get(phase) or {}
+            if not isinstance(given, Mapping):
+                raise InvalidSceneError(f'expert_weights {phase} must be a mapping, got '
+                                        f'{shown(given)}')
+            given = dict(given)
             shared = given.pop('obstacle', None)
             for n in names:
                 ph, short = n.split('/', 1)
@@ -144,10 +148,11 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
     """
     if not isinstance(data, Mapping):
         raise InvalidSceneError(f'a scene must be a mapping, got {type(data).__name__}')
-    unknown = sorted(set(data) - _SCENE_KEYS)
+    unknown = sorted(set(data) - _SCENE_KEYS, key=str)     # YAML keys: not only strings
     if unknown:
-        raise InvalidSceneError(f'unknown scene keys {unknown}; known {sorted(_SCENE_KEYS)}')
-    robot_name = str(data.get('robot', data.get('robot_name', 'iiwa14')))
+        raise InvalidSceneError(f'unknown scene keys {shown(unknown)}; known '
+                                f'{sorted(_SCENE_KEYS)}')
+    robot_name = scene_name(data.get('robot', data.get('robot_name', 'iiwa14')), 'robot')
     try:
         robot = load_robot(robot_name)
     except UnknownRobotError as exc:
@@ -159,14 +164,14 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
         raise InvalidSceneError('scene is missing the end-effector goal')
     boxes_data = data.get('boxes', data.get('obstacles', []))
     if not isinstance(boxes_data, (list, tuple)):
-        raise InvalidSceneError(f'boxes must be a list, got {boxes_data!r}')
+        raise InvalidSceneError(f'boxes must be a list, got {shown(boxes_data)}')
     boxes = tuple(box_from_dict(i, b) for i, b in enumerate(boxes_data))
     horizon = data.get('horizon', 100)
     # MAX_KNOTS: each knot has its own Pinocchio and cost data, so a typo'd horizon would
     # exhaust memory.
     if not isinstance(horizon, int) or not 2 <= horizon <= MAX_KNOTS:
         raise InvalidSceneError(f'horizon must be an integer in [2, {MAX_KNOTS}], got '
-                                f'{horizon!r} (a problem takes about 0.34 MB a knot)')
+                                f'{shown(horizon)} (a problem takes about 0.34 MB a knot)')
     scene = KukaScene(name=scene_name(data.get('name', name)), robot=robot.name, start=q0,
                       goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,
                       margin=positive_number(data.get('margin', 0.05), 'margin'), horizon=horizon,

@@ -20,7 +20,7 @@ from moirl_ros.core.errors import InvalidSceneError
 from moirl_ros.core.ocp import Feature, FeatureOCP
 from moirl_ros.core.tasks.base import expert_weights_by_name, Task
 from moirl_ros.robots.geometry import (finite_vector, load_scene_file, positive_number,
-                                       scene_name)
+                                       scene_name, shown)
 import numpy as np
 import pinocchio as pin
 
@@ -90,7 +90,7 @@ class PointMassScene:
             raise InvalidSceneError(f'a scene must be a mapping, got {type(data).__name__}')
         known = {'name', 'start', 'goal', 'obstacles', 'duration', 'dt', 'mass',
                  'expert_weights', 'rollout_box'}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(set(data) - known, key=str)     # YAML keys: not only strings
         if unknown:
             raise InvalidSceneError(f'unknown scene keys {unknown}; known {sorted(known)}')
         for key in ('start', 'goal', 'obstacles', 'duration'):
@@ -106,7 +106,7 @@ class PointMassScene:
         for i, ob in enumerate(data['obstacles']):
             if not isinstance(ob, dict) or set(ob) != {'centre', 'radius', 'margin'}:
                 raise InvalidSceneError(
-                    f'obstacle {i} needs exactly the keys centre, radius, margin: {ob!r}')
+                    f'obstacle {i} needs exactly the keys centre, radius, margin: {shown(ob)}')
             obstacles.append(Obstacle(
                 centre=vec(f'obstacle {i} centre', ob['centre'], 2),
                 radius=positive_number(ob['radius'], f'obstacle {i} radius'),
@@ -150,7 +150,11 @@ class PointMassScene:
             raise InvalidSceneError("expert_weights needs the keys 'running' and 'terminal'")
         out = {}
         for phase in ('running', 'terminal'):
-            given = dict(ew.get(phase) or {})
+            given = ew.get(phase) or {}
+            if not isinstance(given, dict):
+                raise InvalidSceneError(f'expert_weights {phase} must be a mapping, got '
+                                        f'{shown(given)}')
+            given = dict(given)
             shared = given.pop('obstacle', None)
             for i in range(len(self.obstacles)):
                 given.setdefault(f'obstacle_{i}', shared)
