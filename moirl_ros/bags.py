@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import os
 from pathlib import Path
+import reprlib
 import shutil
 import sqlite3
 import struct
@@ -860,8 +861,10 @@ def open_bag(path: str | os.PathLike) -> BagReader:
 
 
 #: What rosbags' MCAP parsing raises on overwritten bytes besides its ReaderError (a record
-#: length beyond the file: OverflowError; a broken schema name: UnicodeDecodeError).
-_PARSE_ERRORS = (OverflowError, ValueError, IndexError, KeyError, EOFError, struct.error)
+#: length beyond the file: OverflowError, or MemoryError when it reads that many bytes; a
+#: broken schema name: UnicodeDecodeError).
+_PARSE_ERRORS = (OverflowError, ValueError, IndexError, KeyError, EOFError, struct.error,
+                 MemoryError)
 
 
 def _opened_reader(path: Path) -> Reader:
@@ -876,6 +879,9 @@ def _opened_reader(path: Path) -> Reader:
                               f'({type(exc).__name__}: {_one_line(exc)})') from None
     except _apsw_error() as exc:
         raise BagCorruptError(f'{path}: corrupt sqlite3 storage: {_one_line(exc)}') from None
+    except (TypeError, AttributeError) as exc:  # rosbags on a metadata value of another type
+        raise BagMetadataError(f'{path}: cannot open bag, a value in its metadata.yaml has the '
+                               f'wrong type ({type(exc).__name__}: {_one_line(exc)})') from None
     return reader
 
 
@@ -1053,6 +1059,15 @@ def _mcap_metadata_ros_distro(stream, offset: int) -> str | None:
     return str(info['ros_distro']) if info.get('ros_distro') else None
 
 
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlevel, _SHOWN.maxlist, _SHOWN.maxstring, _SHOWN.maxother = 2, 10, 100, 100
+
+
+def _shown(value: Any) -> str:
+    """Return the repr of a metadata value for an error message, cut short."""
+    return _SHOWN.repr(value)
+
+
 def _load_metadata(meta_path: Path) -> dict[str, Any]:
     """Return the rosbag2_bagfile_information mapping, validated enough to name what is wrong."""
     bag = meta_path.parent
@@ -1064,7 +1079,10 @@ def _load_metadata(meta_path: Path) -> dict[str, Any]:
         document = yaml.load(meta_path.read_text(), Loader=_YamlLoader)
     except (OSError, UnicodeDecodeError) as exc:
         raise BagMetadataError(f'{meta_path}: unreadable metadata: {_one_line(exc)}') from None
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, ValueError, IndexError, TypeError, OverflowError,
+            RecursionError) as exc:
+        # Besides YAMLError PyYAML raises ValueError for a date 2001-02-30, IndexError for a
+        # bare '!!float', RecursionError for '[[[[...' nested too deep.
         raise BagMetadataError(f'{meta_path}: corrupt metadata (not YAML): '
                                f'{_one_line(exc)}') from None
     info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
@@ -1075,29 +1093,44 @@ def _load_metadata(meta_path: Path) -> dict[str, Any]:
                 'topics_with_message_count'):
         if key not in info:
             raise BagMetadataError(f'{meta_path}: corrupt metadata: key {key!r} missing')
+    # Values are shown cut short (reprlib): YAML anchors can make a few hundred bytes a list
+    # of billions of items, whose full repr would never end.
     version = info['version']
     if not isinstance(version, int) or not 1 <= version <= ROSBAG2_VERSION:
-        raise BagMetadataError(f'{meta_path}: unsupported rosbag2 metadata version {version!r} '
-                               f'(this reader knows 1..{ROSBAG2_VERSION})')
+        raise BagMetadataError(f'{meta_path}: unsupported rosbag2 metadata version '
+                               f'{_shown(version)} (this reader knows '
+                               f'1..{ROSBAG2_VERSION})')
     storage = info['storage_identifier']
     if storage not in STORAGES:
-        raise BagStorageError(f'{bag}: unknown storage {storage!r} in metadata.yaml '
+        raise BagStorageError(f'{bag}: unknown storage {_shown(storage)} in metadata.yaml '
                               f'(this reader knows {", ".join(STORAGES)})')
-    mode = str(info.get('compression_mode') or '').lower()
+    mode = info.get('compression_mode') or ''
+    mode = mode.lower() if isinstance(mode, str) else _shown(mode)
     fmt = info.get('compression_format') or ''
     if mode not in ('', 'none') and fmt != 'zstd':
-        raise BagStorageError(f'{bag}: unsupported compression {fmt!r} (mode {mode!r}); '
-                              "only 'zstd' is supported")
+        raise BagStorageError(f'{bag}: unsupported compression {_shown(fmt)} (mode '
+                              f"{mode!r}); only 'zstd' is supported")
     files = info['relative_file_paths']
     if not isinstance(files, list) or not files:
         raise BagMetadataError(f'{meta_path}: corrupt metadata: relative_file_paths lists '
                                'no storage file')
+    if not all(isinstance(f, str) for f in files):
+        raise BagMetadataError(f'{meta_path}: corrupt metadata: relative_file_paths must be '
+                               f'file names, got {_shown(files)}')
     if missing := [str(f) for f in files if not (bag / Path(str(f)).name).is_file()]:
         raise BagMetadataError(f'{bag}: storage file {", ".join(missing)} listed in '
                                'metadata.yaml is missing')
     if not isinstance(info['topics_with_message_count'], list):
         raise BagMetadataError(f'{meta_path}: corrupt metadata: topics_with_message_count is '
                                'not a list')
+    for entry in info['topics_with_message_count']:
+        topic = entry.get('topic_metadata') if isinstance(entry, dict) else None
+        if not (isinstance(topic, dict) and isinstance(topic.get('name'), str)
+                and isinstance(topic.get('type'), str)
+                and isinstance(entry.get('message_count'), int)):
+            raise BagMetadataError(f'{meta_path}: corrupt metadata: an entry of '
+                                   'topics_with_message_count lacks a topic name, type or '
+                                   f'message_count: {_shown(entry)}')
     return info
 
 
