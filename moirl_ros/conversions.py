@@ -462,6 +462,10 @@ def demonstration_from_msg(msg) -> tuple[Trajectory, list[str], object]:
         raise InvalidDemonstrationError(
             f'{what}: time_from_start does not advance (the last knot, {horizon}, is at '
             f'{t_ns[-1] * 1e-9:g} s like knot 0)')
+    if round(dt_ns) < 1:  # dt is rounded to the ns below: it would be 0
+        raise InvalidDemonstrationError(
+            f'{what}: time_from_start advances {dt_ns:g} ns a knot; a knot step must be at '
+            'least 1 ns')
     off = np.abs(t_ns - np.arange(len(points)) * dt_ns)
     if off.max() > _KNOT_TIME_ATOL_NS + DT_RTOL * dt_ns:
         k = int(np.argmax(off))
