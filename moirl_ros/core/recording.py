@@ -1,17 +1,19 @@
 """From a stream of joint samples to a demonstration on the optimal control time grid.
 
-Four steps, none of which knows about ROS (docs/recording.md says why each is as it is):
+The steps, none of which knows about ROS (docs/recording.md says why each is as it is):
 
-1. :class:`MotionSegmenter` cuts one motion out of a continuous stream: the expert's arm is
+1. :class:`StampOrder` puts samples back in stamp order within a short window.
+2. :class:`MotionSegmenter` cuts one motion out of a continuous stream: the expert's arm is
    still, moves, and is still again. Its speed is the slope of a local linear fit of the
    positions, and its threshold stays above the speed that the stream's own noise makes.
-2. :func:`validate_samples` checks the recorded samples (finite values, matching shapes,
+3. :func:`validate_samples` checks the recorded samples (finite values, matching shapes,
    enough of them, no gaps, stamps in order or, for the smoothing estimator, sortable).
-3. :func:`smooth_positions` fits a penalised quintic spline to the positions, its smoothing
+4. :func:`steady_clock` puts the jittered stamps of a steady-rate source back on its clock,
+   :func:`smooth_positions` fits a penalised quintic spline to the positions, its smoothing
    chosen per joint by generalised cross-validation (the noise the stream carries, stamp
    jitter included), and :func:`motion_span` cuts the motion where the smoothed speed
    crosses the threshold.
-4. :func:`samples_to_trajectory` puts it on knots 0..T at a constant dt: positions and
+5. :func:`estimate_trajectory` puts it on knots 0..T at a constant dt: positions and
    velocities from the fit, joint torques from the measured efforts or by inverse dynamics
    (Pinocchio RNEA) of the fit, so positions, velocities and torques agree with the robot's
    dynamics. ``estimator='interpolate'`` keeps the exact cubic interpolation of clean streams.
@@ -42,7 +44,7 @@ EFFORT_SOURCES = ('auto', 'measured', 'rnea')
 #: How positions and velocities are estimated from the samples (docs/recording.md).
 ESTIMATORS = ('smoothing', 'interpolate')
 #: Knot spacing (s) of the smoothing spline: it resolves motion up to ~10 Hz, and at 50 Hz
-#: a knot interval still holds a sample (docs/recording.md#smoothing).
+#: a knot interval still holds a sample (docs/recording.md#choice-by-measurement).
 SMOOTHING_KNOT_SPACING = 0.02
 #: Degree of the smoothing spline: quintic, so accelerations (for RNEA) are smooth.
 SMOOTHING_DEGREE = 5
@@ -50,7 +52,7 @@ SMOOTHING_DEGREE = 5
 #: derivative, whose null space holds every quadratic motion).
 SMOOTHING_PENALTY_ORDER = 3
 #: GCV's degrees-of-freedom factor: 1.4 (Kim and Gu 2004, mgcv's gamma) keeps GCV from the
-#: undersmoothing plain GCV (1.0) showed on jittered stamps (docs/recording.md#smoothing).
+#: undersmoothing plain GCV (1.0) showed on jittered stamps (docs/recording.md#choice-by-measurement).
 GCV_GAMMA = 1.4
 #: Smoothing parameters GCV chooses from (relative to the data's scale, see smooth_positions).
 GCV_LAMBDAS = np.logspace(-16, 8, 49)
@@ -720,7 +722,7 @@ def rnea_efforts(model, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
 
 #: Stamps are taken to come from a steady clock when they scatter about it by less than this
 #: share of its period: then a stamp is put back on its clock tick with a chance of missing
-#: it below 1e-4 (a 4-sigma round-off), docs/recording.md#stamps.
+#: it below 1e-4 (a 4-sigma round-off), docs/recording.md#what-the-recorder-does.
 REGULAR_CLOCK_JITTER = 1.0 / 8.0
 
 
