@@ -118,7 +118,7 @@ setup(
          sorted(os.path.relpath(f, HERE)
                 for f in glob.glob(os.path.join(HERE, 'launch', '*.launch.py')))),
     ],
-    package_data={'moirl_ros': ['robots/*.yaml', 'msg/*.msg', 'dds/*.xml']},
+    package_data={'moirl_ros': ['dds/*.xml']},
     ext_modules=native_extensions(),
     cmdclass=native_cmdclass(),
     install_requires=['setuptools'],
