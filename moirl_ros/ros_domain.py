@@ -3,7 +3,7 @@
 The runs: the tests, a benchmark, the teaching demo.
 
 Runs that pick a random domain in 1-100 meet one time in a hundred and then fail on each
-other's messages (a helper's ``make test`` did, beside another run). A run here reserves its
+other's messages (two ``make test`` runs side by side did). A run here reserves its
 domain as ROS's own ``domain_coordinator`` (launch_testing's) does, by binding the local port
 ``PORT_BASE + domain`` for as long as it holds it, so no two runs that reserve one share it,
 ours or launch_testing's. Not its context manager: an OSError raised in the ``with`` body goes

@@ -120,12 +120,11 @@ def test_sim_node_publishes_rejects_bad_commands_and_holds_after_timeout(tmp_pat
     with process([SIM_NODE, '--ros-args', '--params-file', params], log_path=log) as proc:
         probe.wait_for_sim()
 
-        # Rate: count messages over 2 s of wall time (the probe spins all the while).
+        # A stream, not one message (its rate is bench/bench_sim.py's: a shared machine
+        # makes a timed assertion flaky).
         probe.states.clear()
-        probe.spin_for(2.0)
-        times = [t for t, _ in probe.states]
-        rate = (len(times) - 1) / (times[-1] - times[0])
-        assert abs(rate - RATE_HZ) / RATE_HZ < 0.10, f'joint_states at {rate:.1f} Hz'
+        wait_for(lambda: len(probe.states) >= 10, timeout=DISCOVERY_TIMEOUT_S,
+                 what='10 joint states', spin=probe.spin)
         msg = probe.latest()
         assert len(msg.name) == len(msg.position) == len(msg.velocity) == len(msg.effort) == 7
         start = np.array(load_scene(scene_file)[0].start)
