@@ -844,7 +844,8 @@ def open_bag(path: str | os.PathLike) -> BagReader:
     info = _load_metadata(meta_path)
     storage = info['storage_identifier']
     files = [path / Path(str(p)).name for p in info['relative_file_paths']]
-    state = (info.get('custom_data') or {}).get(STATE_KEY)
+    custom = info.get('custom_data')
+    state = custom.get(STATE_KEY) if isinstance(custom, dict) else None
     if state == STATE_RECORDING:
         return _open_recovered(path, storage, files, info)
     for file in files:
@@ -852,6 +853,12 @@ def open_bag(path: str | os.PathLike) -> BagReader:
     stack = contextlib.ExitStack()
     reader = _opened_reader(path)
     stack.callback(reader.close)
+    # rosbags reads metadata.yaml itself (as YAML 1.2: 'type: 1e400' is a number to it).
+    if bad := [c for c in reader.connections
+               if not (isinstance(c.topic, str) and isinstance(c.msgtype, str))]:
+        stack.close()
+        raise BagMetadataError(f'{path}: a topic name or type in metadata.yaml is not text: '
+                               f'{_shown(bad[0].topic)} of type {_shown(bad[0].msgtype)}')
     _align_connections(reader)
     count = reader.message_count
     return BagReader(path, storage, files, list(reader.connections), reader.messages, stack,
