@@ -113,7 +113,7 @@ setup(
         ('share/' + PACKAGE + '/config',
          sorted(os.path.relpath(f, HERE)
                 for f in glob.glob(os.path.join(HERE, 'config', '*.yaml')))),
-        # ros2 launch moirl_ros <file> (README: With ros2 launch)
+        # ros2 launch moirl_ros <file> (docs/install_ros.md#launch-files)
         ('share/' + PACKAGE + '/launch',
          sorted(os.path.relpath(f, HERE)
                 for f in glob.glob(os.path.join(HERE, 'launch', '*.launch.py')))),

@@ -366,8 +366,8 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
               "Cost ratio: the learned weights solved from standing still (the paper's "
               'measure, as above); from demo: the same weights warm-started from the '
               'demonstration, as mpc_node plans. They differ where the cold solve finds '
-              'another local optimum than the demonstration (README: local optima and joint '
-              'limits).', '',
+              'another local optimum than the demonstration (docs/design/joint_limits.md).',
+              '',
               '| task | algorithm | iterations | OC solves | samples (paper) | wall [s] | '
               'cost ratio | from demo | feature dist. | goal dist. [m] | reached target | '
               'collisions | outside the joint limits [rad] | generalisation | stopped |',

@@ -113,7 +113,7 @@ class ModelPredictiveController:
             every instant is its end. Without it the receding plan needs to reach the goal
             only hold_horizon_s ahead, and the arm settles where the running terms balance,
             farther the cheaper control is (20-50 mm with weights learned from a 3x-torque
-            demonstration, 2-3 mm with it; bench/bench_mpc.py, README).
+            demonstration, 2-3 mm with it; bench/bench_mpc.py, docs/design/mpc_plan.md).
         max_tick_gap_s: the most the task clock advances from one tick to the next (s);
             None: as much as the clock passed to step() did.
     """

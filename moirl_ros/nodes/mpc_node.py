@@ -60,10 +60,11 @@ PARAMETERS = {
                      'comes on /moirl/scene)'),
     'knots': (20, 'knots of the problem over the time left of the task'),
     'duration_s': (0.0, "task duration; 0 = the task's T dt (the learned weights then keep "
-                        'their meaning, see README)'),
+                        'their meaning, see docs/design/mpc_plan.md)'),
     'min_horizon_s': (0.2, 'shortest span of the plan; after the task time it recedes with it'),
     'hold_horizon_s': (0.5, 'span once less than min_horizon_s of the task is left; it then '
-                            'recedes with it (longer is steadier at the goal, see README)'),
+                            'recedes with it (longer is steadier at the goal, see '
+                            'docs/design/mpc_plan.md)'),
     'hold_terminal_cost': (True, 'after the task time, also pay the terminal terms as a rate '
                                  '(w_T / hold_horizon_s on their running twins): the arm holds '
                                  'the goal instead of settling where the running terms balance'),
@@ -87,7 +88,8 @@ PARAMETERS = {
                              'teacher; needs a weights_file then)'),
     'guide_with_demonstration': (True, 'start the first plan of a task from the latest '
                                        'demonstration of the same scene instead of standing '
-                                       'still (the taught way round the obstacles; see README)'),
+                                       'still (the taught way round the obstacles; see '
+                                       'docs/design/mpc_plan.md)'),
     'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic of the '
                                                     'guide'),
     'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic of the robot state'),

@@ -81,7 +81,7 @@ class Evaluation:
         rollout: that rollout.
         guided_cost_ratio: the same ratio for the solve warm-started from the demonstration
             (as mpc_node plans by default). The cold rollout may find another local optimum
-            than the demonstration's (README: local optima and joint limits); this one tells
+            than the demonstration's (docs/design/joint_limits.md); this one tells
             whether the weights explain the demonstration where it went.
         guided: that rollout.
         generalization: rollouts from other starts.

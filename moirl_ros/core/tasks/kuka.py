@@ -49,7 +49,7 @@ ROLLOUT_NOISE = 0.15
 #: success on kuka 10/15 at 10 and 30, 6/15 at 100, 9/15 at 1000 (kuka_changed 15/15 at
 #: each); 10 is the fastest of them (median 0.17 s against 0.14 s without limits), and
 #: every rollout kept within the limits. Without the penalty 12 of the 15 learned rollouts
-#: on kuka leave a limit, by up to 0.31 rad (README: local optima and joint limits).
+#: on kuka leave a limit, by up to 0.31 rad (docs/design/joint_limits.md).
 JOINT_LIMIT_SCALE = 10.0
 #: The penalty's position bounds lie this far (rad) inside the robot's limits, so that
 #: what a soft penalty lets through stays within them.
