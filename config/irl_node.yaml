@@ -37,8 +37,13 @@
       weight_tol: 0.001
       cost_gap_tol: 0.01
       cost_gap_one_sided: true
+      # Stall test: stop at the best attainable match of a take that is no optimum, when
+      # neither the feature distance nor the cost gap fell by stall_tol in stall_window
+      # iterations (docs/learning_stop.md; stall_window 0: off, as in the paper).
+      stall_window: 4
+      stall_tol: 0.15
       lbfgs_max_iter: 200
       lbfgs_gtol: 1.0e-08
       w0_jitter: 0.0
       unidentified_prior: family_max
-      relative_m1: false   # true after a restart from saved weights (README)
+      relative_m1: false   # true after a restart from saved weights (docs/algorithm.md)
