@@ -537,9 +537,11 @@ def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the
         teacher.wait_for_recorder()
         publish_take(teacher, samples, start=time.monotonic() + 0.05)
         teacher.wait_for_demos(1, 'the demonstration of the take')
-        # Names without positions, a NaN, a stamp far back: dropped; what was published stays.
+        # Names without positions, a NaN, another sample under the last one's stamp, a stamp
+        # far back: dropped; what was published stays.
         bad = [JointState(name=list(robot.joint_names)),
                teacher.joint_state(np.r_[teacher.q[:-1], np.nan], stamp=t_start + 10.0),
+               teacher.joint_state(teacher.q + 0.1, stamp=samples[-1].stamp),
                teacher.joint_state(teacher.q, stamp=t_start + 1.0)]
         for msg in bad:
             teacher.js_pub.publish(msg)
@@ -549,6 +551,7 @@ def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the
     text = log.read_text()
     assert len(teacher.demos) == 1 and 'published real-0001' in text, text
     assert '7 names but 0 position values' in text and 'NaN' in text, text
+    assert "repeats an earlier sample's with other positions" in text, text
     demo = teacher.demos[0]
     traj, names, _ = conversions_demo(demo)
     start = demo.trajectory.header.stamp.sec + 1e-9 * demo.trajectory.header.stamp.nanosec

@@ -2,8 +2,8 @@
 
 from moirl_ros.core import recording
 from moirl_ros.core.demo import Trajectory
-from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
-                                   RecordingInterruptedError)
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateError,
+                                   InvalidOptionsError, RecordingInterruptedError)
 from moirl_ros.core.recording import (CONTEXT_S, knot_times, motion_span, MotionSegmenter,
                                       position_noise, SampleBuffer, samples_to_trajectory,
                                       smooth_positions, SPEED_WINDOW_MIN_SAMPLES,
@@ -462,3 +462,24 @@ def test_jittered_stamps_of_a_steady_source_go_back_on_its_clock(
     expected_drops = int(round((true[-1] - true[0]) * rate_hz)) + 1 - true.size
     assert stats.rate_hz == pytest.approx(rate_hz, rel=1e-4)
     assert stats.dropped == expected_drops > 0
+
+
+def test_stamp_order_restores_order_drops_repeats_and_rejects_late_or_clashing_samples():
+    order = recording.StampOrder(0.01)
+    released = []
+    for stamp, content in ((1.000, b'a'), (1.004, b'b'), (1.002, b'c'), (1.004, b'b'),
+                           (1.013, b'd'), (1.020, b'e')):
+        out = order.push(stamp, content, content=content)
+        released += [item for _, item in out or ()]
+    assert released == [b'a', b'c', b'b']           # in stamp order; the repeat dropped
+    assert len(order) == 2 and order.last_released == 1.004
+    with pytest.raises(InvalidJointStateError, match='goes back in time'):
+        order.push(1.001, b'x', content=b'x')
+    with pytest.raises(InvalidJointStateError, match='with other positions'):
+        order.push(1.013, b'y', content=b'y')      # held: another sample, same stamp
+    with pytest.raises(InvalidJointStateError, match='with other positions'):
+        order.push(1.004, b'z', content=b'z')      # released: likewise
+    assert order.push(1.004, b'b', content=b'b') is None
+    assert [item for _, item in order.flush()] == [b'd', b'e'] and len(order) == 0
+    with pytest.raises(InvalidOptionsError, match='window'):
+        recording.StampOrder(-1.0)

@@ -162,8 +162,9 @@ class StampOrder:
 
     A fast source's stamps (1 kHz, 2 ms of jitter) arrive out of order; a sample is held
     until ``window`` of newer stamps has arrived, then released in order. A stamp equal to
-    one already held or released is a repeat (a republished sample) and is dropped; one
-    older than the last released is late beyond the window and rejected.
+    one already held or released is a repeat: dropped silently when its content is the same
+    (a republished sample), rejected when it differs (two samples claim one time); one older
+    than the last released is late beyond the window and rejected.
 
     Args:
         window: time (s) a sample is held, >= 0 (0 releases each sample at once, as a
@@ -178,30 +179,40 @@ class StampOrder:
 
     def clear(self) -> None:
         """Forget the held samples and the last released stamp."""
-        self._held: list[tuple[float, int, Any]] = []
+        self._held: list[tuple[float, int, Any, Any]] = []
         self._count = 0
         self._newest: float | None = None
         self.last_released: float | None = None
+        self._last_content: Any = None
 
     def __len__(self) -> int:
         return len(self._held)
 
-    def push(self, stamp: float, item: Any) -> list[tuple[float, Any]] | None:
+    def push(self, stamp: float, item: Any, *, content: Any = None
+             ) -> list[tuple[float, Any]] | None:
         """Take one sample; returns the samples it releases, in order, or None for a repeat.
 
+        Args:
+            stamp: its time (s).
+            item: what to release with it.
+            content: what tells a repeat of the same sample (e.g. its positions' bytes)
+                from another sample with the same stamp; None: every repeat is the same.
+
         Raises:
-            InvalidJointStateError: the stamp is older than the last released one.
+            InvalidJointStateError: the stamp is older than the last released one, or
+                repeats one with other content.
         """
         if self.last_released is not None and stamp <= self.last_released:
             if stamp == self.last_released:
-                return None
+                return self._repeat(stamp, content, self._last_content)
             raise InvalidJointStateError(
                 f'stamp {stamp:.6f} s goes back in time: the stream was at '
                 f'{self.last_released:.6f} s, {self.last_released - stamp:.4f} s later '
                 f'(more than the {self.window:g} s the recorder reorders)')
-        if any(stamp == held[0] for held in self._held):
-            return None
-        heapq.heappush(self._held, (stamp, self._count, item))
+        for held in self._held:
+            if stamp == held[0]:
+                return self._repeat(stamp, content, held[3])
+        heapq.heappush(self._held, (stamp, self._count, item, content))
         self._count += 1
         self._newest = stamp if self._newest is None else max(self._newest, stamp)
         return self._release(self._newest - self.window)
@@ -210,10 +221,18 @@ class StampOrder:
         """Release every held sample, in order."""
         return self._release(math.inf)
 
+    @staticmethod
+    def _repeat(stamp: float, content: Any, earlier: Any) -> None:
+        if content is not None and earlier is not None and content != earlier:
+            raise InvalidJointStateError(
+                f'stamp {stamp:.6f} s repeats an earlier sample\'s with other positions: two '
+                'samples claim one time (the later one is dropped)')
+        return None
+
     def _release(self, before: float) -> list[tuple[float, Any]]:
         out = []
         while self._held and self._held[0][0] <= before:
-            stamp, _, item = heapq.heappop(self._held)
+            stamp, _, item, self._last_content = heapq.heappop(self._held)
             out.append((stamp, item))
             self.last_released = stamp
         return out

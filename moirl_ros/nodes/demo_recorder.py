@@ -230,7 +230,7 @@ class DemoRecorder(Node):
                        else None)
             # None: a republished sample (e.g. the sim's start state before the first
             # command, sent again with its stamp): nothing new, and nothing wrong either.
-            released = self._order.push(stamp, (q, v, tau, payload))
+            released = self._order.push(stamp, (q, v, tau, payload), content=q.tobytes())
         except InvalidJointStateError as exc:
             if 'back in time' in str(exc):
                 self._backwards += 1
