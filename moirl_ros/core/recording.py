@@ -52,7 +52,8 @@ SMOOTHING_DEGREE = 5
 #: derivative, whose null space holds every quadratic motion).
 SMOOTHING_PENALTY_ORDER = 3
 #: GCV's degrees-of-freedom factor: 1.4 (Kim and Gu 2004, mgcv's gamma) keeps GCV from the
-#: undersmoothing plain GCV (1.0) showed on jittered stamps (docs/recording.md#choice-by-measurement).
+#: undersmoothing plain GCV (1.0) showed on jittered stamps
+#: (docs/recording.md#choice-by-measurement).
 GCV_GAMMA = 1.4
 #: Smoothing parameters GCV chooses from (relative to the data's scale, see smooth_positions).
 GCV_LAMBDAS = np.logspace(-16, 8, 49)
@@ -225,7 +226,7 @@ class StampOrder:
     def _repeat(stamp: float, content: Any, earlier: Any) -> None:
         if content is not None and earlier is not None and content != earlier:
             raise InvalidJointStateError(
-                f'stamp {stamp:.6f} s repeats an earlier sample\'s with other positions: two '
+                f"stamp {stamp:.6f} s repeats an earlier sample's with other positions: two "
                 'samples claim one time (the later one is dropped)')
         return None
 
