@@ -1172,6 +1172,9 @@ def _check_storage_file(file: Path, storage: str) -> None:
             return
     if not head.startswith(_SQLITE_MAGIC):
         raise BagCorruptError(f'{file}: not an sqlite3 database (bad header)')
+    if len(head) < 100:
+        raise BagCorruptError(f'{file}: truncated sqlite3 database ({size} bytes, less than '
+                              'its 100-byte header)')
     page_size = struct.unpack_from('>H', head, 16)[0]
     page_size = 65536 if page_size == 1 else page_size
     pages = struct.unpack_from('>I', head, 28)[0]

@@ -183,6 +183,7 @@ def test_fuzz_mutated_bags(request, tmp_path_factory, storage):
     @example(case=(0, [('metadata_value', ('type', '1e400'))]))  # a type inf to rosbags
     @example(case=(0, [('metadata_value', ('custom_data', '[1, 2]'))]))  # AttributeError
     @example(case=(0, [('truncate', 0), ('flip', (0, 1))]))
+    @example(case=(0, [('truncate', 18)]))  # sqlite3: a header cut short was a struct.error
     def run(case):
         source, mutations = case
         path = work / f'bag_{next(n_case)}'
