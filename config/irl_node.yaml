@@ -8,7 +8,7 @@
     state_dir: ''
     seed: 0
     oc_max_iter: 100           # SQP iteration cap of each OC solve
-    oc_tol: 1.0e-06            # SQP tolerance of each OC solve, per unit of max(w)
+    oc_tol: 1.0e-04            # SQP tolerance of each OC solve, per unit of max(w)
     demonstration_topic: /moirl/demonstration
     min_knots: 10              # a shorter demonstration is rejected
     max_knots: 10000           # a longer one is rejected too (~0.34 MB a knot, Kuka)

@@ -46,7 +46,9 @@ class DemonstrationLearner:
         options: MO-IRL options; default the task's preset (``task.irl_options()``).
         seed: seeds the learner's np.random.Generator.
         oc_max_iter: SQP iteration cap of each OC solve.
-        oc_tol: SQP tolerance of each OC solve.
+        oc_tol: SQP tolerance of each OC solve, per unit of max(w): FeatureOCP.oc's, which
+            the presets were measured with (1e-6 took 2.2x the SQP iterations for the same
+            learned costs on imperfect takes, docs/learning_stop.md).
         weights0: (n,) weights to start from (e.g. resumed), default the options' w0.
         callback: called with each IterationRecord.
         min_knots: fewest knots a demonstration may have (at least MIN_KNOTS).
@@ -59,7 +61,7 @@ class DemonstrationLearner:
     """
 
     def __init__(self, *, task: str = 'kuka', options: MoIrlOptions | None = None,
-                 seed: int = 0, oc_max_iter: int = 100, oc_tol: float = 1e-6,
+                 seed: int = 0, oc_max_iter: int = 100, oc_tol: float = 1e-4,
                  weights0=None, callback=None, min_knots: int = DEFAULT_MIN_KNOTS,
                  max_knots: int = MAX_KNOTS):
         check_arm_task(task)

@@ -111,7 +111,7 @@ PARAMETERS = {
     'state_dir': ('', "directory for weights and demonstrations; '' keeps nothing"),
     'seed': (0, 'seed of the learner (the same seed learns the same weights)'),
     'oc_max_iter': (100, 'SQP iteration cap of each OC solve'),
-    'oc_tol': (1e-6, 'SQP tolerance of each OC solve, per unit of max(w)'),
+    'oc_tol': (1e-4, 'SQP tolerance of each OC solve, per unit of max(w)'),
     'demonstration_topic': ('/moirl/demonstration', 'moirl_msgs/Demonstration topic'),
     'min_knots': (DEFAULT_MIN_KNOTS, 'fewest knots a demonstration may have; a shorter one '
                                      'is rejected'),
