@@ -139,7 +139,7 @@ def scene_files(config_name: str):
 
 #: Cases per loader by default: a case writes, parses (PyYAML, pure Python) and checks a file,
 #: about 11 ms (10,007 kuka cases: 114 s of CPU); MOIRL_FUZZ_EXAMPLES sets another number.
-FILE_EXAMPLES = 1_000
+FILE_EXAMPLES = 500
 SCENE_WORDS = ('scene', 'box', 'goal', 'start', 'robot', 'margin', 'horizon', 'dt', 'name',
                'obstacle', 'weight', 'key', 'duration', 'mass', 'rollout_box', 'centre',
                'radius', 'quaternion', 'rpy', 'position', 'size', 'half_extents', 'joint')

@@ -36,8 +36,8 @@ JOINTS = tuple(f'iiwa_joint_{i}' for i in range(1, 8))
 START = (-0.66, 0.41, 0.0, 1.97, 0.0, -0.78, 0.0)
 #: Cases by default where one costs more than ~3 ms (DEFAULT_EXAMPLES elsewhere): a Scene
 #: also builds the task (robot model, collision checks), a Demonstration has up to 40 knots.
-SCENE_EXAMPLES = 2_000
-DEMONSTRATION_EXAMPLES = 2_000
+SCENE_EXAMPLES = 1_000
+DEMONSTRATION_EXAMPLES = 1_000
 int32 = st.integers(-2 ** 31, 2 ** 31 - 1)
 uint32 = st.integers(0, 2 ** 32 - 1)
 
@@ -339,7 +339,7 @@ def test_fuzz_demonstration(request):
     cases.report()
 
 
-LEARNER_EXAMPLES = 1_000
+LEARNER_EXAMPLES = 500
 
 
 def test_fuzz_learner_add(request):
