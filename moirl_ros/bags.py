@@ -778,7 +778,7 @@ class BagReader:
         try:
             for conn, stamp, raw in self._raw_messages(conns, start_ns, stop_ns):
                 yield BagMessage(conn.topic, conn.msgtype, stamp, raw, self)
-        except ReaderError as exc:
+        except (ReaderError, OSError) as exc:  # OSError: a seek to a corrupt offset
             raise BagCorruptError(f'{self.path}: cannot read messages: {_one_line(exc)}') from None
         except (sqlite3.Error, _apsw_error()) as exc:
             raise BagCorruptError(f'{self.path}: corrupt sqlite3 storage: {_one_line(exc)}') \
@@ -1230,7 +1230,7 @@ def _open_recovered(path: Path, storage: str, files: list[Path],
             reader = _rosbags_reader(copy)
             try:
                 reader.open()
-            except (ReaderError, OSError) as exc:
+            except (ReaderError, OSError, *_PARSE_ERRORS) as exc:  # a text column not UTF-8
                 stack.close()
                 raise BagCorruptError(f'{file}: unreadable after recovery: '
                                       f'{_one_line(exc)}') from None

@@ -184,6 +184,8 @@ def test_fuzz_mutated_bags(request, tmp_path_factory, storage):
     @example(case=(0, [('metadata_value', ('custom_data', '[1, 2]'))]))  # AttributeError
     @example(case=(0, [('truncate', 0), ('flip', (0, 1))]))
     @example(case=(0, [('truncate', 18)]))  # sqlite3: a header cut short was a struct.error
+    @example(case=(0, [('flip', (36917, 1))]))  # mcap: a chunk offset, an OSError (EINVAL)
+    @example(case=(1, [('delete', (34277, 10))]))  # sqlite3 recovered: UnicodeDecodeError
     def run(case):
         source, mutations = case
         path = work / f'bag_{next(n_case)}'
