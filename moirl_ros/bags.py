@@ -853,12 +853,7 @@ def open_bag(path: str | os.PathLike) -> BagReader:
     stack = contextlib.ExitStack()
     reader = _opened_reader(path)
     stack.callback(reader.close)
-    # rosbags reads metadata.yaml itself (as YAML 1.2: 'type: 1e400' is a number to it).
-    if bad := [c for c in reader.connections
-               if not (isinstance(c.topic, str) and isinstance(c.msgtype, str))]:
-        stack.close()
-        raise BagMetadataError(f'{path}: a topic name or type in metadata.yaml is not text: '
-                               f'{_shown(bad[0].topic)} of type {_shown(bad[0].msgtype)}')
+    _check_connection_names(path, reader.connections, stack)
     _align_connections(reader)
     count = reader.message_count
     return BagReader(path, storage, files, list(reader.connections), reader.messages, stack,
@@ -872,6 +867,19 @@ def open_bag(path: str | os.PathLike) -> BagReader:
 #: broken schema name: UnicodeDecodeError).
 _PARSE_ERRORS = (OverflowError, ValueError, IndexError, KeyError, EOFError, struct.error,
                  MemoryError)
+
+
+def _check_connection_names(path: Path, connections, stack: contextlib.ExitStack) -> None:
+    """Raise BagMetadataError (closing ``stack``) if a topic's name or type is not text.
+
+    rosbags reads metadata.yaml itself (as YAML 1.2: 'type: 1e400' is a number to it), and a
+    corrupt sqlite3 topics table gives None.
+    """
+    if bad := [c for c in connections
+               if not (isinstance(c.topic, str) and isinstance(c.msgtype, str))]:
+        stack.close()
+        raise BagMetadataError(f'{path}: a topic name or type of the bag is not text: '
+                               f'{_shown(bad[0].topic)} of type {_shown(bad[0].msgtype)}')
 
 
 def _opened_reader(path: Path) -> Reader:
@@ -1246,6 +1254,7 @@ def _open_recovered(path: Path, storage: str, files: list[Path],
                     yield from reader.messages(mine, start, stop)
 
         stamps = sorted(t for r in readers for _, t, _ in r.messages())
+    _check_connection_names(path, conns, stack)
     reader = BagReader(path, storage, files, conns, raw_messages, stack,
                        ros_distro=info.get('ros_distro'),
                        start_ns=stamps[0] if stamps else None,

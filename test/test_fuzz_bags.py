@@ -186,6 +186,8 @@ def test_fuzz_mutated_bags(request, tmp_path_factory, storage):
     @example(case=(0, [('truncate', 18)]))  # sqlite3: a header cut short was a struct.error
     @example(case=(0, [('flip', (36917, 1))]))  # mcap: a chunk offset, an OSError (EINVAL)
     @example(case=(1, [('delete', (34277, 10))]))  # sqlite3 recovered: UnicodeDecodeError
+    @example(case=(1, [('flip', (15195, 128))]))  # sqlite3 recovered: a type None, TypeError
+    @example(case=(1, [('flip', (15459, 1))]))  # sqlite3 recovered: a QoS string, KeyError
     def run(case):
         source, mutations = case
         path = work / f'bag_{next(n_case)}'
