@@ -49,10 +49,14 @@ def fuzz_settings(default: int = DEFAULT_EXAMPLES) -> settings:
     """Hypothesis settings of a fuzz test: ``examples(default)`` cases, no deadline.
 
     No example database (nothing written into the checkout) and no health checks (large
-    and slow inputs are the point); each call is bounded by :meth:`Cases.call` instead.
+    and slow inputs are the point); each call is bounded by :meth:`Cases.call` instead. The
+    default run tries the same cases every time (derandomized: a CI failure reproduces);
+    with MOIRL_FUZZ_EXAMPLES set the cases are drawn afresh.
     """
+    explore = bool(os.environ.get('MOIRL_FUZZ_EXAMPLES', '').strip())
     return settings(max_examples=examples(default), deadline=None, database=None,
-                    suppress_health_check=list(HealthCheck), print_blob=True)
+                    suppress_health_check=list(HealthCheck), print_blob=True,
+                    derandomize=not explore)
 
 
 class CallTimedOut(Exception):
