@@ -1441,7 +1441,7 @@ def _rolled_back_copy(file: Path, tmp: Path) -> Path:
     try:
         with contextlib.closing(sqlite3.connect(copy)) as conn:
             conn.execute('SELECT count(*) FROM sqlite_master').fetchone()
-    except sqlite3.Error as exc:
+    except (sqlite3.Error, UnicodeDecodeError) as exc:  # a schema text not UTF-8
         raise BagCorruptError(f'{file}: unrecoverable sqlite3 storage: {_one_line(exc)}') \
             from None
     return copy

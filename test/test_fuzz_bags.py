@@ -188,6 +188,7 @@ def test_fuzz_mutated_bags(request, tmp_path_factory, storage):
     @example(case=(1, [('delete', (34277, 10))]))  # sqlite3 recovered: UnicodeDecodeError
     @example(case=(1, [('flip', (15195, 128))]))  # sqlite3 recovered: a type None, TypeError
     @example(case=(1, [('flip', (15459, 1))]))  # sqlite3 recovered: a QoS string, KeyError
+    @example(case=(1, [('flip', (3064, 128))]))  # sqlite3 recovered: UnicodeDecodeError
     def run(case):
         source, mutations = case
         path = work / f'bag_{next(n_case)}'
