@@ -53,7 +53,10 @@ class LearningState:
     """
 
     def __init__(self, state_dir: str | os.PathLike):
-        self.root = pathlib.Path(state_dir).expanduser()
+        try:
+            self.root = pathlib.Path(state_dir).expanduser()
+        except RuntimeError as exc:             # '~user' of no such user
+            raise StateError(f'cannot expand IRL state directory {state_dir!r}: {exc}') from exc
         self.demo_dir = self.root / 'demonstrations'
         try:
             self.demo_dir.mkdir(parents=True, exist_ok=True)

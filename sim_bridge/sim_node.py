@@ -51,7 +51,8 @@ from moirl_msgs.msg import Scene as SceneMsg
 from moirl_ros.conversions import scene_to_msg, SceneSpec, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
 from moirl_ros.core.tasks.kuka import check_obstacles
-from moirl_ros.nodes.parameters import check_parameter, check_positive, declare_parameters
+from moirl_ros.nodes.parameters import (check_parameter, check_positive, check_timer_period,
+                                        declare_parameters)
 from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import make_executor, run_node
@@ -158,6 +159,7 @@ class SimNode(Node):
         # unable to serve even SIGINT between its steps.
         check_parameter('timestep', timestep, timestep >= MIN_TIMESTEP, f'>= {MIN_TIMESTEP:g} s')
         self._rate = self._positive('publish_rate')
+        check_timer_period('publish_rate', self._rate, 1.0 / self._rate)
         self._rtf = self._positive('real_time_factor')
         self._timeout = self._positive('command_timeout')
         self._lockstep = self._params['lockstep']

@@ -13,10 +13,11 @@ import argparse
 import math
 import os
 from pathlib import Path
+import re
 import signal
 
 from fuzz_support import any_float, any_text, Cases, fuzz_settings
-from hypothesis import example, given, Phase, settings, strategies as st
+from hypothesis import example, given, strategies as st
 from moirl_ros.core.errors import InvalidSceneError, InvalidWeightsError
 from moirl_ros.core.tasks import get_task
 from moirl_ros.core.tasks.pointmass import PointMassScene
@@ -323,24 +324,23 @@ def params_files(node: str):
                      mutated(base, param_value), mutated_bytes(text))
 
 
-#: Crashes the fuzzing found in the nodes themselves, not fixed here (the files are others'
-#: work in progress); each is reported with its reproducer. Not strict: once fixed it passes.
-KNOWN_NODE_CRASHES = {
-    'sim_node': pytest.mark.xfail(raises=TypeError, strict=False, reason=(
-        'publish_rate 3.8e-130 passes check_positive, then create_timer(1 / rate) overflows '
-        "rclpy's Timer (TypeError: incompatible constructor arguments)")),
-    'demo_recorder': pytest.mark.xfail(raises=TypeError, strict=False, reason=(
-        "status_period 9223372037 s: create_timer overflows rclpy's int64 ns Timer "
-        '(TypeError)')),
-    'irl_node': pytest.mark.xfail(raises=RuntimeError, strict=False, reason=(
-        "state_dir \"~'\": LearningState's Path.expanduser raises RuntimeError (could not "
-        'determine home directory)')),
-}
+#: Values that crashed a node before it refused them: sim_node's and demo_recorder's timers
+#: overflowed rclpy's int64 ns Timer (TypeError), irl_node's state_dir '~' of no user raised
+#: RuntimeError in Path.expanduser.
+CRASHERS = {'sim_node': ('publish_rate', '3.76e-130'),
+            'demo_recorder': ('status_period', '9223372037.0'),
+            'irl_node': ('state_dir', '"~\'"'), 'mpc_node': ('rate_hz', '100.0')}
 
 
-@pytest.mark.parametrize('node', [pytest.param(n, marks=KNOWN_NODE_CRASHES.get(n, ()))
-                                  for n in ('sim_node', 'demo_recorder', 'irl_node',
-                                            'mpc_node')])
+def with_value(node: str, name: str, text: str) -> bytes:
+    """Return config/<node>.yaml with parameter ``name`` set to ``text``."""
+    lines = (CONFIG / f'{node}.yaml').read_text().splitlines()
+    out = [re.sub(rf'^(\s+){name}:.*$', rf'\g<1>{name}: {text}', x) for x in lines]
+    assert out != lines, name
+    return ('\n'.join(out) + '\n').encode()
+
+
+@pytest.mark.parametrize('node', ['sim_node', 'demo_recorder', 'irl_node', 'mpc_node'])
 def test_fuzz_params_file(request, tmp_path, capfd, node):
     """A node started with a fuzzed --params-file: it starts, or exits 2 naming the problem.
 
@@ -354,13 +354,10 @@ def test_fuzz_params_file(request, tmp_path, capfd, node):
     (tmp_path / 'config').mkdir()
     (tmp_path / 'config' / 'kuka.yaml').write_bytes((CONFIG / 'kuka.yaml').read_bytes())
 
-    known = fuzz_settings(PARAMS_EXAMPLES)
-    if node in KNOWN_NODE_CRASHES:    # no shrinking of a known crash: it cost 50 s
-        known = settings(known, phases=[Phase.explicit, Phase.generate])
-
-    @known
+    @fuzz_settings(PARAMS_EXAMPLES)
     @given(data=params_files(node))
     @example(data=(CONFIG / f'{node}.yaml').read_bytes())
+    @example(data=with_value(node, *CRASHERS[node]))
     def run(data):
         path.write_bytes(file_text(data))
         capfd.readouterr()

@@ -30,8 +30,8 @@ from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidJointStateE
                                    InvalidOptionsError, MoirlError, RecordingInterruptedError)
 from moirl_ros.core.tasks.kuka import demonstration_limit_problem
 from moirl_ros.nodes.parameters import (check_parameter, check_positive,
-                                        check_topic_parameter, check_topic_types,
-                                        declare_parameters)
+                                        check_timer_period, check_topic_parameter,
+                                        check_topic_types, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import run_node
@@ -164,6 +164,7 @@ class DemoRecorder(Node):
             check_positive(name, p[name])
         check_parameter('reorder_window', p['reorder_window'], p['reorder_window'] >= 0,
                         '>= 0')
+        check_timer_period('status_period', p['status_period'], p['status_period'])
         check_parameter('max_gap', p['max_gap'], p['max_gap'] >= p['dt'] / 100.0,
                         f"at least dt / 100 ({p['dt'] / 100.0:g} s)")
         check_parameter('min_samples', p['min_samples'],

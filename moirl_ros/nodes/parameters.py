@@ -85,6 +85,21 @@ def check_positive(name: str, value: float) -> float:
     return value
 
 
+#: Longest timer period a node accepts (s): rclpy's timers hold their period in int64
+#: nanoseconds, and no node here waits a day between two ticks.
+MAX_TIMER_PERIOD_S = 86400.0
+
+
+def check_timer_period(name: str, value: float, period_s: float) -> float:
+    """Return ``value`` if its timer period ``period_s`` is at most MAX_TIMER_PERIOD_S.
+
+    ``value`` is the parameter as given (a period, or a rate whose period is 1 / rate).
+    """
+    check_parameter(name, value, period_s <= MAX_TIMER_PERIOD_S,
+                    f'a timer period of at most {MAX_TIMER_PERIOD_S:g} s')
+    return value
+
+
 def check_topic_parameter(name: str, value: str) -> None:
     """Raise InvalidOptionsError naming parameter ``name`` unless ``value`` is a topic name.
 
