@@ -92,6 +92,11 @@ class Processes:
                                 + (f': {said}' if said else '') + f'; see {log}',
                                 status=2 if proc.returncode == 2 else 1)
 
+    def logged(self, name: str, text: str) -> bool:
+        """Return whether a line of process ``name``'s log holds ``text``."""
+        path = self.log_dir / f'{name}.log'
+        return path.exists() and text in path.read_text(errors='replace')
+
     def check_logs(self, fails: tuple[tuple[str, str], ...], *, what: str) -> None:
         """Raise DemoError naming the first line of a log that says ``what`` will not come.
 
@@ -453,13 +458,11 @@ def run(*, task, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: fl
                             '--topics', *BAG_TOPICS)
         observer.wait(lambda: observer.scene is not None, timeout=30, what='the scene',
                       processes=processes)
-        # The recorder segments still-move-still: it must see the arm still before the expert
-        # moves, so wait until it listens and half a second of joint states has passed.
-        observer.wait(lambda: observer.subscribed('demo_recorder', '/joint_states',
-                                                  '/moirl/scene'),
-                      timeout=30, what='the recorder to subscribe', processes=processes)
-        seen = observer.joint_state_count
-        observer.wait(lambda: observer.joint_state_count > seen + 125, timeout=30,
+        # The recorder segments still-move-still: it must have seen the arm still before the
+        # expert moves (a count of joint states the demo saw could precede the recorder's
+        # match with the simulator: the take was then missed).
+        from moirl_ros.nodes.demo_recorder import READY as RECORDER_READY
+        observer.wait(lambda: processes.logged('recorder', RECORDER_READY), timeout=30,
                       what='the recorder to see the arm at rest', processes=processes)
         _log(t0, 'simulation up; the expert demonstrates')
         processes.start('expert', 'mpc_node', *mpc_ros, '-r', '__node:=expert_mpc',

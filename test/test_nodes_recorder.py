@@ -552,6 +552,9 @@ def test_a_noisy_jittered_positions_only_stream_gives_one_demonstration_near_the
     assert len(teacher.demos) == 1 and 'published real-0001' in text, text
     assert '7 names but 0 position values' in text and 'NaN' in text, text
     assert "repeats an earlier sample's with other positions" in text, text
+    # The teacher's cue came before the take was recorded.
+    assert text.index('ready to record: the arm has been still for 0.25 s') \
+        < text.index('published real-0001'), text
     demo = teacher.demos[0]
     traj, names, _ = conversions_demo(demo)
     start = demo.trajectory.header.stamp.sec + 1e-9 * demo.trajectory.header.stamp.nanosec
@@ -585,4 +588,4 @@ def test_a_stream_that_never_rests_is_never_silent(tmp_path, teacher):
     line = next(x for x in log.read_text().splitlines() if 'no motion segmented' in x)
     assert re.search(r'for \d+\.\d s the arm has not been still for still_time \(0\.25 s\)', line)
     assert re.search(r'speed 0\.\d+ rad/s, threshold 0\.050 rad/s; position noise', line), line
-    assert teacher.demos == []
+    assert teacher.demos == [] and 'ready to record' not in log.read_text()

@@ -84,6 +84,8 @@ SCENE_QOS = LATCHED
 JOINT_STATE_QOS = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
 #: Seconds between two log lines about the same kind of rejected JointState.
 REJECT_LOG_PERIOD_S = 2.0
+#: The first words of the line logged when the arm has been still long enough to record.
+READY = 'ready to record'
 #: Consecutive samples with stamps going backwards after which the source's clock is taken
 #: to have restarted (e.g. a restarted simulator) and recording starts over.
 CLOCK_RESTART_SAMPLES = 50
@@ -253,12 +255,18 @@ class DemoRecorder(Node):
     def _take(self, stamp: float, q, v, tau, payload) -> None:
         """One sample in stamp order: to the segmenter or the service mode's buffer."""
         if self._mode == 'auto':
+            was = self._segmenter.state
             try:
                 samples = self._segmenter.update(stamp, q, v, tau, payload)
             except RecordingInterruptedError as exc:
                 # E.g. the simulation restarted while the teacher moved the arm.
                 self.get_logger().error(f'motion not recorded: {exc}')
                 return
+            if was == recording.MotionSegmenter.SETTLING != self._segmenter.state:
+                # The teacher's cue (and the teaching demo's): a motion from now on is taken.
+                self.get_logger().info(
+                    f'{READY}: the arm has been still for {self._segmenter.still_time:g} s; '
+                    'the next motion is recorded')
             if self._segmenter.duration > self._max_duration:
                 self.get_logger().error(
                     f'recording discarded: the arm has moved for more than max_duration '
