@@ -18,7 +18,8 @@ Per cell:
           Demonstration's trajectory.header.stamp, the source-clock time of knot 0) or
           'match' (the recorder stamps its own clock: the offset that best matches the
           knots' positions to the truth, least squares over all knots).
-  feat    max over the features of |phi_est - phi_true| / max(|phi_true|, unit), phi_true
+  feat    takes.feature_error: max over the features of |phi_est - phi_true| /
+          max(|phi_true|, unit), phi_true
           the features of takes.truth_trajectory on the demonstration's knots (the same RNEA
           discretisation as the recorder), and the feature where it is largest.
           unit: the feature's FeatureOCP.knot_units() where it has one (an obstacle pair:
@@ -81,9 +82,6 @@ SOURCE_CLOCK_OFFSET_S = 1.0e6
 #: it (it cuts the motion once the arm has been still for still_time).
 REST_BEFORE_S = 0.5
 REST_AFTER_S = 0.5
-#: Floor of a feature's scale where it has no unit: this share of its value on the
-#: expert's demonstration (see the docstring).
-UNITLESS_SHARE = 0.01
 #: Targets (issue 19).
 FEATURE_ERROR_TARGET = 0.10
 RATIO_TARGET = 1.05
@@ -229,18 +227,6 @@ def knot0_time(demo, stamp: float, truth, t_start: float, span: tuple[float, flo
     return float(res.x), 'match'
 
 
-def feature_scales(task) -> np.ndarray:
-    """(n_features,) each feature's unit, the floor of its error's scale.
-
-    knot_units where the feature has one, else UNITLESS_SHARE x its value on the expert's
-    demonstration.
-    """
-    ocp = task.make_ocp()
-    units = ocp.knot_units()
-    expert = np.abs(ocp.features(task.demonstration()))
-    return np.where(units > 0, units, UNITLESS_SHARE * expert)
-
-
 def stopped_how(status) -> str:
     if status.converged:
         return 'test'
@@ -319,7 +305,7 @@ def await_recorder(observer, processes, tail: LogTail, matched: int) -> None:
 
 
 def run_cell(cell: Cell, *, task, truth, observer, processes, log_dir: pathlib.Path,
-             scales, seed: int, index: int, matched: int, launch_next: bool) -> Cell:
+             seed: int, index: int, matched: int, launch_next: bool) -> Cell:
     """Stream one take, wait for its demonstration and learning, and score them.
 
     The cell's recorder was launched (``matched``: see :func:`launch_recorder`); it is
@@ -367,11 +353,9 @@ def run_cell(cell: Cell, *, task, truth, observer, processes, log_dir: pathlib.P
     t0, cell.t0_source = knot0_time(demo, stamp, truth, t_start, span, n)
     true_traj = takes.truth_trajectory(truth, task.model, t0=t0, dt=demo.dt,
                                        horizon=demo.horizon)
+    error = takes.feature_error(task, demo, true_traj)
+    cell.feature_error, cell.worst_feature = error.worst, error.worst_name
     ocp = task.make_ocp(x0=true_traj.xs[0], horizon=demo.horizon)
-    phi_est, phi_true = ocp.features(demo), ocp.features(true_traj)
-    err = np.abs(phi_est - phi_true) / np.maximum(np.abs(phi_true), scales)
-    worst = int(np.argmax(err))
-    cell.feature_error, cell.worst_feature = float(err[worst]), task.feature_names[worst]
 
     def finished():
         return any(s.finished and conversions.time_to_seconds(s.header.stamp) >= cell_wall
@@ -479,7 +463,6 @@ def main(argv=None) -> int:
     use_udp_loopback()
     domain = use_local_domain()
     task = get_task('kuka')
-    scales = feature_scales(task)
     variant_rng = np.random.default_rng(args.seed)
     truths = {v: takes.expert_take(task, variant=v, rng=variant_rng) for v in args.variants}
     print(f'ROS_DOMAIN_ID={domain}; takes: '
@@ -517,7 +500,7 @@ def main(argv=None) -> int:
                 matched = launch_recorder(observer, processes, index)
             cell = run_cell(Cell(variant, rate, 1e-3 * jitter, noise), task=task,
                             truth=truths[variant], observer=observer, processes=processes,
-                            log_dir=log_dir, scales=scales, seed=args.seed, index=index,
+                            log_dir=log_dir, seed=args.seed, index=index,
                             matched=matched,
                             launch_next=not args.full_loop and index < len(grid) - 1)
             matched = cell.next_matched
