@@ -348,6 +348,28 @@ def joint_state_arrays(msg, *, joint_names=None, require_velocity: bool = True,
     return JointStateArrays(arrays['position'], arrays['velocity'], arrays['effort'])
 
 
+def joint_state_sample(msg, *, joint_names, stamp: float) -> JointStateArrays:
+    """Return the arrays of a JointState a recorder takes: positions, any velocities, efforts.
+
+    The one check of a recorded sample (demo_recorder and ``moirl take-info``): the robot's
+    joints with positions, and a stamp that is set.
+
+    Args:
+        msg: sensor_msgs/JointState (or a rosbags object with the same fields).
+        joint_names: (n,) the robot's joints, in its order.
+        stamp: the sample's time (s): its header stamp, or its arrival time.
+
+    Raises:
+        InvalidJointStateError: as :func:`joint_state_arrays`, or a zero stamp.
+    """
+    # The content first: an empty message is one without joints, not an unstamped one.
+    arrays = joint_state_arrays(msg, joint_names=joint_names, require_velocity=False)
+    if stamp <= 0.0:
+        raise InvalidJointStateError('JointState header.stamp is zero (set use_receive_time '
+                                     'for unstamped sources)')
+    return arrays
+
+
 def demonstration_to_msg(traj: Trajectory, *, scene_msg, joint_names, demo_id: str,
                          stamp=None, start: float | None = None):
     """Return a moirl_msgs/Demonstration of a trajectory.

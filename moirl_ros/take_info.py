@@ -506,15 +506,11 @@ class _AutoMode:
         else:
             stamp = conversions.time_to_seconds(msg.header.stamp)
         try:
-            q, v, tau = conversions.joint_state_arrays(msg, joint_names=self.joint_names,
-                                                       require_velocity=False)
-            if stamp <= 0.0:
-                raise InvalidJointStateError(
-                    'JointState header.stamp is zero (set use_receive_time for unstamped '
-                    'sources)')
+            q, v, tau = conversions.joint_state_sample(msg, joint_names=self.joint_names,
+                                                       stamp=stamp)
             self.stamps.append(stamp)
             self.q.append(q)
-            released = self.order.push(stamp, (q, v, tau))
+            released = self.order.push(stamp, (q, v, tau), content=q.tobytes())
         except InvalidJointStateError as exc:
             if 'back in time' in str(exc):
                 self._backwards += 1

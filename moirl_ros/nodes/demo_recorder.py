@@ -220,13 +220,8 @@ class DemoRecorder(Node):
         else:
             stamp = conversions.time_to_seconds(msg.header.stamp)
         try:
-            # The content first: an empty message is one without joints, not an unstamped one.
-            q, v, tau = conversions.joint_state_arrays(msg, joint_names=self._joint_names,
-                                                       require_velocity=False)
-            if stamp <= 0.0:
-                raise InvalidJointStateError(
-                    'JointState header.stamp is zero (set use_receive_time for unstamped '
-                    'sources)')
+            q, v, tau = conversions.joint_state_sample(msg, joint_names=self._joint_names,
+                                                       stamp=stamp)
             # Only a bag needs the raw messages (with their arrival time), so only keep them
             # then.
             payload = ((self.get_clock().now().nanoseconds, msg) if self._bag is not None
