@@ -485,11 +485,14 @@ class MpcNode(Node):
                     f'receding {self._hold_horizon:g} s')
             waited = self._controller.clock_wait_s - waited_before
             if waited > 0:
-                self.get_logger().warning(
-                    f'{waited + self._max_tick_gap:.3f} s between the states of two ticks (this '
-                    f'node or the state stream stalled): the task clock waited {waited:.3f} s '
-                    f'({self._controller.clock_wait_s:.3f} s in this task)',
-                    throttle_duration_sec=1.0)
+                text = (f'{waited + self._max_tick_gap:.3f} s between the states of two ticks '
+                        f'(this node or the state stream stalled): the task clock waited '
+                        f'{waited:.3f} s ({self._controller.clock_wait_s:.3f} s in this task)')
+                if waited >= self._max_tick_gap:
+                    # A stall: always said (a hiccup's line just before must not hide it).
+                    self.get_logger().warning(text)
+                else:
+                    self.get_logger().warning(text, throttle_duration_sec=1.0)
         except MoirlError as exc:
             self.get_logger().error(f'MPC solve failed: {exc}', throttle_duration_sec=1.0)
             return
