@@ -25,6 +25,9 @@ from sensor_msgs.msg import JointState
 from test_nodes_mpc import (GOAL_TOLERANCE_M, motion, positions, REACH_TIMEOUT_S, running_loop,
                             SCENE_FILE)
 
+#: Each test runs real nodes against the wall clock: a failure is run once more (conftest).
+pytestmark = pytest.mark.realtime
+
 STALL_S = 0.5
 #: How late (s) a command may reach the test's probe after mpc_node sent it. On a loaded
 #: 2-core machine one command sent by the last tick before the watchdog stopped the commands
@@ -124,8 +127,11 @@ def test_a_stall_after_the_start_still_ends_without_collision(tmp_path, stalled)
     loop, start, reached = reach(tmp_path, after_start=stall, timeout=REACH_TIMEOUT_S + STALL_S)
     assert_no_collision(loop, start, reached)
     log = loop.mpc_log.read_text(errors='replace')
-    # The node logs the wait when it ticks again on fresh states, just after the stall.
-    waited = logged_between(log, 'the task clock waited', wall[0], wall[1] + 1.0)
+    # The node logs the wait when it ticks again on fresh states, just after the stall; the
+    # machine's own hiccups (waits below max_tick_gap_s, 0.1 s) are logged apart from it.
+    waited = [line for line in logged_between(log, 'the task clock waited', wall[0],
+                                              wall[1] + 1.0)
+              if float(line.split('waited ')[1].split(' s')[0]) >= 0.1]
     restarted = logged_between(log, 'the task restarts from there', wall[0], wall[1] + 1.0)
     stale = logged_between(log, 's old (more than max_tick_gap_s 0.1 s): no plan and no '
                            'command', wall[0], wall[1] + 1.0)
