@@ -18,6 +18,7 @@ PY_BUILD_FILES := setup.py setup.cfg package.xml $(wildcard config/*.yaml) $(wil
 # Each run of make picks its own DDS domain and never leaves the host.
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 PYTEST_ARGS ?= -q
+CHROMIUM ?= /usr/bin/chromium
 
 # $(call step,NAME,COMMANDS): run COMMANDS; on failure stop make with the step's name.
 define step
@@ -26,10 +27,11 @@ define step
 	  exit 1; }
 endef
 
-.PHONY: help setup demo test bench lint clean distclean lock
+.PHONY: help setup demo teach test bench lint clean distclean lock
 
 help:
 	@echo "make demo   set up (first run only) and run the teaching-loop demo"
+	@echo "make teach  set up (first run only) and teach the robot in the browser"
 	@echo "make test   set up (first run only) and run the test suite"
 	@echo "make bench  run every benchmark under bench/ and print its figures"
 	@echo "make lint   run ament_flake8 over the Python (also a test of make test)"
@@ -66,9 +68,24 @@ $(STAMPS)/workspace: $(STAMPS)/colcon tools/link_workspace.py
 demo: setup
 	@$(ROS_ENV) $(VPY) -m moirl_ros.teaching_demo
 
+teach: setup
+	@$(ROS_ENV) $(VPY) -m moirl_ros.teach.run
+
+# The page's tests drive Debian's chromium (Playwright cannot download a browser here).
+$(STAMPS)/browser: $(STAMPS)/venv
+	$(call step,install Debian's chromium for the page's tests,\
+	  if [ -x $(CHROMIUM) ]; then :; \
+	  elif [ "$$(id -u)" = 0 ]; then mkdir -p log && \
+	    { apt-get install -y -q chromium > log/apt-chromium.txt 2>&1 || \
+	      { apt-get update -q >> log/apt-chromium.txt 2>&1 && \
+	        apt-get install -y -q chromium >> log/apt-chromium.txt 2>&1; }; } \
+	    || { tail -n 20 log/apt-chromium.txt >&2; exit 1; }; \
+	  else echo "chromium is missing: sudo apt-get install chromium (or CHROMIUM=path)" >&2; \
+	    exit 1; fi && touch $@)
+
 # pytest's exit 5 (no tests collected) is a failure: it means collection broke.
-test: setup
-	@$(ROS_ENV) $(VPY) -m pytest $(PYTEST_ARGS) test; status=$$?; \
+test: setup $(STAMPS)/browser
+	@MOIRL_CHROMIUM=$(CHROMIUM) $(ROS_ENV) $(VPY) -m pytest $(PYTEST_ARGS) test; status=$$?; \
 	  if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
 	  exit $$status
 

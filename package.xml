@@ -22,6 +22,7 @@
   <depend>diagnostic_msgs</depend>
   <depend>rcl_interfaces</depend>
   <depend>rosgraph_msgs</depend>
+  <depend>visualization_msgs</depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- the launch files of launch/ (ros2 launch moirl_ros ...) -->
   <exec_depend>launch</exec_depend>
@@ -33,12 +34,16 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>crocoddyl</exec_depend>
+  <!-- teach_ui's page (pip: viser; no rosdep key yet) -->
+  <exec_depend>python3-trimesh</exec_depend>
   <!-- moirl demo and the tests reserve their ROS_DOMAIN_ID by its port convention -->
   <exec_depend>domain_coordinator</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- the page's tests drive Debian's chromium with Playwright (pip) -->
+  <test_depend>chromium</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

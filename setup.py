@@ -13,6 +13,8 @@ NODES = {
     'demo_recorder': 'moirl_ros.nodes.demo_recorder:main',
     'irl_node': 'moirl_ros.nodes.irl_node:main',
     'mpc_node': 'moirl_ros.nodes.mpc_node:main',
+    'hand_guide': 'moirl_ros.nodes.hand_guide:main',
+    'teach_ui': 'moirl_ros.nodes.teach_ui:main',
 }
 
 

@@ -230,6 +230,19 @@ def add_demo(subparsers) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
+def _cmd_teach(args) -> int:
+    from moirl_ros.teach import run
+
+    return run.main(args.args)
+
+
+def add_teach(subparsers) -> None:
+    p = subparsers.add_parser('teach', help='teach the robot in the browser (what make teach '
+                              'runs)', add_help=False)  # its own parser: moirl teach --help
+    p.add_argument('args', nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_teach)
+
+
 def _cmd_take_info(args) -> int:
     from moirl_ros import take_info
 
@@ -303,7 +316,8 @@ def add_bag_commands(subparsers) -> None:
     register_commands(subparsers)
 
 
-SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_bag_commands, add_take_info]
+SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_teach, add_bag_commands,
+               add_take_info]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -317,10 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ['demo']:
-        # argparse's REMAINDER drops options that come first (moirl demo --no-bag): the demo
-        # parses its own arguments.
-        return _cmd_demo(argparse.Namespace(args=argv[1:]))
+    if argv[:1] in (['demo'], ['teach']):
+        # argparse's REMAINDER drops options that come first (moirl demo --no-bag): these
+        # parse their own arguments.
+        run = _cmd_demo if argv[0] == 'demo' else _cmd_teach
+        return run(argparse.Namespace(args=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -264,7 +264,8 @@ class Observer:
         self.thread.join(timeout=2.0)
 
 
-def _run_dir(base: pathlib.Path) -> pathlib.Path:
+def new_run_dir(base: pathlib.Path) -> pathlib.Path:
+    """Make and return base/<time>/ (with logs/), a fresh one for each run."""
     stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
     run = base / stamp
     suffix = 1
@@ -437,7 +438,7 @@ def run(*, task, scene_file: pathlib.Path, runs_dir: pathlib.Path, execute_s: fl
     from moirl_ros.core.weights import save_weights_file
 
     t0 = time.monotonic()
-    run_dir = _run_dir(runs_dir)
+    run_dir = new_run_dir(runs_dir)
     _log(t0, f'run directory {run_dir}')
     expert_file = run_dir / 'expert_weights.yaml'
     save_weights_file(expert_file, task.feature_names, task.expert_weights)
