@@ -105,29 +105,10 @@ class MujocoSim:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidOptionsError(f'{label} must be positive and finite, got {value!r}')
         self.robot = load_robot(robot) if isinstance(robot, str) else robot
-        self.scene = scene if scene is not None else Scene()
-        self.model = mujoco.MjModel.from_xml_string(
-            self.robot.mjcf(self.scene, timestep=float(timestep)))
-        self.data = mujoco.MjData(self.model)
-        m = self.model
         self.joint_names: tuple[str, ...] = tuple(self.robot.joint_names)
         self.nq = len(self.joint_names)
-        if m.nq != self.nq or m.nu != self.nq:
-            raise InvalidSceneError(f'MJCF of {self.robot.name!r} has nq={m.nq}, nu={m.nu}; '
-                                    f'expected {self.nq} joints and actuators')
-        self._ee_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self.robot.ee_frame)
-        if self._ee_site < 0:
-            raise InvalidSceneError(f'MJCF has no end-effector site {self.robot.ee_frame!r}')
-        self._goal_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, 'goal')
-        self._robot_geoms = np.array([m.geom_bodyid[g] != 0 for g in range(m.ngeom)])
-        self._obstacle_names = {g: m.geom(g).name[len(OBSTACLE_PREFIX):]
-                                for g in range(m.ngeom)
-                                if m.geom(g).name.startswith(OBSTACLE_PREFIX)}
-        self.effort_limits = np.array(m.actuator_ctrlrange[:, 1], dtype=float)
-        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, 'floor')
-        if floor >= 0:
-            # The MJCF's default geom colour (the robot's orange) would tint the floor texture.
-            m.geom_rgba[floor] = (1.0, 1.0, 1.0, 1.0)
+        self._build(scene if scene is not None else Scene(), float(timestep))
+        self.effort_limits = np.array(self.model.actuator_ctrlrange[:, 1], dtype=float)
         self._wn = 2.0 * math.pi * float(hold_frequency)
         # Preallocated buffers of the per-step hold loop: no allocation per physics step.
         self._acc = np.zeros(self.nq)
@@ -257,6 +238,70 @@ class MujocoSim:
             mujoco.mj_mulM(m, d, mq, acc)
             np.add(mq, d.qfrc_bias, out=d.ctrl)
             mujoco.mj_step2(m, d)
+
+    def set_scene(self, scene: Scene | None) -> bool:
+        """Simulate other boxes and goal from here on, the arm's state kept.
+
+        Boxes that only moved (same names, order and sizes) and a goal that only moved are
+        moved in place; any other change rebuilds the MuJoCo model, with the arm's positions,
+        velocities, command, hold mode and time carried over.
+
+        Args:
+            scene: the new boxes and goal, or None for the bare robot.
+
+        Returns:
+            True when the model was rebuilt, False when geoms were only moved.
+
+        Raises:
+            InvalidSceneError: the scene is malformed (duplicate box names).
+        """
+        scene = scene if scene is not None else Scene()
+        old = self.scene
+        same_boxes = (len(old.boxes) == len(scene.boxes) and all(
+            a.name == b.name and np.array_equal(a.half_extents, b.half_extents)
+            for a, b in zip(old.boxes, scene.boxes)))
+        if same_boxes and (old.goal is None) == (scene.goal is None):
+            m = self.model
+            for box in scene.boxes:
+                g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, OBSTACLE_PREFIX + box.name)
+                m.geom_pos[g] = box.position
+                m.geom_quat[g] = box.quaternion_wxyz
+            if scene.goal is not None:
+                m.site_pos[self._goal_site] = np.asarray(scene.goal, dtype=float)
+            self.scene = scene
+            mujoco.mj_forward(m, self.data)
+            return False
+        old_d = self.data
+        self._build(scene, self.timestep)
+        d = self.data
+        d.qpos[:] = old_d.qpos
+        d.qvel[:] = old_d.qvel
+        d.qacc_warmstart[:] = old_d.qacc_warmstart
+        d.ctrl[:] = old_d.ctrl
+        d.time = old_d.time
+        mujoco.mj_forward(self.model, d)
+        return True
+
+    def _build(self, scene: Scene, timestep: float) -> None:
+        """Make model and data of the robot in ``scene``, and the indices read from them."""
+        m = mujoco.MjModel.from_xml_string(self.robot.mjcf(scene, timestep=timestep))
+        if m.nq != self.nq or m.nu != self.nq:
+            raise InvalidSceneError(f'MJCF of {self.robot.name!r} has nq={m.nq}, nu={m.nu}; '
+                                    f'expected {self.nq} joints and actuators')
+        ee_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self.robot.ee_frame)
+        if ee_site < 0:
+            raise InvalidSceneError(f'MJCF has no end-effector site {self.robot.ee_frame!r}')
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, 'floor')
+        if floor >= 0:
+            # The MJCF's default geom colour (the robot's orange) would tint the floor texture.
+            m.geom_rgba[floor] = (1.0, 1.0, 1.0, 1.0)
+        self.model, self.data, self.scene = m, mujoco.MjData(m), scene
+        self._ee_site = ee_site
+        self._goal_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, 'goal')
+        self._robot_geoms = np.array([m.geom_bodyid[g] != 0 for g in range(m.ngeom)])
+        self._obstacle_names = {g: m.geom(g).name[len(OBSTACLE_PREFIX):]
+                                for g in range(m.ngeom)
+                                if m.geom(g).name.startswith(OBSTACLE_PREFIX)}
 
     # ------------------------------------------------------------------ observation
     def state(self) -> SimState:

@@ -8,6 +8,19 @@ Topics:
       effort at ``publish_rate``. Reliable, depth 10.
   pub ``/moirl/scene`` moirl_msgs/Scene: once, reliable, transient_local, depth 1.
   pub ``/clock`` rosgraph_msgs/Clock: only with ``publish_clock``.
+  sub ``~/scene`` moirl_msgs/Scene: a new scene to simulate (a page dragging the goal and the
+      boxes). Reliable, volatile, depth 1. Checked as ``scene_file`` is, and refused (one
+      logged error naming the problem, the current scene kept) for another robot, frame or
+      joint names, or a box that would intersect the arm where it is now. Boxes that only
+      move are moved; any other change of the box set rebuilds the MuJoCo model, the arm's
+      state (q, v, command, hold) kept. The start stays the scene's unless the message sets
+      ``start_positions``. An accepted scene is published again on ``/moirl/scene`` with a
+      new stamp.
+
+Services:
+  ``~/reset`` std_srvs/Trigger: the arm back at rest at the scene's start configuration,
+      held (gravity-compensated hold) until the next command. In lockstep the reset state is
+      published once at once.
 
 Timing. In real-time mode a wall-clock timer at ``publish_rate`` advances MuJoCo in one batch
 to ``real_time_factor`` x the wall time elapsed (no 1 kHz ROS timer: a batch is one C call).
@@ -48,8 +61,9 @@ import sys
 import time
 
 from moirl_msgs.msg import Scene as SceneMsg
-from moirl_ros.conversions import scene_to_msg, SceneSpec, task_from_scene_msg
+from moirl_ros.conversions import scene_from_msg, scene_to_msg, SceneSpec, task_from_scene_msg
 from moirl_ros.core.errors import InvalidCommandError, InvalidOptionsError, InvalidSceneError
+from moirl_ros.core.impedance import capsule_box_distances
 from moirl_ros.core.tasks.kuka import check_obstacles
 from moirl_ros.nodes.parameters import (check_parameter, check_positive, check_timer_period,
                                         declare_parameters)
@@ -57,7 +71,9 @@ from moirl_ros.nodes.qos import LATCHED
 from moirl_ros.nodes.rejections import RejectionLog
 from moirl_ros.nodes.runner import make_executor, run_node
 from moirl_ros.robots import load_robot
+from moirl_ros.robots.model import canonical_robot_name
 import numpy as np
+import pinocchio as pin
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from rclpy.time import Time
@@ -65,6 +81,7 @@ from sensor_msgs.msg import JointState
 from sim_bridge.mujoco_sim import MujocoSim
 from sim_bridge.scene import default_scene, load_scene
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 COMMAND_TOPIC = '/effort_controller/commands'
 JOINT_STATES_TOPIC = '/joint_states'
@@ -78,6 +95,8 @@ MIN_TIMESTEP = 1e-5
 LOG_PERIOD_S = 1.0
 
 STREAM = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.RELIABLE)
+#: Scene edits (a page dragging a box): reliable, volatile, the latest one is what counts.
+SCENE_EDITS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 
 #: name -> (default, description); the single source of the parameter table (and --help).
 PARAMETERS: dict[str, tuple[object, str]] = {
@@ -142,15 +161,8 @@ class SimNode(Node):
                               goal=scene.goal, joint_names=scene.joint_names,
                               start=self._floats('start_configuration', start),
                               frame_id=scene.frame_id)
-        # A task scene: mpc_node and irl_node build their task from the /moirl/scene it
-        # becomes. What they would refuse (a box in the base, a start in collision, a goal out
-        # of reach) is refused here, where the file is named; a scene without a goal (the
-        # robot among boxes) gets the same checks but the goal's.
         try:
-            if scene.goal is not None:
-                task_from_scene_msg(scene_to_msg(scene))
-            else:
-                check_obstacles(load_robot(scene.robot_name), scene.boxes, scene.start)
+            _check_scene(scene)
         except InvalidSceneError as exc:
             raise InvalidSceneError(f'scene_file {scene_file}: {exc}') from exc
         self._scene = scene
@@ -164,7 +176,8 @@ class SimNode(Node):
         self._timeout = self._positive('command_timeout')
         self._lockstep = self._params['lockstep']
         try:
-            self._sim = MujocoSim(scene.robot_name, scene.geometry, q0=scene.start,
+            self._robot = load_robot(scene.robot_name)
+            self._sim = MujocoSim(self._robot, scene.geometry, q0=scene.start,
                                   timestep=timestep,
                                   hold_frequency=self._positive('hold_frequency'))
         except NotImplementedError as exc:  # an example-robot-data arm: no MJCF to simulate
@@ -198,6 +211,7 @@ class SimNode(Node):
         self._contact_ticks = 0
         self._lag_drops = 0.0
         self._commands = 0
+        self._resets = 0
         self._last_command_wall: float | None = None
 
         self._joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, STREAM)
@@ -208,6 +222,8 @@ class SimNode(Node):
             self._clock_msg = Clock()
             self._clock_pub = self.create_publisher(Clock, '/clock', STREAM)
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, STREAM)
+        self.create_subscription(SceneMsg, '~/scene', self._on_scene, SCENE_EDITS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self._scene_pub.publish(scene_to_msg(scene, stamp=Time(nanoseconds=self._t0_ns)
                                              .to_msg()))
         self._wall_anchor = time.monotonic()  # wall time of simulated step 0 (shifted on lag)
@@ -303,6 +319,77 @@ class SimNode(Node):
         elif accepted:
             self._last_command_wall = now
 
+    # ------------------------------------------------------------------ reset and scenes
+    def _on_reset(self, request, response):
+        """~/reset: the arm at rest at the scene's start, held until the next command."""
+        if not self._lockstep:
+            self._advance(time.monotonic())  # the physics up to now, as before a command
+        self._sim.reset(self._scene.start)
+        self._last_command_wall = None       # no timeout hold to announce: it holds already
+        self._resets += 1
+        if self._lockstep:
+            self._publish_state()            # else the start state would wait for a command
+        response.success = True
+        response.message = (f'reset to the start of scene {self._scene.name!r}, holding '
+                            'until the next command')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_scene(self, msg: SceneMsg) -> None:
+        """~/scene: simulate a new scene (checked as scene_file is), the arm's state kept."""
+        try:
+            scene = self._edited_scene(msg)
+        except InvalidSceneError as exc:
+            self.get_logger().error(f'scene on {self.resolve_topic_name("~/scene")} refused, '
+                                    f'keeping scene {self._scene.name!r}: {exc}')
+            return
+        if not self._lockstep:
+            self._advance(time.monotonic())  # the old scene up to now
+        rebuilt = self._sim.set_scene(scene.geometry)
+        self._scene = scene
+        stamp = Time(nanoseconds=self._t0_ns + self._steps * self._dt_ns).to_msg()
+        self._scene_pub.publish(scene_to_msg(scene, stamp=stamp))
+        self.get_logger().info(
+            f'scene {scene.name!r}: {len(scene.boxes)} boxes '
+            f'({", ".join(b.name for b in scene.boxes) or "none"}), goal '
+            f'{None if scene.goal is None else np.round(scene.goal, 3).tolist()}'
+            + (' (model rebuilt)' if rebuilt else ''))
+
+    def _edited_scene(self, msg: SceneMsg) -> SceneSpec:
+        """Return the SceneSpec of a ~/scene message, checked (else InvalidSceneError)."""
+        new = scene_from_msg(msg)
+        old = self._scene
+        if canonical_robot_name(new.robot_name) != canonical_robot_name(old.robot_name):
+            raise InvalidSceneError(f'robot_name {new.robot_name!r} is not the simulated '
+                                    f'robot {old.robot_name!r}')
+        if new.frame_id != old.frame_id:
+            raise InvalidSceneError(f'frame_id {new.frame_id!r} is not the simulation frame '
+                                    f'{old.frame_id!r}')
+        if new.joint_names and tuple(new.joint_names) != tuple(old.joint_names):
+            raise InvalidSceneError(f'joint_names {list(new.joint_names)} are not the '
+                                    f"simulated robot's {list(old.joint_names)}")
+        if not new.joint_names and new.start.size:
+            raise InvalidSceneError('start_positions without joint_names')
+        names = [b.name for b in new.boxes]
+        if len(set(names)) != len(names):
+            raise InvalidSceneError(f'duplicate box names in {names}')
+        scene = SceneSpec(name=new.name or old.name, robot_name=old.robot_name,
+                          boxes=new.boxes, goal=new.goal, joint_names=old.joint_names,
+                          start=new.start if new.start.size else old.start,
+                          frame_id=old.frame_id)
+        _check_scene(scene)
+        # The arm stays where it is: a box must not appear inside it.
+        data = self._robot.model.createData()
+        pin.forwardKinematics(self._robot.model, data, self._sim.data.qpos.copy())
+        pairs, _ = capsule_box_distances(self._robot, data, scene.boxes, within=0.0)
+        hits = [(i, j) for i, j, d, _, _ in pairs if d < 0.0]
+        if hits:
+            boxes = sorted({repr(scene.boxes[j].name) for _, j in hits})
+            links = sorted({self._robot.capsules[i].link for i, _ in hits})
+            raise InvalidSceneError(f'obstacle {", ".join(boxes)} would intersect the arm '
+                                    f'where it is now ({", ".join(links)})')
+        return scene
+
     def _check_contacts(self) -> None:
         contacts = self._sim.contacts()
         if contacts:
@@ -334,12 +421,26 @@ class SimNode(Node):
         if getattr(self, '_ready', False):
             text = (f'stopping after {self._steps * self._sim.timestep:.3f} s simulated, '
                     f'{self._commands} commands ({self._rejections.count} rejected), '
+                    f'{self._resets} resets, '
                     f'{self._contact_ticks} ticks in contact, {self._lag_drops:.3f} s dropped')
             if self.context.ok():
                 self.get_logger().info(text)
             else:  # after Ctrl-C the context is shut down: /rosout would refuse the line
                 print(f'[sim_node] {text}', file=sys.stderr, flush=True)
         super().destroy_node()
+
+
+def _check_scene(scene: SceneSpec) -> None:
+    """Refuse a scene mpc_node and irl_node would refuse; InvalidSceneError naming why.
+
+    A task scene: they build their task from the /moirl/scene it becomes (a box in the base, a
+    start in collision, a goal out of reach). A scene without a goal (the robot among boxes)
+    gets the same checks but the goal's.
+    """
+    if scene.goal is not None:
+        task_from_scene_msg(scene_to_msg(scene))
+    else:
+        check_obstacles(load_robot(scene.robot_name), scene.boxes, scene.start)
 
 
 def _parser() -> argparse.ArgumentParser:

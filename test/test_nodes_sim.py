@@ -243,3 +243,135 @@ def test_sim_node_refuses_bad_parameters_naming_them(tmp_path):
         result = subprocess.run([SIM_NODE, '--ros-args', '--params-file', params],
                                 capture_output=True, text=True, timeout=30)
         assert result.returncode == 2 and words in result.stderr, result.stderr
+
+
+def _scene_msg(scene, **changes):
+    """Return a moirl_msgs/Scene of ``scene`` (a SceneSpec) with some fields changed."""
+    from moirl_ros.conversions import scene_to_msg, SceneSpec
+    fields = {'name': scene.name, 'robot_name': scene.robot_name, 'boxes': scene.boxes,
+              'goal': scene.goal, 'joint_names': scene.joint_names, 'start': scene.start,
+              'frame_id': scene.frame_id}
+    fields.update(changes)
+    return scene_to_msg(SceneSpec(**fields))
+
+
+def test_reset_and_scene_edits(tmp_path, probe):
+    from moirl_ros.robots import Box
+    from std_srvs.srv import Trigger
+
+    params, scene_file = write_params(tmp_path)
+    scene = load_scene(scene_file)[0]
+    start = np.array(scene.start)
+    log = tmp_path / 'sim_node.log'
+    scenes = []
+    probe.node.create_subscription(SceneMsg, '/moirl/scene', scenes.append, LATCHED)
+    edits = probe.node.create_publisher(SceneMsg, '/sim_node/scene', LATCHED)
+    reset = probe.node.create_client(Trigger, '/sim_node/reset')
+    with process([SIM_NODE, '--ros-args', '--params-file', params], log_path=log) as proc:
+        probe.wait_for_sim()
+        wait_for(lambda: scenes and reset.service_is_ready()
+                 and edits.get_subscription_count() >= 1, timeout=DISCOVERY_TIMEOUT_S,
+                 what='the latched scene, ~/reset and ~/scene', spin=probe.spin)
+
+        # Torque joint 1 away from the start, then ~/reset: back at rest at the start, held.
+        push = np.array(probe.latest().effort)
+        push[0] += 4.0
+
+        def pushed() -> bool:
+            probe.send(push)
+            probe.spin_for(0.02)
+            return abs(probe.latest().position[0] - start[0]) > 0.01
+
+        wait_for(pushed, timeout=5.0, what='joint 1 pushed off the start')
+        probe.spin_for(0.1)              # the commands in flight arrive before the reset
+        future = reset.call_async(Trigger.Request())
+        wait_for(future.done, timeout=5.0, what='the ~/reset response', spin=probe.spin)
+        assert future.result().success, future.result().message
+        wait_for(lambda: np.abs(np.array(probe.latest().position) - start).max() < 1e-3,
+                 timeout=5.0, what='the arm back at the start', spin=probe.spin)
+        assert np.abs(np.array(probe.latest().velocity)).max() < 1e-2
+        probe.spin_for(0.5)              # held: no command since, and it stays there
+        assert np.abs(np.array(probe.latest().position) - start).max() < 1e-3
+        assert np.abs(np.array(probe.latest().velocity)).max() < 1e-2
+        assert 'holding position with gravity compensation' not in log_text(log)
+
+        def publish_and_wait(msg, words):
+            count = len(scenes)
+            edits.publish(msg)
+            wait_for(lambda: words in log_text(log), timeout=5.0, what=repr(words),
+                     spin=probe.spin)
+            return count
+
+        # A box moved: moved in place, republished on /moirl/scene with a new stamp.
+        left, top = scene.boxes
+        moved = Box('left', left.position + np.array([0.0, -0.1, 0.0]), left.half_extents,
+                    left.rotation)
+        before = scenes[-1].header.stamp
+        edits.publish(_scene_msg(scene, boxes=(moved, top), start=np.zeros(0),
+                                 joint_names=()))
+        wait_for(lambda: len(scenes) >= 2, timeout=5.0, what='the moved scene',
+                 spin=probe.spin)
+        got = scene_from_msg(scenes[-1])
+        assert np.allclose(got.boxes[0].position, moved.position)
+        assert np.allclose(got.start, start)        # no start in the edit: the scene's kept
+        stamp = scenes[-1].header.stamp
+        assert (stamp.sec, stamp.nanosec) > (before.sec, before.nanosec)
+        assert '(model rebuilt)' not in log_text(log)
+        # A box added and the goal moved: rebuilt, the arm where it was.
+        q_before = np.array(probe.latest().position)
+        extra = Box('extra', np.array([-0.5, 0.5, 0.2]), np.full(3, 0.05))
+        new_start = start + 0.05
+        edits.publish(_scene_msg(scene, boxes=(moved, top, extra), goal=[0.5, 0.2, 0.5],
+                                 start=new_start, name='edited'))
+        wait_for(lambda: len(scenes) >= 3, timeout=5.0, what='the rebuilt scene',
+                 spin=probe.spin)
+        got = scene_from_msg(scenes[-1])
+        assert [b.name for b in got.boxes] == ['left', 'top', 'extra'] and got.name == 'edited'
+        assert np.allclose(got.goal, [0.5, 0.2, 0.5]) and np.allclose(got.start, new_start)
+        wait_for(lambda: '(model rebuilt)' in log_text(log), timeout=5.0,
+                 what='the rebuild logged', spin=probe.spin)
+        probe.spin_for(0.3)              # states queued before the edit come first
+        assert np.abs(np.array(probe.latest().position) - q_before).max() < 1e-3
+        # The reset goes to the new start.
+        future = reset.call_async(Trigger.Request())
+        wait_for(future.done, timeout=5.0, what='the second reset', spin=probe.spin)
+        wait_for(lambda: np.abs(np.array(probe.latest().position) - new_start).max() < 1e-3,
+                 timeout=5.0, what='the arm at the new start', spin=probe.spin)
+        current = scene_from_msg(scenes[-1])
+
+        # Bad scenes: each refused with one error naming the problem, the scene kept.
+        from moirl_ros.robots import load_robot
+        robot = load_robot('iiwa14')
+        import pinocchio as pin
+        data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, data, new_start)
+        ee_now = data.oMf[robot.ee_frame_id].translation.copy()
+        turned = new_start.copy()
+        turned[1] -= 1.0                    # a start elsewhere: the box only hits the arm now
+        bad = [
+            (_scene_msg(current, boxes=(Box('base', np.array([0.0, 0.0, 0.1]),
+                                            np.full(3, 0.05)),)), 'inside the robot base'),
+            (_scene_msg(current, goal=[3.0, 0.0, 0.5]), 'is out of reach'),
+            (_scene_msg(current, robot_name='panda'), "robot_name 'panda' is not the "
+                                                      "simulated robot 'iiwa14'"),
+            (_scene_msg(current, frame_id='table'), "frame_id 'table' is not the simulation "
+                                                    "frame 'world'"),
+            (_scene_msg(current, joint_names=tuple(f'j{i}' for i in range(7))),
+             "joint_names ['j0'"),
+            (_scene_msg(current, boxes=current.boxes + (Box('hit', ee_now, np.full(3, 0.04)),),
+                        start=turned),
+             "obstacle 'hit' would intersect the arm where it is now"),
+            (_scene_msg(current, boxes=current.boxes + (Box('hit', ee_now, np.full(3, 0.04)),)),
+             "start configuration collides: iiwa_link_6 with obstacle 'hit'"),
+        ]
+        for msg, words in bad:
+            count = publish_and_wait(msg, words)
+            assert len(scenes) == count
+        malformed = _scene_msg(current)
+        malformed.obstacle_poses[0].position.x = float('nan')
+        publish_and_wait(malformed, "box 'left': position must be 3 finite numbers")
+        assert log_text(log).count('refused, keeping scene') == len(bad) + 1
+        probe.spin_for(0.2)
+        assert len(scenes) == 3 and proc.poll() is None
+        stop_cleanly(proc, log)
+    assert 'Traceback' not in log_text(log)

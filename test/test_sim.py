@@ -189,3 +189,57 @@ def test_the_kuka_task_file_is_a_sim_scene_file_and_both_readers_agree():
     assert scenes_equal(ours, theirs)
     sim = MujocoSim(ours.robot_name, ours.geometry, q0=ours.start)
     assert not sim.in_collision()
+
+
+def test_set_scene_moves_boxes_in_place_and_rebuilds_for_a_new_box_set(sim_factory):
+    sim = sim_factory()
+    target = sim.state().q
+    target[1] += 0.6                  # leaning forward drives links 3-4 into BOX
+    sim.hold(target)
+    sim.step(300)
+    q, v, t = sim.state().q, sim.state().v, sim.time
+    assert np.abs(v).max() > 0.01     # moving: the state must carry over as it is
+    # The box moved out of the way (same name and size): moved in place, not rebuilt.
+    moved = Box('front', np.array([0.55, 0.8, 0.45]), BOX.half_extents)
+    assert sim.set_scene(Scene(boxes=(moved,), goal=GOAL + 0.1)) is False
+    assert np.array_equal(sim.state().q, q) and np.array_equal(sim.state().v, v)
+    assert sim.holding and np.allclose(sim.goal, GOAL + 0.1)
+    sim.step(1200)
+    assert not sim.in_collision()
+    # A resized box, and a second one: rebuilt, with q, v, time and the hold carried over.
+    q, v, t = sim.state().q, sim.state().v, sim.time
+    grown = Box('front', np.array([0.55, 0.0, 0.45]), np.array([0.1, 0.15, 0.1]))
+    extra = Box('extra', np.array([-0.5, 0.0, 0.3]), np.array([0.05, 0.05, 0.05]))
+    assert sim.set_scene(Scene(boxes=(grown, extra), goal=GOAL)) is True
+    assert np.array_equal(sim.state().q, q) and np.array_equal(sim.state().v, v)
+    assert sim.time == t and sim.holding
+    sim.step(200)
+    assert {c.obstacle for c in sim.contacts()} == {'front'}   # the rebuilt model collides
+    # Boxes removed: the bare robot, nothing to collide with.
+    assert sim.set_scene(None) is True
+    sim.step(10)
+    assert not sim.in_collision() and sim.goal is None
+
+
+def test_set_scene_refuses_duplicate_box_names_and_keeps_the_scene(sim_factory):
+    sim = sim_factory()
+    with pytest.raises(InvalidSceneError, match="duplicate obstacle name 'a'"):
+        sim.set_scene(Scene(boxes=(Box('a', np.zeros(3) + 1.0, np.full(3, 0.1)),
+                                   Box('a', np.zeros(3) - 1.0, np.full(3, 0.1)))))
+    assert [b.name for b in sim.scene.boxes] == ['front']
+
+
+def test_a_torque_command_survives_a_rebuild(sim_factory):
+    """In torque mode the command in force stays in force across a rebuilt model."""
+    a = sim_factory()
+    b = sim_factory()
+    tau = a.state().tau + np.linspace(-1.0, 1.0, 7)
+    for sim in (a, b):
+        sim.apply(tau)
+        sim.step(100)
+    b.set_scene(Scene(boxes=(BOX, Box('far', np.array([-1.0, -1.0, 0.2]), np.full(3, 0.1))),
+                      goal=GOAL))
+    for sim in (a, b):
+        sim.step(100)
+    assert not b.holding
+    np.testing.assert_allclose(b.state().q, a.state().q, atol=1e-9)
