@@ -12,6 +12,9 @@
     demonstration_topic: /moirl/demonstration
     min_knots: 10              # a shorter demonstration is rejected
     max_knots: 10000           # a longer one is rejected too (~0.34 MB a knot, Kuka)
+    # Learn from each demonstration on arrival; false keeps it (checked, saved) until ~/learn.
+    auto_learn: true
+    max_versions: 200          # weight versions kept for ~/undo (memory, state_dir, topic)
     # MO-IRL options (moirl_ros.core.irl.moirl.MoIrlOptions), here the Kuka preset; a value
     # <= 0 or '' unsets an optional one (upper_bound 0.0: no upper bound).
     moirl:

@@ -27,3 +27,5 @@
     demonstration_topic: /moirl/demonstration
     joint_states_topic: /joint_states
     command_topic: /effort_controller/commands
+    # Command the arm from the start; false waits for ~/enable (std_srvs/SetBool).
+    enabled: true

@@ -528,7 +528,7 @@ def _check_weights_duration(duration_s: float) -> None:
 
 
 def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
-                   duration_s: float = 0.0):
+                   duration_s: float = 0.0, version: int = 0, demonstration_id: str = ''):
     """Return a moirl_msgs/CostWeights, validated like :func:`weights_from_msg`.
 
     Args:
@@ -537,19 +537,25 @@ def weights_to_msg(names, values, *, iteration: int, source: str, stamp=None,
         iteration: IRL iteration that produced them (0 if not from IRL).
         source: CostWeights.SOURCE_IRL, SOURCE_FILE or SOURCE_EXPERT.
         stamp: builtin_interfaces/Time of the header, or None for zero.
+        duration_s: duration of the problem they were learned on (0 = unknown).
+        version: irl_node's number of this weight vector (0 = not versioned).
+        demonstration_id: the demonstration whose arrival started the learning that
+            produced them ('' = none).
 
     Raises:
         InvalidWeightsError: lengths differ, a name is empty or repeated, a value is
-            negative, NaN or infinite, or iteration is negative.
+            negative, NaN or infinite, or iteration or version is negative.
     """
     from moirl_msgs.msg import CostWeights
 
     names, vals = _checked_weights(names, values)
-    if int(iteration) < 0:
-        raise InvalidWeightsError(f'iteration must be >= 0, got {iteration}')
+    for name, number in (('iteration', iteration), ('version', version)):
+        if int(number) < 0:
+            raise InvalidWeightsError(f'{name} must be >= 0, got {number}')
     _check_weights_duration(duration_s)
     msg = CostWeights(iteration=int(iteration), feature_names=names, values=vals.tolist(),
-                      source=str(source), duration_s=float(duration_s))
+                      source=str(source), duration_s=float(duration_s), version=int(version),
+                      demonstration_id=str(demonstration_id))
     if stamp is not None:
         msg.header.stamp = stamp
     return msg

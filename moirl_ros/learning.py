@@ -13,10 +13,11 @@ import time
 
 from moirl_ros import conversions
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS, MIN_KNOTS, Trajectory
-from moirl_ros.core.errors import InvalidDemonstrationError, InvalidOptionsError
+from moirl_ros.core.errors import (InvalidDemonstrationError, InvalidOptionsError,
+                                   InvalidWeightsError, MoirlError)
 from moirl_ros.core.irl.moirl import MoIrl, MoIrlOptions
 from moirl_ros.core.irl.result import IrlResult, IterationRecord
-from moirl_ros.core.ocp import FeatureOCP
+from moirl_ros.core.ocp import FeatureOCP, name_difference
 from moirl_ros.core.tasks import check_arm_task, get_task
 import numpy as np
 
@@ -89,9 +90,18 @@ class DemonstrationLearner:
         self.duration_s = 0.0  # of the latest demonstration: the problem the weights are for
         self.add_timing: AddTiming | None = None   # of the latest demonstration added
         self._ocps: dict = {}
+        # (id, trajectory, problem) of the demonstrations in the learner, in their order, and
+        # of those checked and kept for later (add(learn=False)).
+        self._learned: list[tuple[str, Trajectory, FeatureOCP]] = []
+        self._pending: list[tuple[str, Trajectory, FeatureOCP]] = []
 
-    def add(self, msg) -> Trajectory | None:
+    def add(self, msg, *, learn: bool = True) -> Trajectory | None:
         """Learn from one moirl_msgs/Demonstration too (continuing from the current weights).
+
+        Args:
+            msg: the demonstration.
+            learn: False checks it and keeps it for :meth:`learn_pending` (or
+                :meth:`start_over`): the learner does not see it until then.
 
         Returns:
             Its trajectory, or None if a demonstration with this id was already added.
@@ -127,6 +137,27 @@ class DemonstrationLearner:
         trajectory, _, scene = conversions.demonstration_from_msg(msg)
         ocp = self._ocp(scene, trajectory)
         built = time.perf_counter()
+        if learn:
+            self._learn(msg.id, trajectory, ocp)
+        else:
+            # What the learner would refuse is refused now, not when learning starts.
+            kept = self._learned or self._pending
+            expected = (self.learner.feature_names if self.learner is not None
+                        else tuple(kept[0][2].feature_names) if kept else None)
+            if expected is not None and tuple(ocp.feature_names) != expected:
+                raise InvalidWeightsError(
+                    "its features are not the learner's: "
+                    f'{name_difference(ocp.feature_names, expected)}; the obstacle features '
+                    "are named by the scene's boxes: one learner learns over scenes with the "
+                    'same boxes (irl_node: ~/reset, or one node per scene)')
+            self._pending.append((msg.id, trajectory, ocp))
+        self._seen[msg.id] = _fingerprint(trajectory)
+        self.add_timing = AddTiming(problem_s=built - started,
+                                    first_solve_s=time.perf_counter() - built)
+        return trajectory
+
+    def _learn(self, demo_id: str, trajectory: Trajectory, ocp: FeatureOCP) -> None:
+        """Give one checked demonstration to the learner (made on the first)."""
         if self.learner is None:
             weights0 = self._weights0
             if weights0 is not None and len(weights0) != ocp.n_features:
@@ -136,11 +167,66 @@ class DemonstrationLearner:
         self.learner.add_demonstration(
             trajectory, features=ocp,
             oc=ocp.oc(x0=trajectory.xs[0], max_iter=self.oc_max_iter, tol=self.oc_tol))
-        self._seen[msg.id] = _fingerprint(trajectory)
+        self._learned.append((demo_id, trajectory, ocp))
         self.duration_s = trajectory.horizon * trajectory.dt
-        self.add_timing = AddTiming(problem_s=built - started,
-                                    first_solve_s=time.perf_counter() - built)
-        return trajectory
+
+    @property
+    def pending_ids(self) -> list[str]:
+        """Ids of the demonstrations kept for later (add(learn=False)), in arrival order."""
+        return [demo_id for demo_id, _, _ in self._pending]
+
+    @property
+    def n_learned(self) -> int:
+        """How many demonstrations the learner learns from."""
+        return len(self._learned)
+
+    def learn_pending(self) -> list[tuple[str, Exception]]:
+        """Give the kept demonstrations to the learner, in arrival order.
+
+        Learning goes on from the current weights with a fresh ``max_iter`` budget.
+
+        Returns:
+            (id, error) of each one the learner refused (its first solve diverged, say);
+            they are forgotten.
+        """
+        failed = []
+        pending, self._pending = self._pending, []
+        for demo_id, trajectory, ocp in pending:
+            try:
+                self._learn(demo_id, trajectory, ocp)
+            except MoirlError as exc:
+                self._seen.pop(demo_id, None)
+                failed.append((demo_id, exc))
+        return failed
+
+    def start_over(self, weights0, *, options: MoIrlOptions | None = None
+                   ) -> list[tuple[str, Exception]]:
+        """Start a new learner from ``weights0`` over every demonstration, kept ones too.
+
+        Learning over demonstrations already learned from again (e.g. from weights restored
+        by an undo), with a fresh ``max_iter`` budget; each demonstration's first solve runs
+        again, its problem is reused.
+
+        Args:
+            weights0: (n,) weights to start from, > 0.
+            options: MO-IRL options from now on (default the current ones).
+
+        Returns:
+            (id, error) of each demonstration the new learner refused; they are forgotten.
+
+        Raises:
+            InvalidDemonstrationError: there is no demonstration.
+            InvalidWeightsError: weights0 does not fit the features.
+        """
+        demos = self._learned + self._pending
+        if not demos:
+            raise InvalidDemonstrationError('no demonstration to learn from yet')
+        if options is not None:
+            self.options = options
+        self.learner = MoIrl(demos[0][2].feature_names, options=self.options, rng=self.rng,
+                             weights0=weights0, callback=self._callback)
+        self._learned, self._pending = [], demos
+        return self.learn_pending()
 
     def _ocp(self, scene, trajectory: Trajectory) -> FeatureOCP:
         # One problem per (scene, length), built once and reused by later demonstrations;
@@ -162,13 +248,14 @@ class DemonstrationLearner:
 
     @property
     def seen_ids(self) -> set[str]:
-        """Ids of the demonstrations learned from."""
+        """Ids of the demonstrations taken (learned from, or kept for later)."""
         return set(self._seen)
 
     @property
     def busy(self) -> bool:
-        """There are demonstrations and learning has not finished."""
-        return self.learner is not None and not self.learner.done
+        """The learner has demonstrations and learning has not finished."""
+        return (self.learner is not None and self.learner.n_demonstrations > 0
+                and not self.learner.done)
 
     def step(self) -> IterationRecord:
         """One MO-IRL iteration."""

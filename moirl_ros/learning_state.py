@@ -6,8 +6,18 @@ one. Layout of ``state_dir``::
 
     weights.json                       {"iteration": n, "feature_names": [...], "values": [...],
                                         "last_iteration": n', "duration_s": s,
-                                        "demonstrations": k, "finished": null or why}
+                                        "demonstrations": k, "finished": null or why,
+                                        "version": v, "demonstration_id": id,
+                                        "versions": [{"version": v, "parent": p,
+                                                      "iteration": n, "values": [...],
+                                                      "duration_s": s, "demonstrations": k,
+                                                      "demonstration_id": id,
+                                                      "stamp_ns": t}, ...]}
     demonstrations/<index>-<id>.cdr    the serialised moirl_msgs/Demonstration, as received
+
+The weights and their version history are one file, so one write keeps them consistent. A
+weights.json written before versions existed has neither "version" nor "versions": its
+weights read as version 1.
 """
 
 from __future__ import annotations
@@ -70,8 +80,9 @@ class LearningState:
     def save_weights(self, *, iteration: int, feature_names: Sequence[str],
                      values: Sequence[float], last_iteration: int | None = None,
                      duration_s: float = 0.0, demonstrations: int = 0,
-                     finished: str | None = None) -> None:
-        """Persist the latest accepted weights.
+                     finished: str | None = None, version: int = 1,
+                     versions: Sequence[dict] = (), demonstration_id: str = '') -> None:
+        """Persist the current weights and the kept versions.
 
         Args:
             iteration: the iteration that produced them.
@@ -80,15 +91,21 @@ class LearningState:
             feature_names: (m,) their names.
             values: (m,) the weights.
             duration_s: the duration of the task they are for (CostWeights.duration_s).
-            demonstrations: how many demonstrations they were learned from.
+            demonstrations: how many demonstrations they were learned from (the first k
+                received: later ones wait for learning).
             finished: why learning over those demonstrations stopped, or None while it runs:
                 a restart continues unfinished learning and leaves finished learning be.
+            version: the version number of these weights.
+            versions: the kept versions, oldest first (dicts of the layout above).
+            demonstration_id: the demonstration that started the latest learning ('' none).
         """
         last = iteration if last_iteration is None else last_iteration
         record = {'iteration': int(iteration), 'feature_names': list(feature_names),
                   'values': [float(v) for v in values], 'last_iteration': int(last),
                   'duration_s': float(duration_s),
-                  'demonstrations': int(demonstrations), 'finished': finished}
+                  'demonstrations': int(demonstrations), 'finished': finished,
+                  'version': int(version), 'demonstration_id': str(demonstration_id),
+                  'versions': [dict(v) for v in versions]}
         atomic_write(self.weights_path, json.dumps(record, indent=1).encode())
 
     def load_weights(self) -> dict | None:
@@ -101,8 +118,26 @@ class LearningState:
             return None
         try:
             record = json.loads(self.weights_path.read_text())
-            if len(record['feature_names']) != len(record['values']):
+            n = len(record['feature_names'])
+            if n != len(record['values']):
                 raise ValueError('feature_names and values differ in length')
+            versions = record.setdefault('versions', [])
+            if not versions:  # written before versions were kept: its weights are version 1
+                record['version'] = 1
+                versions.append({
+                    'version': 1, 'parent': 0, 'iteration': int(record['iteration']),
+                    'values': list(record['values']),
+                    'duration_s': float(record.get('duration_s', 0.0)),
+                    'demonstrations': int(record.get('demonstrations', 0)),
+                    'demonstration_id': '', 'stamp_ns': 0})
+            for entry in versions:
+                if len(entry['values']) != n:
+                    raise ValueError(f'version {entry["version"]} has {len(entry["values"])} '
+                                     f'values for {n} features')
+                int(entry['version']), int(entry['parent']), int(entry['iteration'])
+            if int(record['version']) not in {int(v['version']) for v in versions}:
+                raise ValueError(f'current version {record["version"]} is not among the kept')
+            record.setdefault('demonstration_id', '')
             return record
         except (ValueError, KeyError, TypeError) as exc:
             raise StateError(f'{self.weights_path}: not a weights record ({exc})') from exc

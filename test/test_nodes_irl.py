@@ -342,10 +342,15 @@ def test_demonstration_yields_weights_and_the_feature_distance_falls(irl, learne
     values = np.array(final.values)
     assert np.isfinite(values).all() and (values >= 0).all()
     assert final.duration_s == pytest.approx(task.duration_s)
+    # Each is a version, numbered 1, 2, ..., from the take whose arrival started learning.
+    versions = [w.version for w in weights]
+    assert versions == sorted(set(versions)) and final.version == len(accepted), versions
+    assert all(w.demonstration_id == 'first' for w in weights)
     # ... and the same weights are in the state directory.
     saved = json.loads((irl.state / 'weights.json').read_text())
-    assert saved['iteration'] == final.iteration
+    assert saved['iteration'] == final.iteration and saved['version'] == final.version
     np.testing.assert_array_equal(saved['values'], values)
+    assert [v['version'] for v in saved['versions']] == list(range(1, len(accepted) + 1))
 
 
 def test_late_subscriber_receives_the_current_weights(irl, learned):

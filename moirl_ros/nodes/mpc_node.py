@@ -14,7 +14,10 @@ the latest demonstration of the same scene (``guide_with_demonstration``): the l
 decides the plan, the demonstration which way round the obstacles the solver looks first.
 Publishes torques on
 ``/effort_controller/commands`` (std_msgs/Float64MultiArray) and the plan on
-``/moirl/planned_trajectory`` (trajectory_msgs/JointTrajectory).
+``/moirl/planned_trajectory`` (trajectory_msgs/JointTrajectory). ``~/enable``
+(std_srvs/SetBool) hands the arm over (no commands, no plans) and takes it back (the task
+restarts from the current state); ``~/active_weights`` echoes the weights acted on, stamped
+when the first command from a plan solved with them went out.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 #: Learned weights imply a demonstration: how long a late joiner waits for its latched copy
@@ -95,6 +98,8 @@ PARAMETERS = {
     'joint_states_topic': ('/joint_states', 'sensor_msgs/JointState topic of the robot state'),
     'command_topic': ('/effort_controller/commands', 'std_msgs/Float64MultiArray joint torque '
                                                      'commands'),
+    'enabled': (True, 'command the arm from the start; false waits for ~/enable (the arm is '
+                      "another controller's until then)"),
 }
 
 
@@ -162,6 +167,14 @@ class MpcNode(Node):
         self._weights = load_weights_file(weights_file) if weights_file else None
         # How the log names the weights held (applied again to each new scene's problem).
         self._weights_source = f'file {weights_file}'
+        # The CostWeights of the weights held, echoed on ~/active_weights once a command
+        # from a plan solved with them goes out (pending until then), and the one echoed.
+        self._weights_msg: CostWeights | None = None if self._weights is None else \
+            conversions.weights_to_msg(list(self._weights), list(self._weights.values()),
+                                       iteration=0, source=CostWeights.SOURCE_FILE)
+        self._echo_pending: CostWeights | None = None
+        self._echoed: CostWeights | None = None
+        self._enabled = p['enabled']
 
         self._controller: ModelPredictiveController | None = None
         self._weights_duration = 0.0  # duration_s of the latest weights: each scene's problem
@@ -200,6 +213,8 @@ class MpcNode(Node):
                                      p['demonstration_topic'],
                                      self._on_demonstration, LATCHED)
         self.create_service(Trigger, '~/restart', self._on_restart)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self._active_pub = self.create_publisher(CostWeights, '~/active_weights', LATCHED)
         self.create_timer(1.0 / self._rate, self._on_tick)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._report_period = 1.0
@@ -210,7 +225,8 @@ class MpcNode(Node):
         self.get_logger().info(
             f'task {self._task_name!r}: waiting for a scene on /moirl/scene and joint states '
             f"on {p['joint_states_topic']}; {' and '.join(sources)}; "
-            f"commands on {p['command_topic']} at {self._rate:g} Hz")
+            f"commands on {p['command_topic']} at {self._rate:g} Hz"
+            + ('' if self._enabled else ' once ~/enable is called (enabled false)'))
 
     def _on_scene(self, msg: Scene) -> None:
         try:
@@ -233,7 +249,8 @@ class MpcNode(Node):
         self.get_logger().info(
             f'scene {msg.name!r}: {ocp.horizon} knots over {duration:g} s, {ocp.n_features} '
             f'features, {self._rate:g} Hz')
-        if self._weights is not None and not self._apply(self._weights, self._weights_source):
+        if self._weights is not None and not self._apply(self._weights, self._weights_source,
+                                                         self._weights_msg):
             self._weights = None  # never plan with the problem's neutral weights instead
 
     def _on_restart(self, request, response):
@@ -245,6 +262,33 @@ class MpcNode(Node):
         response.message = 'task clock restarted' if response.success else 'no scene yet'
         return response
 
+    def _on_enable(self, request, response):
+        response.success = True
+        if request.data == self._enabled:
+            response.message = f"already {'enabled' if self._enabled else 'disabled'}"
+            return response
+        self._enabled = request.data
+        if not self._enabled:
+            response.message = 'disabled: no commands and no plans until ~/enable true'
+        else:
+            # The arm comes back from wherever it was taken: a fresh task from there, as
+            # ~/restart; the tick and state gaps of the handed-over time are no stall.
+            if self._controller is not None:
+                self._controller.restart()
+                self._task_restarted()
+            self._ready_at = None
+            self._last_tick_s = self._tick_x_time = self._stale_since = None
+            self._deferred = self._own_stall = False
+            missing = [what for what, there in (('a scene', self._controller is not None),
+                                                ('joint states', self._x is not None),
+                                                ('weights', self._weights is not None))
+                       if not there]
+            response.message = ('enabled: the task restarts from the current state with the '
+                                'current weights'
+                                + (f" once {' and '.join(missing)} arrive" if missing else ''))
+        self.get_logger().info(f'~/enable: {response.message}')
+        return response
+
     def _task_restarted(self) -> None:
         """Forget the timing of the task before (a restart, a new scene's controller)."""
         self._plan_time = None
@@ -252,13 +296,17 @@ class MpcNode(Node):
         self._solve_ms.clear()  # the rate window restarts with the task clock
         self._ticks = 0
 
-    def _apply(self, weights: dict[str, float], source: str) -> bool:
+    def _apply(self, weights: dict[str, float], source: str,
+               msg: CostWeights | None) -> bool:
         try:
             self._controller.set_weights(self._controller.ocp.weights_from_dict(weights))
         except MoirlError as exc:
             self.get_logger().error(f'weights from {source} rejected: {exc}')
             return False
-        self._weights, self._weights_source = weights, source
+        self._weights, self._weights_source, self._weights_msg = weights, source, msg
+        # Echoed with the next command (a plan solved from now on has them); the same ones
+        # applied to a new scene's problem are not new.
+        self._echo_pending = None if msg is self._echoed else msg
         self.get_logger().info(f'weights from {source} applied')
         return True
 
@@ -275,10 +323,11 @@ class MpcNode(Node):
         if self._controller is None:
             self._weights = weights  # applied when the scene arrives
             self._weights_source = source
+            self._weights_msg = msg
             self._weights_duration = msg.duration_s
             self.get_logger().info(f'weights from {source} kept until a scene arrives')
             return
-        if not self._apply(weights, source):
+        if not self._apply(weights, source, msg):
             return  # rejected weights change nothing, not even the planned duration
         self._weights_duration = msg.duration_s  # also for the problems of later scenes
         if not self._duration and msg.duration_s > 0:
@@ -344,7 +393,8 @@ class MpcNode(Node):
         if self._stale_since is not None:
             self._on_states_resumed(last)
             last = self._controller.last
-        if last is not None and self._weights is not None and self._plan_time is not None:
+        if (self._enabled and last is not None and self._weights is not None
+                and self._plan_time is not None):
             elapsed = self._x_time() - self._plan_time
             if elapsed < 0 or (self._max_tick_gap and elapsed > self._max_tick_gap):
                 # A plan that old was made for another moment (a restarted robot, a stall),
@@ -410,7 +460,8 @@ class MpcNode(Node):
                                    'start): planning from there')
 
     def _on_tick(self) -> None:
-        if self._controller is None or self._x is None or self._weights is None:
+        if (not self._enabled or self._controller is None or self._x is None
+                or self._weights is None):
             return
         now_s = self._clock_s()
         age = now_s - self._x_time()
@@ -498,9 +549,19 @@ class MpcNode(Node):
             return
         self._solve_ms.append(step.solve_time_s * 1e3)
         self._ticks += 1
-        self._publish_torque(step.plan.us[0])
+        if self._publish_torque(step.plan.us[0]) and self._echo_pending is not None:
+            # The first command from a plan solved with the weights applied last.
+            self._echo(self._echo_pending)
         self._plan_pub.publish(conversions.plan_to_msg(  # stamped at its first knot's time
             step.plan, joint_names=self._joint_names, stamp=self._x_stamp.to_msg()))
+
+    def _echo(self, msg: CostWeights) -> None:
+        """Publish the weights acted on, on ~/active_weights, stamped now."""
+        self._active_pub.publish(conversions.weights_to_msg(
+            msg.feature_names, msg.values, iteration=msg.iteration, source=msg.source,
+            stamp=self.get_clock().now().to_msg(), duration_s=msg.duration_s,
+            version=msg.version, demonstration_id=msg.demonstration_id))
+        self._echoed, self._echo_pending = msg, None
 
     def _clock_s(self) -> float:
         """Return the node's clock (s): the task runs on simulated time under use_sim_time."""
@@ -510,10 +571,12 @@ class MpcNode(Node):
         """When the latest state arrived, on the node's clock (s)."""
         return self._x_stamp.nanoseconds * 1e-9
 
-    def _publish_torque(self, tau: np.ndarray) -> None:
+    def _publish_torque(self, tau: np.ndarray) -> bool:
+        """Publish a torque command; False if none may go out now."""
         if not self.context.ok():
-            return  # Ctrl-C arrived while a callback ran: nothing may be published now
+            return False  # Ctrl-C arrived while a callback ran: nothing may be published now
         self._command_pub.publish(Float64MultiArray(data=[float(t) for t in tau]))
+        return True
 
     def _report(self) -> None:
         """Solve statistics of the last period on /diagnostics (the ROS convention)."""
@@ -533,6 +596,9 @@ class MpcNode(Node):
                 KeyValue(key='max_solve_ms', value=f'{max(self._solve_ms):.4f}')]
             self._solve_ms.clear()
             self._ticks = 0
+        elif not self._enabled:
+            status.level = DiagnosticStatus.OK
+            status.message = 'disabled: the arm is handed over (~/enable true takes it back)'
         else:
             status.level = DiagnosticStatus.WARN
             status.message = 'waiting for ' + ('scene' if self._controller is None else

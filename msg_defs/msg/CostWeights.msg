@@ -19,3 +19,13 @@ string SOURCE_IRL=irl
 string SOURCE_FILE=file
 string SOURCE_EXPERT=expert
 string source
+
+# Version of these weights at irl_node: every weight vector it publishes is numbered 1, 2, ...
+# (an undo republishes an earlier one under its number); 0 = not versioned (a file, an
+# expert). Added last, as IrlStatus.cost_gap: a bag of the definition before it decodes by
+# its own stored definition, which lacks these two fields.
+uint32 version
+
+# Id of the demonstration whose arrival started the learning that produced these weights
+# ('' when none did: learning over the same demonstrations again, or not from IRL).
+string demonstration_id
