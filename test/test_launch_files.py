@@ -35,6 +35,9 @@ NODES = {
     'learner_demo.launch.py': {'sim_node': 'sim_node', 'learner_mpc': 'mpc_node'},
     'teaching_loop.launch.py': {'demo_recorder': 'demo_recorder', 'irl_node': 'irl_node',
                                 'sim_node': 'sim_node', 'expert_mpc': 'mpc_node'},
+    'teach.launch.py': {'sim_node': 'sim_node', 'hand_guide': 'hand_guide',
+                        'demo_recorder': 'demo_recorder', 'irl_node': 'irl_node',
+                        'mpc_node': 'mpc_node', 'teach_ui': 'teach_ui'},
 }
 HAVE_LAUNCH = all(importlib.util.find_spec(name) is not None
                   for name in ('launch', 'launch_ros', 'composition_interfaces'))
@@ -51,6 +54,10 @@ def declared_parameters(executable: str) -> set[str]:
         from moirl_ros.nodes.demo_recorder import PARAMETERS
     elif executable == 'mpc_node':
         from moirl_ros.nodes.mpc_node import PARAMETERS
+    elif executable == 'hand_guide':
+        from moirl_ros.nodes.hand_guide import PARAMETERS
+    elif executable == 'teach_ui':
+        from moirl_ros.nodes.teach_ui import PARAMETERS
     else:
         from moirl_ros.core.irl.moirl import MoIrlOptions
         from moirl_ros.nodes.irl_node import PARAMETERS, TASK_PARAMETER

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
 from moirl_ros import conversions
@@ -47,6 +48,9 @@ from visualization_msgs.msg import MarkerArray
 
 #: Streams (joint states, plans, the handle): the newest sample is what matters.
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+#: Log lines: the page is served; every node the teaching cycle calls is there.
+PAGE_READY = 'teaching page on http://'
+LOOP_READY = 'every node of the loop is up'
 #: The executed path keeps one point per this many seconds of joint states.
 EXECUTION_PERIOD_S = 0.02
 
@@ -88,6 +92,11 @@ class RosActions:
             'mpc_enable': node.create_client(SetBool, f"{p['mpc']}/enable"),
             'guide_enable': node.create_client(SetBool, f"{p['guide']}/enable"),
         }
+
+    def missing(self) -> list[str]:
+        """Return the nodes whose services are not available yet, sorted."""
+        return sorted({c.srv_name.rsplit('/', 1)[0] for c in self._clients.values()
+                       if not c.service_is_ready()})
 
     def _call(self, name: str, request) -> None:
         client = self._clients[name]
@@ -165,7 +174,8 @@ class TeachUiNode(Node):
         self._markers_dirty = True
         self._q: np.ndarray | None = None
 
-        self._session = TeachSession(RosActions(self, self._say))
+        self._actions = RosActions(self, self._say)
+        self._session = TeachSession(self._actions)
         self._handle_pub = self.create_publisher(PoseStamped, p['handle_topic'], STREAM)
         description = self.create_publisher(String, '/robot_description', LATCHED)
         description.publish(String(data=self._robot.urdf or ''))
@@ -199,7 +209,38 @@ class TeachUiNode(Node):
             self.create_service(Trigger, f'~/{name}',
                                 lambda request, response, n=name: self._on_service(n, response))
         self.create_timer(1.0 / p['markers_rate'], self._publish_markers)
-        self.get_logger().info(f"teaching page on http://{p['host']}:{port}")
+        self._missing: list[str] | None = None
+        self.create_timer(0.5, self._check_nodes)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._frames = (time.monotonic(), 0)
+        self.create_timer(1.0, self._report)
+        self.get_logger().info(f"{PAGE_READY}{p['host']}:{port}")
+
+    def _check_nodes(self) -> None:
+        """Say on the page which nodes the cycle cannot reach yet, and when all are up."""
+        missing = self._actions.missing()
+        if missing == self._missing:
+            return
+        self._missing = missing
+        if missing:
+            self._page.set_status('waiting for ' + ', '.join(missing))
+        else:
+            self.get_logger().info(LOOP_READY)
+            self._show_mode(self._session.mode)
+
+    def _report(self) -> None:
+        """Publish the page's frame rate on /diagnostics (the ROS convention)."""
+        now, frames = time.monotonic(), self._page.frames
+        rate = (frames - self._frames[1]) / max(now - self._frames[0], 1e-9)
+        self._frames = (now, frames)
+        status = DiagnosticStatus(name=f'{self.get_name()}: page', hardware_id='teach_ui',
+                                  level=DiagnosticStatus.OK, message=f'{rate:.0f} frames/s',
+                                  values=[KeyValue(key='frames_per_s', value=f'{rate:.3f}'),
+                                          KeyValue(key='clients', value=str(
+                                              len(self._page.server.get_clients())))])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
 
     # ------------------------------------------------------------------ the cycle
     def _run(self, action: str) -> Answer:

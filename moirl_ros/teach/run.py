@@ -15,13 +15,11 @@ import sys
 import time
 
 from moirl_ros.argtypes import positive_float
+from moirl_ros.nodes.teach_ui import PAGE_READY
 from moirl_ros.ros_domain import UDP_LOOPBACK_PROFILE, use_local_domain, use_udp_loopback
 from moirl_ros.teaching_demo import DemoError, new_run_dir, Processes, ROOT
 
-__all__ = ['PAGE_READY', 'main', 'start']
-
-#: teach_ui's log line once the page is served.
-PAGE_READY = 'teaching page on http://'
+__all__ = ['main', 'start', 'wait_for_page']
 
 
 def start(processes: Processes, *, run_dir: pathlib.Path, scene_file: pathlib.Path, host: str,
