@@ -109,6 +109,8 @@ def test_disabled_publishes_nothing_enabled_commands_and_echoes_the_weights(tmp_
             5, CostWeights.SOURCE_IRL, 'take-7')
         assert echo.duration_s == pytest.approx(expert.duration_s)
         assert sent <= stamp_s(echo) <= time.time()
+        print(f'new weights published -> first command from a plan with them: '
+              f'{(stamp_s(echo) - sent) * 1e3:.1f} ms')
         # A late joiner gets the latest echo (latched).
         late: list[CostWeights] = []
         late_sub = probe.node.create_subscription(CostWeights, '/mpc_node/active_weights',
