@@ -231,3 +231,55 @@ def test_learn_on_demand_versions_undo_and_restart(tmp_path, task):
                            for line in log_lines(log2))
     finally:
         client.close()
+
+
+def test_undo_while_learning_runs_stops_it_and_a_new_demonstration_learns_on(tmp_path, task):
+    """auto_learn (the default): an undo between two iterations stops the learning.
+
+    Then a new take learns on from the restored version, over both takes.
+    """
+    client = Client('irl_undo_client')
+    log = tmp_path / 'irl.log'
+    argv = irl_argv('-r', '__node:=irl_versions', '-p', f'state_dir:={tmp_path / "state"}')
+    try:
+        with process(argv, log_path=log) as proc:
+            def wait(predicate, what, timeout=LEARN_TIMEOUT_S):
+                client.wait(predicate, what, timeout=timeout, proc=proc, log=log)
+
+            client.wait_for_node(proc, log)
+            client.demo_pub.publish(demonstration(task, 'take-a'))
+            # Version 2 comes ~0.5 s into a run of ~15 iterations (~3 s).
+            wait(lambda: client.weights and client.weights[-1].version >= 2, 'version 2')
+            assert not any(s.finished for s in client.status), 'learning ended too soon'
+            back = client.undo()
+            assert back.success, back.message
+            undone = max(w.version for w in client.weights)
+            restored = int(back.message.split()[2])
+            assert restored < undone and '; the learning that ran stopped' in back.message, \
+                back.message
+            wait(lambda: client.status and client.status[-1].message == back.message,
+                 'the status of the undo')
+            n_status = len(client.status)
+            deadline = time.monotonic() + 1.0  # an iteration takes ~0.2 s: it would show
+            while time.monotonic() < deadline:
+                client.spin()
+            assert len(client.status) == n_status, [s.message for s in client.status]
+            assert client.weights[-1].version == restored
+            # A new take learns on from the restored version over both, numbered on.
+            traj = task.demonstration()
+            client.demo_pub.publish(demonstration(
+                task, 'take-b', Trajectory(xs=traj.xs[:61], us=traj.us[:60], dt=traj.dt)))
+            wait(lambda: len(client.status) > n_status, 'an iteration over both takes')
+            assert client.status[n_status].demonstrations == 2
+            assert client.status[n_status].iteration == client.status[n_status - 1].iteration + 1
+            wait(lambda: client.status[-1].finished, 'learning over both takes to finish')
+            history = client.late_weights('/moirl/weight_versions', versions_qos(200),
+                                          count=max(w.version for w in client.weights))
+            new = [h for h in history if h.version > undone]
+            # Numbered on after the undone ones, from take-b.
+            assert [h.version for h in new] == list(range(undone + 1, undone + 1 + len(new)))
+            assert all(h.demonstration_id == 'take-b' for h in new)
+            print(f'undo during learning: version {undone} -> {restored}; then '
+                  f'{len(new)} version(s) from take-b')
+    finally:
+        client.close()

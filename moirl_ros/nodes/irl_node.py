@@ -375,9 +375,8 @@ class IrlNode(Node):
         if self._held is not None or not (learning.pending_ids or learning.busy):
             # A new learner: after an undo, or over the same demonstrations again.
             current = self._current()
-            weights = (self._held if self._held is not None
-                       else np.maximum(current['values'], 1e-12) if current is not None
-                       else learning.learner.weights)
+            weights = (self._held if self._held is not None else np.maximum(
+                current['values'] if current is not None else learning.learner.weights, 1e-12))
             self._iteration_base = self._last_iteration
             self._reject(learning.start_over(weights, options=self._learn_on_options()))
         else:
