@@ -88,10 +88,12 @@ def test_the_arm_stops_short_of_a_box_in_the_way(robot):
     assert penetration == 0.0 and not sim.contacts()
     gain = ctrl.gains
     assert 0.0 < ctrl.last.box_distance < gain.box_margin
-    # It went down toward the handle, and stays there, pulled by the clamped spring.
+    # It went down toward the handle and rests on the margin, pulled by the clamped spring
+    # (it may still slide slowly along the table: nothing holds it sideways).
     assert x0[2] - ee[-1][2] > 0.02
     assert np.linalg.norm(ctrl.last.spring_force) == pytest.approx(gain.max_force)
-    assert np.linalg.norm(ee[-1] - ee[-50]) < 1e-3
+    assert abs(ee[-1][2] - ee[-50][2]) < 1e-3
+    assert np.linalg.norm(ee[-1] - ee[-50]) < 5e-3
 
 
 def test_a_box_moved_into_the_arm_pushes_it_away(robot):
@@ -145,6 +147,7 @@ def test_torques_stay_within_the_effort_limits(robot):
     ('stiffness', math.inf, 'stiffness must be a finite number > 0, got inf'),
     ('damping_ratio', -1.0, 'damping_ratio must be a finite number > 0'),
     ('max_force', math.nan, 'max_force must be a finite number > 0, got nan'),
+    ('max_frequency', 0.0, 'max_frequency must be a finite number > 0, got 0.0'),
     ('joint_damping', -0.5, 'joint_damping must be a finite number >= 0, got -0.5'),
     ('posture_frequency', -1.0, 'posture_frequency must be a finite number >= 0'),
     ('limit_margin', 0.0, 'limit_margin must be a finite number > 0'),
@@ -200,3 +203,52 @@ def test_capsule_box_distances_agree_with_the_scene_checks(robot):
         near, bound = capsule_box_distances(robot, data, boxes, within=0.05)
         assert {(i, j) for i, j, d, _, _ in pairs if d < 0.05} <= {(i, j) for i, j, *_ in near}
         assert bound <= closest + 1e-12
+
+
+@pytest.mark.parametrize('rate_hz', [250.0, 125.0])
+def test_a_control_period_of_delay_keeps_it_stable(robot, rate_hz):
+    """Each torque acts one period late (a node answering a state while the next is due)."""
+    sim = MujocoSim(robot, q0=KUKA_START)
+    ctrl = ImpedanceController(robot, posture=KUKA_START)
+    target = sim.state().ee_position + np.array([0.0, 0.1, 0.0])
+    steps = sim.steps_per_period(1.0 / rate_hz)
+    pending = None
+    errors = []
+    for _ in range(int(3.0 * rate_hz)):
+        s = sim.state()
+        tau = ctrl.torque(s.q, s.v, target)
+        if pending is not None:
+            sim.apply(pending)
+        pending = tau
+        sim.step(steps)
+        errors.append(np.linalg.norm(sim.state().ee_position - target))
+    # At the handle for the last second; the arm's null space (the wrist) settles slowly on
+    # the weak posture, without growing.
+    assert max(errors[-int(rate_hz):]) < 2e-3
+    assert np.abs(sim.state().v).max() < 0.1
+
+
+def test_a_slow_loop_softens_instead_of_oscillating_when_its_period_is_given(robot):
+    """At 25 Hz with a period of delay the 5 Hz spring oscillates; told the period, it holds.
+
+    The controller lowers its frequencies and still brings the arm to the handle, slower.
+    """
+    results = {}
+    for told in (False, True):
+        sim = MujocoSim(robot, q0=KUKA_START)
+        ctrl = ImpedanceController(robot, posture=KUKA_START)
+        target = sim.state().ee_position + np.array([0.0, 0.1, 0.0])
+        pending = None
+        errors = []
+        for _ in range(125):                      # 5 s at 25 Hz
+            s = sim.state()
+            tau = ctrl.torque(s.q, s.v, target, period=0.04 if told else None)
+            if pending is not None:
+                sim.apply(pending)
+            pending = tau
+            sim.step(40)
+            errors.append(np.linalg.norm(sim.state().ee_position - target))
+        results[told] = errors
+    assert max(results[False][-25:]) > 0.05
+    assert max(results[True][-25:]) < 0.02
+    assert max(results[True][-10:]) <= max(results[True][-25:-15]) + 1e-4   # still closing

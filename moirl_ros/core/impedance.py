@@ -7,7 +7,7 @@ project's Pinocchio model (:mod:`moirl_ros.robots`), is
     tau = g(q)                                            gravity compensation
         + J_p^T (clamp(K (x_h - x), F_max) - D(q) xdot)   spring to the handle, damped
         - c M(q) qdot                                     joint damping
-        + N^T M(q) w_p^2 (q_p - q)                        weak posture, in the null space
+        + N^T M(q) (w_p^2 (q_p - q) - 2 w_p qdot)         weak posture, in the null space
         + tau_limits(q, qdot)                             joint-limit avoidance
         + sum J_c^T F_c                                   box avoidance
     clamped to the effort limits,
@@ -42,6 +42,10 @@ import pinocchio as pin
 #: Largest effective mass (kg) the damping is computed for: near a singularity Lambda grows
 #: without bound along the direction the arm cannot move, and so would D.
 MAX_EFFECTIVE_MASS = 50.0
+#: Largest omega x control period of the spring, box and limit modes when the period is known:
+#: with a period of delay on top of the zero-order hold, 0.31 held and 0.63 oscillated (the
+#: iiwa in MuJoCo at 100 and 50 Hz, docs/design/hand_guide.md).
+SAFE_OMEGA_PERIOD = 0.3
 
 
 @dataclass(frozen=True)
@@ -53,8 +57,13 @@ class ImpedanceGains:
         damping_ratio: zeta of the handle spring and of the box barrier on the effective mass
             they act on (1 = critical), > 0.
         max_force: largest spring force (N), > 0: a handle far away pulls with this.
+        max_frequency: highest natural frequency of the spring (Hz), > 0: along a direction
+            where the end effector's effective mass m is below K / (2 pi f)^2 the stiffness
+            is m (2 pi f)^2, so the loop stays stable at a control period and delay of a few
+            ms.
         joint_damping: c (1/s), >= 0: the torque -c M(q) qdot slows every joint at rate c.
-        posture_frequency: natural frequency of the null-space posture spring (Hz), >= 0.
+        posture_frequency: natural frequency of the null-space posture spring, critically
+            damped (Hz), >= 0.
         limit_margin: distance from a joint limit where the repulsion starts (rad), > 0 and
             less than half of every joint's range.
         limit_frequency: natural frequency of the joint-limit repulsion (Hz), >= 0.
@@ -65,6 +74,7 @@ class ImpedanceGains:
     stiffness: float = 2000.0
     damping_ratio: float = 1.0
     max_force: float = 100.0
+    max_frequency: float = 5.0
     joint_damping: float = 2.0
     posture_frequency: float = 0.5
     limit_margin: float = 0.1
@@ -73,7 +83,8 @@ class ImpedanceGains:
     box_stiffness: float = 5000.0
 
     #: name -> (must be > 0, else >= 0)
-    _STRICT = ('stiffness', 'damping_ratio', 'max_force', 'limit_margin', 'box_margin')
+    _STRICT = ('stiffness', 'damping_ratio', 'max_force', 'max_frequency', 'limit_margin',
+               'box_margin')
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -93,7 +104,8 @@ class ImpedanceTerms:
 
     Attributes:
         ee_position: (3,) end-effector position (m).
-        spring_force: (3,) spring force on the end effector after the clamp (N).
+        spring_force: (3,) spring force on the end effector after the clamp (N), before it
+            yields to a box.
         torque: (nq,) the command, after the effort clamp (N m).
         saturated: whether the effort clamp cut a joint's torque.
         box_distance: smallest capsule-box distance (m), or a lower bound of it when it is
@@ -241,13 +253,18 @@ class ImpedanceController:
         return self._data.oMf[self._ee].translation.copy()
 
     def torque(self, q: Sequence[float] | np.ndarray, v: Sequence[float] | np.ndarray,
-               handle: Sequence[float] | np.ndarray) -> np.ndarray:
+               handle: Sequence[float] | np.ndarray, *, period: float | None = None
+               ) -> np.ndarray:
         """Return the hand-guiding torque at state (q, v) for a handle at ``handle``.
 
         Args:
             q: (nq,) joint positions (rad), in the robot's joint order.
             v: (nq,) joint velocities (rad/s).
             handle: (3,) handle position in the world (m).
+            period: how long the torque will act (s), when known (the measured control
+                period): max_frequency and limit_frequency are lowered to
+                :data:`SAFE_OMEGA_PERIOD` / (2 pi period), so a loop slowed down (a loaded
+                machine) softens instead of going unstable. None: as the gains say.
 
         Returns:
             (nq,) joint torques (N m), within the robot's effort limits; :attr:`last` holds
@@ -277,15 +294,24 @@ class ImpedanceController:
         xdot = J @ v
 
         # Handle spring, clamped; damping critical on the effective mass Lambda(q).
-        force = g_.stiffness * (x_h - x)
-        norm = float(np.linalg.norm(force))
-        if norm > g_.max_force:
-            force *= g_.max_force / norm
         A = J @ Minv @ J.T                       # (3, 3) Lambda^-1
         a, U = np.linalg.eigh(A)
         a = np.maximum(a, 1.0 / MAX_EFFECTIVE_MASS)
-        D = (2.0 * g_.damping_ratio * math.sqrt(g_.stiffness)) * (U * (1.0 / np.sqrt(a))) @ U.T
-        tau = gravity + J.T @ (force - D @ xdot)
+        mass = 1.0 / a                           # effective masses along U's columns
+        # Softer along light directions: no mode faster than max_frequency (control delay).
+        w_max = 2.0 * math.pi * g_.max_frequency
+        w_lim = 2.0 * math.pi * g_.limit_frequency
+        if period is not None and period > 0.0 and math.isfinite(period):
+            w_max = min(w_max, SAFE_OMEGA_PERIOD / period)
+            w_lim = min(w_lim, SAFE_OMEGA_PERIOD / period)
+        k = np.minimum(g_.stiffness, mass * w_max * w_max)
+        force = (U * k) @ (U.T @ (x_h - x))
+        norm = float(np.linalg.norm(force))
+        if norm > g_.max_force:
+            force *= g_.max_force / norm
+        D = (U * (2.0 * g_.damping_ratio * np.sqrt(k * mass))) @ U.T
+        tau_spring = J.T @ force
+        tau = gravity - J.T @ (D @ xdot)
 
         # Joint damping, as a rate: M qdot so the wrist's 0.001 kg m^2 gets its share only.
         tau -= g_.joint_damping * (M @ v)
@@ -293,17 +319,17 @@ class ImpedanceController:
         # Weak posture in the null space of the end-effector task.
         if g_.posture_frequency > 0.0:
             wp = 2.0 * math.pi * g_.posture_frequency
-            Lam = (U * (1.0 / a)) @ U.T
+            Lam = (U * mass) @ U.T
             NT = np.eye(self.nq) - J.T @ Lam @ J @ Minv
-            tau += NT @ (M @ (wp * wp * (self._posture - q)))
+            tau += NT @ (M @ (wp * wp * (self._posture - q) - 2.0 * wp * v))
 
         # Joint limits: a critically damped push back within the margin, per joint inertia.
         m_ii = np.diag(M)
         margin = g_.limit_margin
         d_lo, d_hi = q - self._lo, self._hi - q
         active = (d_lo < margin) | (d_hi < margin)
-        if g_.limit_frequency > 0.0 and active.any():
-            wl = 2.0 * math.pi * g_.limit_frequency
+        if w_lim > 0.0 and active.any():
+            wl = w_lim
             lo = d_lo < margin
             hi = d_hi < margin
             push = np.zeros(self.nq)
@@ -311,24 +337,32 @@ class ImpedanceController:
             push[hi] = -(wl * wl * (margin - d_hi[hi]) + 2.0 * wl * np.maximum(v[hi], 0.0))
             tau += m_ii * push
 
-        # Boxes: a repulsive force on each capsule's closest point within the margin.
+        # Boxes, within the margin of each capsule's closest point: the spring yields (the
+        # part of its torque that accelerates the point into the box goes, in proportion to
+        # the depth in the margin, all of it at contact), and a critically damped repulsion,
+        # no faster than max_frequency on that point's effective mass, pushes it back.
         pairs, closest = capsule_box_distances(self.robot, data, self._boxes,
                                                within=g_.box_margin)
-        if g_.box_stiffness > 0.0:
-            for i, _, dist, point, normal in pairs:
-                if dist >= g_.box_margin:
-                    continue
-                joint = self.robot.capsules[i].parent_joint
-                Jj = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
-                lever = point - data.oMi[joint].translation
-                Jc = Jj[:3] + np.cross(Jj[3:].T, lever).T        # (3, nq) point Jacobian
-                jn = normal @ Jc                                  # (nq,) d dist / dq
-                inv_mass = float(jn @ Minv @ jn)
-                mass = 1.0 / max(inv_mass, 1.0 / MAX_EFFECTIVE_MASS)
-                rate = float(jn @ v)                              # d dist / dt
-                db = 2.0 * g_.damping_ratio * math.sqrt(g_.box_stiffness * mass)
-                push_n = g_.box_stiffness * (g_.box_margin - dist) - db * min(rate, 0.0)
-                tau += jn * push_n
+        for i, _, dist, point, normal in pairs:
+            if dist >= g_.box_margin:
+                continue
+            joint = self.robot.capsules[i].parent_joint
+            Jj = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+            lever = point - data.oMi[joint].translation
+            Jc = Jj[:3] + np.cross(Jj[3:].T, lever).T        # (3, nq) point Jacobian
+            jn = normal @ Jc                                  # (nq,) d dist / dq
+            inv_mass = max(float(jn @ Minv @ jn), 1.0 / MAX_EFFECTIVE_MASS)
+            depth = min(1.0, (g_.box_margin - dist) / g_.box_margin)
+            inward = float(jn @ (Minv @ tau_spring))          # the spring's d2 dist / dt2
+            if inward < 0.0:
+                tau_spring -= (depth * inward / inv_mass) * jn
+            if g_.box_stiffness > 0.0:
+                m_point = 1.0 / inv_mass
+                kb = min(g_.box_stiffness, m_point * w_max * w_max)
+                db = 2.0 * g_.damping_ratio * math.sqrt(kb * m_point)
+                rate = float(jn @ v)                          # d dist / dt
+                tau += (kb * (g_.box_margin - dist) - db * min(rate, 0.0)) * jn
+        tau += tau_spring
 
         out = np.clip(tau, -self._effort, self._effort)
         self.last = ImpedanceTerms(ee_position=x, spring_force=force, torque=out,
