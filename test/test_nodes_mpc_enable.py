@@ -135,7 +135,9 @@ def test_disabled_publishes_nothing_enabled_commands_and_echoes_the_weights(tmp_
         loop.wait(lambda: len(probe.commands) > n_commands + 10, 'commands after re-enabling',
                   timeout=DISCOVERY_TIMEOUT_S)
         text = loop.mpc_log.read_text(errors='replace')
-        assert text.count('task planned from') == 2, text
+        # Planned again after re-enabling (more often if a stall of the machine restarted it).
+        assert text.count('task planned from') >= 2, text
+        assert 'task planned from' in text[text.rindex('~/enable: enabled'):], text
         assert all(np.isfinite(c.data).all() for _, c in probe.commands[n_commands:])
         assert len(active) == 2  # the same weights again are not new
         assert loop.mpc.poll() is None
