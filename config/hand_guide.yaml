@@ -14,6 +14,7 @@
     damping_ratio: 1.0         # of the spring and the box repulsion (1 = critical)
     max_force: 100.0           # N, largest spring force
     max_frequency: 5.0         # Hz, no faster spring (or box repulsion) mode than this
+    max_speed: 0.5             # m/s, the end effector's speed toward a handle far away
     joint_damping: 2.0         # 1/s, torque -c M(q) qdot
     posture_frequency: 0.5     # Hz, null-space posture about the configuration at enable
     limit_margin: 0.1          # rad, joint-limit repulsion starts this far from a limit

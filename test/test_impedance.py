@@ -73,10 +73,19 @@ def test_the_end_effector_follows_a_handle_moved_at_0_3_m_s(robot, axis):
 def test_a_handle_10_cm_away_is_reached_without_jumping(robot):
     x0 = MujocoSim(robot, q0=KUKA_START).state().ee_position
     target = x0 + np.array([0.0, 0.1, 0.0])
-    sim, ctrl, ee, _, _ = guide(robot, KUKA_START, target, seconds=1.5)
-    assert np.linalg.norm(ee[-1] - target) < 2e-3
-    # The spring force is clamped: the first torques stay well inside the effort limits.
-    assert not ctrl.last.saturated
+    sim = MujocoSim(robot, q0=KUKA_START)
+    ctrl = ImpedanceController(robot, posture=KUKA_START)
+    speeds, saturated = [], False
+    for _ in range(375):
+        s = sim.state()
+        sim.apply(ctrl.torque(s.q, s.v, target))
+        saturated |= ctrl.last.saturated
+        sim.step(4)
+        speeds.append(np.linalg.norm(sim.state().ee_position - s.ee_position) / 0.004)
+    assert np.linalg.norm(sim.state().ee_position - target) < 2e-3
+    # Approached at most at max_speed, every torque inside the effort limits.
+    assert max(speeds) < 1.05 * ctrl.gains.max_speed
+    assert not saturated
 
 
 def test_the_arm_stops_short_of_a_box_in_the_way(robot):
@@ -88,10 +97,10 @@ def test_the_arm_stops_short_of_a_box_in_the_way(robot):
     assert penetration == 0.0 and not sim.contacts()
     gain = ctrl.gains
     assert 0.0 < ctrl.last.box_distance < gain.box_margin
-    # It went down toward the handle and rests on the margin, pulled by the clamped spring
-    # (it may still slide slowly along the table: nothing holds it sideways).
+    # It went down toward the handle and rests in the margin, the spring still pulling down
+    # (it may slide slowly along the table: nothing holds it sideways).
     assert x0[2] - ee[-1][2] > 0.02
-    assert np.linalg.norm(ctrl.last.spring_force) == pytest.approx(gain.max_force)
+    assert ctrl.last.spring_force[2] < -5.0
     assert abs(ee[-1][2] - ee[-50][2]) < 1e-3
     assert np.linalg.norm(ee[-1] - ee[-50]) < 5e-3
 
@@ -136,7 +145,8 @@ def test_near_a_joint_limit_the_joint_is_pushed_back(robot):
 
 
 def test_torques_stay_within_the_effort_limits(robot):
-    ctrl = ImpedanceController(robot, gains=ImpedanceGains(max_force=1e4, stiffness=1e5))
+    ctrl = ImpedanceController(robot, gains=ImpedanceGains(
+        max_force=1e4, stiffness=1e5, max_speed=100.0, max_frequency=100.0))
     tau = ctrl.torque(KUKA_START, np.full(7, 3.0), np.array([2.0, 2.0, 2.0]))
     assert np.all(np.abs(tau) <= robot.model.effortLimit + 1e-12)
     assert ctrl.last.saturated
@@ -148,6 +158,7 @@ def test_torques_stay_within_the_effort_limits(robot):
     ('damping_ratio', -1.0, 'damping_ratio must be a finite number > 0'),
     ('max_force', math.nan, 'max_force must be a finite number > 0, got nan'),
     ('max_frequency', 0.0, 'max_frequency must be a finite number > 0, got 0.0'),
+    ('max_speed', -0.1, 'max_speed must be a finite number > 0, got -0.1'),
     ('joint_damping', -0.5, 'joint_damping must be a finite number >= 0, got -0.5'),
     ('posture_frequency', -1.0, 'posture_frequency must be a finite number >= 0'),
     ('limit_margin', 0.0, 'limit_margin must be a finite number > 0'),

@@ -5,16 +5,18 @@ end effector follows it on a spring, the rest of the arm compliant. The torque, 
 project's Pinocchio model (:mod:`moirl_ros.robots`), is
 
     tau = g(q)                                            gravity compensation
-        + J_p^T (clamp(K (x_h - x), F_max) - D(q) xdot)   spring to the handle, damped
+        + J_p^T (F(q, x_h - x) - D(q) xdot)               spring to the handle, damped
         - c M(q) qdot                                     joint damping
         + N^T M(q) (w_p^2 (q_p - q) - 2 w_p qdot)         weak posture, in the null space
         + tau_limits(q, qdot)                             joint-limit avoidance
         + sum J_c^T F_c                                   box avoidance
     clamped to the effort limits,
 
-where ``J_p`` is the (3, nq) translational Jacobian of the end effector, ``D(q) = 2 zeta
-sqrt(K Lambda(q))`` with ``Lambda = (J_p M^-1 J_p^T)^-1`` its effective mass (critically
-damped in every direction, whatever the configuration), ``N^T = I - J_p^T Lambda J_p M^-1``
+where ``J_p`` is the (3, nq) translational Jacobian of the end effector, ``F = K(q) (x_h -
+x)`` capped at ``D(q) max_speed`` and ``max_force``, ``D(q) = 2 zeta sqrt(K(q) Lambda(q))``
+with ``Lambda = (J_p M^-1 J_p^T)^-1`` its effective mass (critically damped in every
+direction, whatever the configuration; ``K(q)`` is ``stiffness`` softened along directions
+too light for ``max_frequency``), ``N^T = I - J_p^T Lambda J_p M^-1``
 the dynamically consistent null-space projector. Joint-space terms are accelerations scaled by
 the joint's inertia (a uniform N m/rad or N m s/rad would be stable on the shoulder and
 unstable on the 0.001 kg m^2 wrist at a 250 Hz control rate). Within ``limit_margin`` of a
@@ -61,6 +63,8 @@ class ImpedanceGains:
             where the end effector's effective mass m is below K / (2 pi f)^2 the stiffness
             is m (2 pi f)^2, so the loop stays stable at a control period and delay of a few
             ms.
+        max_speed: the speed the spring pulls the end effector toward a handle far away
+            (m/s), > 0: the spring force is at most D(q) max_speed.
         joint_damping: c (1/s), >= 0: the torque -c M(q) qdot slows every joint at rate c.
         posture_frequency: natural frequency of the null-space posture spring, critically
             damped (Hz), >= 0.
@@ -75,6 +79,7 @@ class ImpedanceGains:
     damping_ratio: float = 1.0
     max_force: float = 100.0
     max_frequency: float = 5.0
+    max_speed: float = 0.5
     joint_damping: float = 2.0
     posture_frequency: float = 0.5
     limit_margin: float = 0.1
@@ -83,8 +88,8 @@ class ImpedanceGains:
     box_stiffness: float = 5000.0
 
     #: name -> (must be > 0, else >= 0)
-    _STRICT = ('stiffness', 'damping_ratio', 'max_force', 'max_frequency', 'limit_margin',
-               'box_margin')
+    _STRICT = ('stiffness', 'damping_ratio', 'max_force', 'max_frequency', 'max_speed',
+               'limit_margin', 'box_margin')
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -305,11 +310,18 @@ class ImpedanceController:
             w_max = min(w_max, SAFE_OMEGA_PERIOD / period)
             w_lim = min(w_lim, SAFE_OMEGA_PERIOD / period)
         k = np.minimum(g_.stiffness, mass * w_max * w_max)
-        force = (U * k) @ (U.T @ (x_h - x))
+        d = 2.0 * g_.damping_ratio * np.sqrt(k * mass)
+        D = (U * d) @ U.T
+        # The spring as a speed the damping drives toward, K e = D (D^-1 K e), capped at
+        # max_speed: a handle far away is approached at that speed, never flung at.
+        v_des = U @ ((k / d) * (U.T @ (x_h - x)))
+        speed = float(np.linalg.norm(v_des))
+        if speed > g_.max_speed:
+            v_des *= g_.max_speed / speed
+        force = D @ v_des
         norm = float(np.linalg.norm(force))
         if norm > g_.max_force:
             force *= g_.max_force / norm
-        D = (U * (2.0 * g_.damping_ratio * np.sqrt(k * mass))) @ U.T
         tau_spring = J.T @ force
         tau = gravity - J.T @ (D @ xdot)
 

@@ -74,6 +74,8 @@ _GAIN_TEXT = {
     'max_force': 'largest spring force (N, > 0): what a handle far away pulls with',
     'max_frequency': 'highest natural frequency of the spring and the box repulsion (Hz, '
                      '> 0): softer along light directions, for a loop of a few ms',
+    'max_speed': 'speed toward a handle far away (m/s, > 0): the spring force is at most '
+                 'the damping times this',
     'joint_damping': 'joint damping rate (1/s, >= 0): torque -c M(q) qdot',
     'posture_frequency': 'null-space posture spring about the configuration at enable (Hz, '
                          '>= 0)',
