@@ -219,6 +219,7 @@ class ImpedanceController:
                 'ImpedanceGains', 'limit_margin', self.gains.limit_margin,
                 f'less than half the smallest joint range of {robot.name} ({half_range:.4g} rad)')
         self._effort = np.array(model.effortLimit, dtype=float)
+        self._lower = np.tril_indices(self.nq, -1)
         self._ee = robot.ee_frame_id
         self._boxes: tuple[Box, ...] = tuple(boxes)
         self._posture = self._vector(robot.q_home if posture is None else posture, 'posture')
@@ -289,10 +290,12 @@ class ImpedanceController:
         # Kinematics, joint Jacobians, M (upper triangle) in one pass; then g(q) and M^-1.
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        M = np.triu(data.M) + np.triu(data.M, 1).T
+        lower = self._lower
+        M = data.M.copy()
+        M[lower] = M.T[lower]                    # Pinocchio fills the upper triangle only
         gravity = pin.computeGeneralizedGravity(model, data, q)
-        Minv = pin.computeMinverse(model, data, q)
-        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        Minv = pin.computeMinverse(model, data, q).copy()
+        Minv[lower] = Minv.T[lower]
 
         x = data.oMf[self._ee].translation.copy()
         J = pin.getFrameJacobian(model, data, self._ee, pin.LOCAL_WORLD_ALIGNED)[:3]
