@@ -17,7 +17,7 @@ from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, python_module, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 SIM_NODE = os.path.join(os.path.dirname(sys.executable), 'sim_node')
 STREAM = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
@@ -57,6 +57,7 @@ class Probe:
                               lambda m: self.enabled.append(m.data), LATCHED)
         self.handles = n.create_publisher(PoseStamped, '/moirl/handle', STREAM)
         self.enable = n.create_client(SetBool, '/hand_guide/enable')
+        self.reset = n.create_client(Trigger, '/sim_node/reset')
         self.robot = load_robot('iiwa14')
         self._data = self.robot.model.createData()
 
@@ -118,6 +119,7 @@ def test_hand_guiding_drags_the_simulated_arm_and_stops_when_disabled(tmp_path, 
             process(python_module('moirl_ros.nodes.hand_guide'),
                     log_path=guide_log) as guide:
         wait_for(lambda: probe.states and probe.ee and probe.enable.service_is_ready()
+                 and probe.reset.service_is_ready()
                  and probe.handles.get_subscription_count() >= 1
                  and 'avoiding 1 boxes (far)' in log_text(guide_log),
                  timeout=STARTUP_TIMEOUT_S, spin=probe.spin,
@@ -162,6 +164,15 @@ def test_hand_guiding_drags_the_simulated_arm_and_stops_when_disabled(tmp_path, 
         probe.spin_for(0.5)
         assert probe.commands > n and guide.poll() is None
         assert np.linalg.norm(probe.ee_now() - target) < 0.01
+
+        # sim_node's ~/reset while guiding: the arm back at its start stays there (the handle
+        # is put back at the end effector), it is not pulled to the old handle.
+        future = probe.reset.call_async(Trigger.Request())
+        wait_for(future.done, timeout=5.0, what='sim_node ~/reset', spin=probe.spin)
+        wait_for(lambda: 'handle put back at the end effector' in log_text(guide_log),
+                 timeout=5.0, what='the handle put back', spin=probe.spin)
+        probe.spin_for(1.0)
+        assert np.linalg.norm(probe.ee_now() - x0) < 0.01
 
         # Disabled: no more commands; sim_node holds the arm after its command timeout.
         assert probe.call_enable(False) == 'disabled'

@@ -25,7 +25,9 @@ Topics:
 Services:
   ``~/enable`` std_srvs/SetBool: true starts guiding, the handle placed at the end effector
       (no jump) until a handle newer than the call arrives; false stops (sim_node then holds
-      the arm after its command_timeout).
+      the arm after its command_timeout). The same happens when the arm jumps (more than
+      JUMP_RAD between two joint states: sim_node's ~/reset): the handle is put back at the
+      end effector until a newer one arrives.
 """
 
 from __future__ import annotations
@@ -63,6 +65,9 @@ STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 #: Weight of the newest gap in the smoothed control period (the largest of it and the newest
 #: gap is what the controller is told).
 PERIOD_SMOOTHING = 0.1
+#: A joint that moves more than this between two joint states (rad) did not move: the arm
+#: was reset (25 rad/s at 250 Hz, ten times the iiwa's fastest joint).
+JUMP_RAD = 0.1
 #: The frame handles are taken in when no scene has come yet.
 DEFAULT_FRAME = 'world'
 
@@ -134,6 +139,7 @@ class HandGuide(Node):
         self._handle: np.ndarray | None = None     # None: at the end effector on the next state
         self._last_ee_ns: int | None = None
         self._last_state_wall: float | None = None
+        self._last_q: np.ndarray | None = None
         self._period: float | None = None       # smoothed wall s between answered states
         self._states = 0
         self._commands = 0
@@ -230,8 +236,19 @@ class HandGuide(Node):
             self._period = gap if self._period is None else max(
                 gap, (1.0 - PERIOD_SMOOTHING) * self._period + PERIOD_SMOOTHING * gap)
         self._last_state_wall = now
+        jumped = self._last_q is not None and \
+            float(np.max(np.abs(q - self._last_q))) > JUMP_RAD
+        self._last_q = q
         ee = None
         if self._enabled:
+            if jumped and self._handle is not None:
+                # A reset arm (sim_node ~/reset, a restarted robot): not pulled back to where
+                # the handle was; it stays put until the next handle.
+                self._handle = None
+                self._enable_time = self.get_clock().now()
+                self.get_logger().warning(f'the arm jumped (more than {JUMP_RAD:g} rad between '
+                                          'two joint states): handle put back at the end '
+                                          'effector')
             if self._handle is None:
                 self._handle = self._controller.ee_position(q)
                 self._controller.set_posture(q)
