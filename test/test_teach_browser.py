@@ -42,6 +42,8 @@ CHROMIUM_ARGS = ['--no-sandbox', '--disable-background-networking', '--disable-c
 #: Software WebGL draws its first frame 3 s after the page loads, slower under load.
 PAGE_TIMEOUT_S = 60.0
 LEARN_TIMEOUT_S = 90.0
+#: A click waits for the page's main thread, busy drawing while the loop learns.
+CLICK_TIMEOUT_S = 90.0
 
 
 def free_port() -> int:
@@ -140,7 +142,9 @@ def page(loop):
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), headless=True,
                                              args=CHROMIUM_ARGS)
         try:
-            tab = browser.new_page(viewport={'width': 1280, 'height': 800})
+            # Small: software WebGL shares the 2 cores with the loop it shows.
+            tab = browser.new_page(viewport={'width': 960, 'height': 640})
+            tab.set_default_timeout(1e3 * CLICK_TIMEOUT_S)
             tab.goto(loop[2])
             yield tab
         finally:
@@ -161,6 +165,14 @@ def scene_pixels(png: bytes) -> tuple[float, float]:
 def wait_in_page(page, predicate, *, timeout: float, what: str) -> None:
     """Wait for ``predicate`` while Playwright delivers the page's events (STACK.md)."""
     wait_for(predicate, timeout=timeout, what=what, spin=lambda: page.wait_for_timeout(100))
+
+
+def drag_in_background(page, observer, times: np.ndarray, points: np.ndarray) -> None:
+    """Drag the handle on its own thread, on time, while the page gets its events."""
+    thread = threading.Thread(target=drag, args=(observer.move_handle, times, points))
+    thread.start()
+    wait_in_page(page, lambda: not thread.is_alive(), timeout=times[-1] + 30.0,
+                 what='the drag')
 
 
 def test_a_person_teaches_the_arm_through_the_page(loop, page, tmp_path):
@@ -184,7 +196,7 @@ def test_a_person_teaches_the_arm_through_the_page(loop, page, tmp_path):
     with observer.lock:
         q0 = observer.q.copy()
     times, points = expert_handle_path(task, duration_s=2.0)
-    drag(observer.move_handle, times, points, sleep=lambda s: page.wait_for_timeout(1e3 * s))
+    drag_in_background(page, observer, times, points)
     page.get_by_role('button', name='Stop').click()
     wait_in_page(page, lambda: observer.takes, timeout=15, what='the take on '
                  '/moirl/demonstration')
@@ -229,8 +241,7 @@ def test_a_correction_is_learned_and_reaches_the_mpc(loop, page):
     robot = get_task('kuka').robot
     here = ee_path(robot, pin.Data(robot.model), q[None])[0]
     target = here + np.array([0.0, 0.0, 0.08])
-    drag(observer.move_handle, np.array([0.0, 1.0]), np.stack([here, target]),
-         sleep=lambda s: page.wait_for_timeout(1e3 * s))
+    drag_in_background(page, observer, np.array([0.0, 1.0]), np.stack([here, target]))
     answer = observer.call('release')
     assert answer.success, answer.message
     wait_in_page(page, lambda: len(observer.takes) > n_takes, timeout=15,

@@ -27,6 +27,7 @@ from geometry_msgs.msg import PoseStamped
 from moirl_msgs.msg import CostWeights, Demonstration, IrlStatus, Scene
 from moirl_ros import conversions
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
+from moirl_ros.nodes.irl_node import versions_qos, VERSIONS_TOPIC
 from moirl_ros.nodes.parameters import (check_parameter, check_positive, check_timer_period,
                                         check_topic_parameter, declare_parameters)
 from moirl_ros.nodes.qos import DEMONSTRATION_QOS, LATCHED, STATUS_QOS
@@ -48,6 +49,8 @@ from visualization_msgs.msg import MarkerArray
 
 #: Streams (joint states, plans, the handle): the newest sample is what matters.
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+#: Weight versions the console keeps (irl_node's max_versions default).
+MAX_VERSIONS = 200
 #: Log lines: the page is served; every node the teaching cycle calls is there.
 PAGE_READY = 'teaching page on http://'
 LOOP_READY = 'every node of the loop is up'
@@ -202,6 +205,9 @@ class TeachUiNode(Node):
         self.create_subscription(Demonstration, '/moirl/demonstration', self._on_take,
                                  DEMONSTRATION_QOS)
         self.create_subscription(CostWeights, '/moirl/weights', self._on_weights, LATCHED)
+        self.create_subscription(CostWeights, VERSIONS_TOPIC,
+                                 lambda m: self._on_weights(m, current=False),
+                                 versions_qos(MAX_VERSIONS))
         self.create_subscription(IrlStatus, '/moirl/irl_status', self._on_status, STATUS_QOS)
         self.create_subscription(CostWeights, f"{p['mpc']}/active_weights",
                                  self._on_active_weights, LATCHED)
@@ -367,21 +373,23 @@ class TeachUiNode(Node):
         self._say(f'take {msg.id}: {len(qs)} knots')
         self._markers_dirty = True
 
-    def _on_weights(self, msg: CostWeights) -> None:
+    def _on_weights(self, msg: CostWeights, *, current: bool = True) -> None:
+        """Show a weight version: the learner's current one, or one of its kept history."""
         try:
             weights = conversions.weights_from_msg(msg)
         except MoirlError as exc:
             self._say(f'CostWeights rejected: {exc}', error=True)
             return
-        version = getattr(msg, 'version', 0) or len(self._versions) + 1
+        version = msg.version or len(self._versions) + 1
         known = {v.version: v for v in self._versions}
         if version not in known or dict(known[version].weights) != weights:
-            take = getattr(msg, 'demonstration_id', '') or self._last_take_id
-            self._versions = [v for v in self._versions if v.version != version]
-            self._versions.append(WeightVersion(version, weights, take))
-            self._versions.sort(key=lambda v: v.version)
-        self._current_version = version
-        self._page.set_console(console_html(self._versions, current=version))
+            take = msg.demonstration_id or self._last_take_id
+            self._versions = sorted([v for v in self._versions if v.version != version]
+                                    + [WeightVersion(version, weights, take)],
+                                    key=lambda v: v.version)
+        if current:
+            self._current_version = version
+        self._page.set_console(console_html(self._versions, current=self._current_version))
 
     def _on_status(self, msg: IrlStatus) -> None:
         if not (math.isfinite(msg.m2) and math.isfinite(msg.cost_gap)):

@@ -29,8 +29,10 @@ ARM_COLOURS = {'mpc': (70, 120, 220), 'person': (240, 150, 40), 'none': (150, 15
 PATH_COLOURS = {'plan': (40, 170, 90), 'take': (230, 120, 30), 'execution': (60, 90, 220)}
 BOX_COLOUR = (200, 70, 60)
 GOAL_COLOUR = (30, 200, 80)
-#: Paths are drawn from at most this many points (a 60 s take at 100 Hz has 6,000).
-MAX_PATH_POINTS = 400
+#: Paths are drawn through this many points (a 60 s take at 100 Hz has 6,000).
+PATH_POINTS = 200
+#: A path is sent to the page at most this often (s).
+PATH_PERIOD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -77,10 +79,14 @@ def ee_path(robot: RobotModel, data: pin.Data, qs: np.ndarray) -> np.ndarray:
 
 
 def _segments(points: np.ndarray) -> np.ndarray:
-    """(N-1, 2, 3) line segments through (N, 3) points, thinned to MAX_PATH_POINTS."""
-    if len(points) > MAX_PATH_POINTS:
-        points = points[np.linspace(0, len(points) - 1, MAX_PATH_POINTS).astype(int)]
-    return np.stack([points[:-1], points[1:]], axis=1)
+    """(PATH_POINTS - 1, 2, 3) line segments through (N, 3) points, resampled by index.
+
+    Always as many segments, so that a path is updated in place.
+    """
+    index = np.linspace(0.0, len(points) - 1.0, PATH_POINTS)
+    resampled = np.stack([np.interp(index, np.arange(len(points)), points[:, i])
+                          for i in range(3)], axis=1).astype(np.float32)
+    return np.stack([resampled[:-1], resampled[1:]], axis=1)
 
 
 class TeachPage:
@@ -103,9 +109,12 @@ class TeachPage:
         self._data = pin.Data(robot.model)
         self._q: np.ndarray | None = None
         self._holder = 'none'
+        self._q_sent: np.ndarray | None = None
+        self._holder_sent = ''
         self._dragging = False
         self._paths: dict[str, np.ndarray] = {}
         self._dirty_paths: set[str] = set()
+        self._path_sent: dict[str, float] = {}
         self._scene_boxes: tuple[Box, ...] | None = None
         self._scene_goal: np.ndarray | None = None
         self._scene_dirty = False
@@ -297,13 +306,22 @@ class TeachPage:
             self._stop.wait(max(0.0, delay))
 
     def _draw(self) -> None:
+        now = time.monotonic()
         with self._lock:
             q, holder = self._q, self._holder
-            paths = {n: self._paths.get(n) for n in self._dirty_paths}
-            self._dirty_paths.clear()
+            # A path changes with every plan (100 Hz): sent at most PATH_PERIOD_S apart.
+            due = {n for n in self._dirty_paths if now - self._path_sent.get(n, 0.0)
+                   >= PATH_PERIOD_S}
+            paths = {n: self._paths.get(n) for n in due}
+            self._dirty_paths -= due
+            self._path_sent.update(dict.fromkeys(due, now))
             scene_dirty, self._scene_dirty = self._scene_dirty, False
         with self.server.atomic():
-            if q is not None:
+            # An arm at rest is not sent again: every message costs the browser a frame.
+            moved = q is not None and (self._q_sent is None or holder != self._holder_sent
+                                       or np.abs(q - self._q_sent).max() > 1e-4)
+            if moved:
+                self._q_sent, self._holder_sent = q, holder
                 colour = ARM_COLOURS[holder]
                 for link, (position, wxyz) in zip(self._links, capsule_poses(
                         self.robot, self._data, q)):
@@ -315,16 +333,25 @@ class TeachPage:
                     self._handle.position = tuple(
                         self._data.oMf[self.robot.ee_frame_id].translation)
             for name, points in paths.items():
-                old = self._path_handles.pop(name, None)
-                if old is not None:
-                    old.remove()
-                if points is not None and len(points) >= 2:
-                    self._path_handles[name] = self.server.scene.add_line_segments(
-                        f'/paths/{name}', _segments(points), PATH_COLOURS[name],
-                        thickness=4.0, thickness_units='screen')
+                self._draw_path(name, points)
             if scene_dirty:
                 self._draw_scene()
         self.frames += 1
+
+    def _draw_path(self, name: str, points: np.ndarray | None) -> None:
+        handle = self._path_handles.get(name)
+        if points is None or len(points) < 2:
+            if handle is not None:
+                handle.visible = False
+            return
+        segments = _segments(points)
+        if handle is None:
+            self._path_handles[name] = self.server.scene.add_line_segments(
+                f'/paths/{name}', segments, PATH_COLOURS[name], thickness=4.0,
+                thickness_units='screen')
+        else:   # in place: a new scene node per update costs the browser a new geometry
+            handle.points = segments
+            handle.visible = True
 
     def _draw_scene(self) -> None:
         s = self.server
