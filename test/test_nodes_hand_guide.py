@@ -216,3 +216,21 @@ def test_help_lists_the_parameters():
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0
     assert 'stiffness' in done.stdout and 'handle_topic' in done.stdout
+
+
+@pytest.mark.realtime
+def test_enabled_from_the_start_holds_the_arm_where_it_is(tmp_path, probe):
+    scene = tmp_path / 'scene.yaml'
+    scene.write_text(SCENE_YAML)
+    guide_log = tmp_path / 'hand_guide.log'
+    with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={scene}'],
+                 log_path=tmp_path / 'sim_node.log'), \
+            process(python_module('moirl_ros.nodes.hand_guide', '--ros-args', '-p',
+                                  'enabled:=true'), log_path=guide_log):
+        wait_for(lambda: probe.states and probe.commands > 50, timeout=STARTUP_TIMEOUT_S,
+                 spin=probe.spin, what='hand_guide commanding from the start')
+        assert probe.enabled[-1] is True
+        x0 = probe.ee_now()
+        probe.spin_for(1.0)
+        assert np.linalg.norm(probe.ee_now() - x0) < 5e-3
+    assert 'handle placed at the end effector' in log_text(guide_log)
