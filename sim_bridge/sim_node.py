@@ -449,8 +449,10 @@ def _parser() -> argparse.ArgumentParser:
     return argparse.ArgumentParser(
         prog='sim_node', formatter_class=argparse.RawDescriptionHelpFormatter,
         description="MuJoCo simulation of the torque-controlled iiwa14 with the scene's "
-                    f'boxes and goal. Subscribes {COMMAND_TOPIC} (Float64MultiArray), '
-                    f'publishes {JOINT_STATES_TOPIC} and {SCENE_TOPIC} (transient_local).',
+                    f'boxes and goal. Subscribes {COMMAND_TOPIC} (Float64MultiArray) and '
+                    '~/scene (moirl_msgs/Scene: a new scene to simulate), publishes '
+                    f'{JOINT_STATES_TOPIC} and {SCENE_TOPIC} (transient_local); service '
+                    '~/reset (std_srvs/Trigger: the arm at rest at the start, held).',
         epilog='ROS parameters (--ros-args -p name:=value or --params-file FILE, see '
                'config/sim_node.yaml):\n' + '\n'.join(lines))
 
