@@ -31,6 +31,9 @@
     estimator: smoothing
     # auto mode: seconds between the lines that say why no motion is cut.
     status_period: 5.0
+    # service mode: a take loses the rest before and after its motion (false: everything
+    # between ~/start and ~/stop).
+    trim_rest: true
     # Demonstration ids '<id_prefix>-0001', ...; '' = 'demo-<UTC start time>'.
     id_prefix: ''
     # rosbag2 directory (must not exist) for accepted demonstrations; '' = no bag.

@@ -300,10 +300,49 @@ def test_auto_mode_segments_motions_and_survives_bad_input(tmp_path, teacher, ro
             and "are not those of robot 'iiwa14' in its order" in text), text
 
 
+def test_service_mode_trims_the_rest_around_the_motion(tmp_path, teacher, robot):
+    """A take between ~/start and ~/stop is its motion: the rest before and after is cut."""
+    params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='trim')
+    log = tmp_path / 'recorder.log'
+    with process(recorder_argv(params), log_path=log):
+        start = teacher.node.create_client(Trigger, '/demo_recorder/start')
+        stop = teacher.node.create_client(Trigger, '/demo_recorder/stop')
+
+        def call(client):
+            future = client.call_async(Trigger.Request())
+            wait_for(future.done, timeout=DISCOVERY_TIMEOUT_S, what=f'{client.srv_name}',
+                     spin=teacher.spin)
+            return future.result()
+
+        teacher.wait_for_recorder()
+        teacher.publish_scene()
+        wait_for(lambda: start.service_is_ready() and stop.service_is_ready(),
+                 timeout=DISCOVERY_TIMEOUT_S, what='the recorder services', spin=teacher.spin)
+        n_demos = len(teacher.demos)
+        # Held still throughout: no motion, said so.
+        assert call(start).success
+        teacher.stream(teacher.q + np.zeros((40, len(teacher.names))))
+        wait_for(lambda: 'already recording (40 samples)' in call(start).message,
+                 timeout=DISCOVERY_TIMEOUT_S, what='40 samples recorded')
+        response = call(stop)
+        assert not response.success and 'no motion' in response.message, response.message
+        # Still, move, still: the take starts and ends with the motion.
+        assert call(start).success
+        rows = teacher.still_move_still(still=0.3, move=0.5, tail=0.3)
+        stamps = teacher.stream(rows)
+        wait_for(lambda: f'already recording ({len(rows)} samples)' in call(start).message,
+                 timeout=DISCOVERY_TIMEOUT_S, what='the take recorded')
+        assert call(stop).success
+        teacher.wait_for_demos(n_demos + 1, 'the trimmed take')
+        t0, t1 = expected_segment(stamps, rows)
+        check_demonstration(teacher.demos[-1], robot, t0=t0, t1=t1,
+                            q_of_t=CubicSpline(stamps, rows, axis=0))
+
+
 def test_service_mode_records_between_start_and_stop_and_bags_it(tmp_path, teacher, robot):
     bag = tmp_path / 'demos_bag'
     params = write_params(tmp_path / 'recorder.yaml', mode='service', dt=DT, id_prefix='svc',
-                          bag_path=str(bag), max_demonstrations=1)
+                          bag_path=str(bag), max_demonstrations=1, trim_rest=False)
     log = tmp_path / 'recorder.log'
     with process(recorder_argv(params), log_path=log) as proc:
         start = teacher.node.create_client(Trigger, '/demo_recorder/start')

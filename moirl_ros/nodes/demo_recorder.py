@@ -70,6 +70,8 @@ PARAMETERS = {
     'estimator': ('smoothing', "'smoothing': a spline smoothed as the noise asks; "
                                "'interpolate': exact interpolation, for clean streams"),
     'status_period': (5.0, 'seconds between the lines that say why no motion is cut'),
+    'trim_rest': (True, 'service mode: a take loses the rest before and after its motion '
+                        '(smoothing only; false keeps everything between ~/start and ~/stop)'),
     'id_prefix': ('', "demonstration ids are '<id_prefix>-0001', ...; '' = "
                       "'demo-<UTC start time>', unique across recorder runs"),
     'bag_path': ('', "rosbag2 directory to record accepted demonstrations to; '' = off"),
@@ -119,6 +121,7 @@ class DemoRecorder(Node):
             velocity_threshold=float(p['velocity_threshold']), still_time=float(p['still_time']),
             max_gap=self._max_gap, speed_window=float(p['speed_window']))
         self._estimator = p['estimator']
+        self._trim_rest = p['trim_rest'] and self._mode == 'service'
         self._order = recording.StampOrder(float(p['reorder_window']))
         self._buffer = recording.SampleBuffer()
         self._recording = False  # service mode: between ~/start and ~/stop
@@ -361,14 +364,16 @@ class DemoRecorder(Node):
                         'published when one arrives')
                 self.get_logger().warning(text)
                 return True, text
-            # A segmented motion is cut where the smoothed speed crosses the threshold.
-            cut = samples.span is not None and smoothing
+            # A segmented motion is cut where the smoothed speed crosses the threshold; a
+            # take between ~/start and ~/stop loses the rest before and after its motion.
+            cut = smoothing and (samples.span is not None or self._trim_rest)
             estimate = recording.estimate_trajectory(
                 samples.times, samples.q, samples.v, samples.tau, dt=self._dt,
                 model=self._robot.model, effort_source=self._effort_source,
                 min_samples=self._min_samples, max_gap=self._max_gap,
                 estimator=self._estimator, span=samples.span,
-                motion_threshold=self._segmenter.velocity_threshold if cut else None)
+                motion_threshold=self._segmenter.velocity_threshold if cut else None,
+                open_ends=samples.span is None)
             traj = estimate.trajectory
         except (InvalidDemonstrationError, InvalidOptionsError) as exc:
             text = f'demonstration rejected, {what}: {exc}'

@@ -113,7 +113,7 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
                         effort_source: str = 'auto', min_samples: int = MIN_SAMPLES,
                         max_gap: float | None = None, estimator: str = 'smoothing',
                         span: tuple[float, float] | None = None,
-                        motion_threshold: float | None = None,
+                        motion_threshold: float | None = None, open_ends: bool = False,
                         knot_spacing: float = SMOOTHING_KNOT_SPACING,
                         gcv_gamma: float = GCV_GAMMA, steady: bool = True) -> Estimate:
     """Validate raw samples and turn them into a Trajectory on knots t0 + k dt, k = 0..T.
@@ -148,6 +148,7 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
         span: (start, stop) of the motion as the segmenter saw it (Samples.span), or None.
         motion_threshold: speed (rad/s) that :func:`motion_span` cuts the motion at
             (smoothing only); None: the knots cover ``span``, or all samples.
+        open_ends: as :func:`motion_span`'s: a motion may reach the first or last sample.
         knot_spacing, gcv_gamma: as :func:`smooth_positions`'.
         steady: put the stamps on the ticks of a steady clock first where they are those of
             one (:func:`steady_clock`; smoothing only).
@@ -175,7 +176,7 @@ def estimate_trajectory(times, q, v=None, tau=None, *, dt: float, model=None,
         fit = smooth_positions(times if clock is None else clock[0], q,
                                knot_spacing=knot_spacing, gcv_gamma=gcv_gamma)
         if motion_threshold is not None:
-            start, stop = motion_span(fit, motion_threshold, within=span)
+            start, stop = motion_span(fit, motion_threshold, within=span, open_ends=open_ends)
             inside = int(np.count_nonzero((times >= start) & (times <= stop)))
             if inside < min_samples:
                 raise InvalidDemonstrationError(

@@ -162,8 +162,8 @@ def smooth_positions(times: np.ndarray, q: np.ndarray, *,
 
 
 def motion_span(fit: SmoothedPositions, threshold: float, *,
-                within: tuple[float, float] | None = None, resolution: float = 1e-3
-                ) -> tuple[float, float]:
+                within: tuple[float, float] | None = None, resolution: float = 1e-3,
+                open_ends: bool = False) -> tuple[float, float]:
     """Return the motion's ends in a fit: where the smoothed speed crosses ``threshold``.
 
     From the last time before the motion to the first time after it that the smoothed
@@ -177,6 +177,9 @@ def motion_span(fit: SmoothedPositions, threshold: float, *,
         threshold: speed (rad/s) above which the arm moves.
         within: (start, stop) in s the motion overlaps; None: the whole fit.
         resolution: time step (s) of the search.
+        open_ends: a motion that reaches the first or last sample ends there (a take
+            recorded between ~/start and ~/stop: a correction starts in motion); else that is
+            an error.
 
     Returns:
         (start, stop) in s, inside fit.t_range.
@@ -199,6 +202,8 @@ def motion_span(fit: SmoothedPositions, threshold: float, *,
             f'no motion: the smoothed speed stays below {threshold:g} rad/s (at most '
             f'{speed:.3g} rad/s); what looked like motion was noise')
     first, last = runs[0][0], runs[-1][1] - 1
+    if open_ends:
+        return float(grid[max(first - 1, 0)]), float(grid[min(last + 1, grid.size - 1)])
     if first == 0 or last == grid.size - 1:
         end = 'first' if first == 0 else 'last'
         raise InvalidDemonstrationError(
