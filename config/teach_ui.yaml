@@ -5,7 +5,7 @@
   ros__parameters:
     # The page: loopback only unless you open it (docs/teaching.md#exposure).
     host: 127.0.0.1
-    port: 8080
+    port: 8080                 # 0: any free port (logged)
     page_rate: 30.0            # frames per second the page is drawn at
     markers_rate: 5.0          # /moirl/markers at most this often, when something changed (Hz)
     robot_name: iiwa14

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 import math
+import socket
 import sys
 import threading
 import time
@@ -61,7 +62,7 @@ EXECUTION_PERIOD_S = 0.02
 PARAMETERS = {
     'host': ('127.0.0.1', "the page's bind address: loopback unless you open it (0.0.0.0 "
                           'serves every interface, see docs/teaching.md#exposure)'),
-    'port': (8080, "the page's TCP port"),
+    'port': (8080, "the page's TCP port (0: any free one, logged)"),
     'page_rate': (30.0, 'frames per second the page is drawn at'),
     'markers_rate': (5.0, 'how often /moirl/markers is published when something changed (Hz)'),
     'robot_name': ('iiwa14', 'robot drawn until a scene names one'),
@@ -73,6 +74,17 @@ PARAMETERS = {
     'mpc': ('/mpc_node', 'the learner mpc_node (its ~/enable and ~/active_weights)'),
     'guide': ('/hand_guide', 'hand_guide node (its ~/enable)'),
 }
+
+
+def _check_bind(host: str, port: int) -> None:
+    """Raise InvalidOptionsError naming host/port when this host cannot serve on them."""
+    try:
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.bind((host, port))
+    except OSError as exc:
+        raise InvalidOptionsError(f'parameters host/port: cannot serve http://{host}:{port}: '
+                                  f'{exc.strerror or exc}') from exc
 
 
 class RosActions:
@@ -154,7 +166,7 @@ class TeachUiNode(Node):
     def _setup(self) -> None:
         p = self.params = declare_parameters(self, PARAMETERS)
         port = p['port']
-        check_parameter('port', port, 1 <= port <= 65535, 'a TCP port, 1-65535')
+        check_parameter('port', port, 0 <= port <= 65535, 'a TCP port, 1-65535 (0: any free one)')
         for name in ('page_rate', 'markers_rate'):
             check_timer_period(name, p[name], 1.0 / check_positive(name, p[name]))
         for name in ('joint_states_topic', 'handle_topic'):
@@ -185,17 +197,19 @@ class TeachUiNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, '/moirl/markers', LATCHED)
         self._scene_edit_pub = self.create_publisher(Scene, f"{p['sim']}/scene", 10)
 
+        _check_bind(p['host'], port)  # viser would try port after port on an address not ours
         try:
             self._page = TeachPage(self._robot, PageCallbacks(
                 button=self._on_button, grab=lambda: self._run('grab'),
                 handle=self._on_handle, release=lambda: self._run('release'),
                 move_goal=self._on_move_goal, move_box=self._on_move_box),
                 host=p['host'], port=port, rate_hz=p['page_rate'])
-        except OSError as exc:   # the address is not this host's
+        except OSError as exc:
             raise InvalidOptionsError(f"parameters host/port: cannot serve http://{p['host']}:"
                                       f'{port}: {exc}') from exc
-        if self._page.server.get_port() != port:   # viser moves to the next free port
+        if port and self._page.server.get_port() != port:  # viser takes the next free one
             raise InvalidOptionsError(f'parameter port: {port} is in use (another teach_ui?)')
+        port = self._page.server.get_port()
 
         self.create_subscription(JointState, p['joint_states_topic'], self._on_joint_state,
                                  STREAM)
