@@ -283,3 +283,27 @@ def test_undo_while_learning_runs_stops_it_and_a_new_demonstration_learns_on(tmp
                   f'{len(new)} version(s) from take-b')
     finally:
         client.close()
+
+
+def test_a_kept_demonstration_is_checked_as_a_learned_one(task):
+    """add(learn=False) refuses what the learner would: another scene's features.
+
+    ~/learn then learns from the kept ones with no surprise.
+    """
+    from moirl_ros import conversions
+    from moirl_ros.core.errors import InvalidWeightsError
+    from moirl_ros.learning import DemonstrationLearner
+
+    learning = DemonstrationLearner(task='kuka', oc_max_iter=3)
+    assert learning.add(demonstration(task, 'kept'), learn=False) is not None
+    assert learning.pending_ids == ['kept'] and learning.learner is None
+    assert not learning.busy
+    changed = get_task('kuka_changed')
+    other = conversions.demonstration_to_msg(
+        changed.demonstration(), scene_msg=conversions.scene_to_msg(changed.scene),
+        joint_names=changed.robot.joint_names, demo_id='elsewhere')
+    with pytest.raises(InvalidWeightsError, match="its features are not the learner's"):
+        learning.add(other, learn=False)
+    assert learning.pending_ids == ['kept'] and learning.seen_ids == {'kept'}
+    assert learning.learn_pending() == []
+    assert learning.n_learned == 1 and learning.busy and learning.pending_ids == []
