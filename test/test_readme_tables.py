@@ -24,11 +24,15 @@ from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_helpers import DISCOVERY_TIMEOUT_S, process, wait_for
+import yaml
 
 README = Path(__file__).resolve().parent.parent / 'README.md'
 CONFIG = README.parent / 'config'
 BIN = os.path.dirname(sys.executable)
-NODES = ('sim_node', 'demo_recorder', 'irl_node', 'mpc_node')
+NODES = ('sim_node', 'demo_recorder', 'irl_node', 'mpc_node', 'hand_guide', 'teach_ui')
+#: Started with these on top of their params file: the page on any free port (8080 may be
+#: taken on this machine); README's default is then checked against the params file.
+OVERRIDES = {'teach_ui': {'port': 0}}
 COLUMNS = ('node', 'subscribes', 'publishes', 'services', 'parameters')
 #: Declared by rclpy for every node, not by ours.
 IMPLICIT_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
@@ -193,9 +197,15 @@ def documented_endpoints(row: dict[str, str]) -> dict[str, tuple[set[str], set[s
     return out
 
 
+def params_file_default(node: str, name: str):
+    """Return parameter ``name``'s value in config/<node>.yaml."""
+    (entry,) = yaml.safe_load((CONFIG / f'{node}.yaml').read_text()).values()
+    return entry['ros__parameters'][name]
+
+
 @pytest.fixture(scope='module')
 def running(tmp_path_factory):
-    """Start the four nodes with their params files (the defaults), and get what they declare."""
+    """Start the nodes with their params files (the defaults), and get what they declare."""
     tmp = tmp_path_factory.mktemp('readme')
     graph = Graph()
     try:
@@ -204,13 +214,17 @@ def running(tmp_path_factory):
             # the files load, and what the nodes then declare must be README's defaults.
             procs = {name: stack.enter_context(process(
                 [os.path.join(BIN, name), '--ros-args', '--params-file',
-                 str(CONFIG / f'{name}.yaml')], log_path=tmp / f'{name}.log'))
+                 str(CONFIG / f'{name}.yaml'),
+                 *(a for k, v in OVERRIDES.get(name, {}).items() for a in ('-p', f'{k}:={v}'))],
+                log_path=tmp / f'{name}.log'))
                 for name in NODES}
             declared = {}
             for name in NODES:
                 if procs[name].poll() is not None:
                     raise AssertionError(f'{name} exited: {(tmp / f"{name}.log").read_text()}')
                 declared[name] = graph.parameters(name)
+                for key in OVERRIDES.get(name, {}):
+                    declared[name][key] = params_file_default(name, key)
             # Each node is asked to set every parameter to the value it already has.
             set_results = {name: graph.set_parameters(name, declared[name]) for name in NODES}
             rows = readme_table()
