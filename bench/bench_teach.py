@@ -21,9 +21,9 @@ correction -> MPC on new weights <= 1 s median, the taught cost usable.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import pathlib
+import queue
 import statistics
 import sys
 import tempfile
@@ -156,36 +156,53 @@ def wait(predicate, *, timeout: float, what: str, processes: Processes):
         time.sleep(0.05)
 
 
-@contextlib.contextmanager
-def browser(url: str, *, enabled: bool):
-    """Headless chromium showing the page; yields a list the websocket message times go to."""
-    received: list[float] = []
-    if not enabled:
-        yield received
-        return
-    from playwright.sync_api import sync_playwright
-    stop = threading.Event()
-    ready = threading.Event()
+class Browser:
+    """Headless chromium showing the page, on its own thread.
 
-    def run():   # Playwright's sync API delivers events only inside its own calls
-        with sync_playwright() as p:
+    Attributes:
+        received: monotonic times of the websocket messages the page received.
+    """
+
+    def __init__(self, url: str, *, enabled: bool):
+        self.received: list[float] = []
+        self._shots: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._thread = None
+        if enabled:
+            ready = threading.Event()
+            self._thread = threading.Thread(target=self._run, args=(url, ready), daemon=True)
+            self._thread.start()
+            ready.wait(60)
+
+    def _run(self, url: str, ready: threading.Event) -> None:
+        from playwright.sync_api import sync_playwright
+        with sync_playwright() as p:   # its sync API delivers events only inside its calls
             b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
             page = b.new_page(viewport={'width': 1280, 'height': 800})
             page.on('websocket', lambda ws: ws.on(
-                'framereceived', lambda _f: received.append(time.monotonic())))
+                'framereceived', lambda _f: self.received.append(time.monotonic())))
             page.goto(url)
             ready.set()
-            while not stop.is_set():
+            while not self._stop.is_set():
                 page.wait_for_timeout(200)
+                while not self._shots.empty():
+                    path, done = self._shots.get()
+                    page.screenshot(path=str(path))
+                    done.set()
             b.close()
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
-    ready.wait(60)
-    try:
-        yield received
-    finally:
-        stop.set()
-        thread.join(10)
+
+    def screenshot(self, path: pathlib.Path | None) -> None:
+        """Save what the page shows to ``path`` (nothing without a browser or a path)."""
+        if self._thread is None or path is None:
+            return
+        done = threading.Event()
+        self._shots.put((path, done))
+        done.wait(120)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(10)
 
 
 def main(argv=None) -> int:
@@ -194,6 +211,8 @@ def main(argv=None) -> int:
     parser.add_argument('--no-browser', action='store_true')
     parser.add_argument('--port', type=int, default=8765)
     parser.add_argument('--json', type=pathlib.Path)
+    parser.add_argument('--screenshots', type=pathlib.Path, metavar='DIR',
+                        help='save the page at each step of the session to DIR/teach_*.png')
     args = parser.parse_args(argv)
     use_udp_loopback()
     use_local_domain()
@@ -213,7 +232,12 @@ def main(argv=None) -> int:
             wait_for_page(processes)
             wait(lambda: processes.logged('ui', LOOP_READY), timeout=60, what='the loop',
                  processes=processes)
-            with browser(f'http://127.0.0.1:{args.port}', enabled=not args.no_browser) as ws:
+            view = Browser(f'http://127.0.0.1:{args.port}', enabled=not args.no_browser)
+            ws = view.received
+
+            def shot(name):
+                view.screenshot(args.screenshots and args.screenshots / f'teach_{name}.png')
+            try:
                 time.sleep(3.0)   # the first frames in software WebGL
                 # The take: the handle along the expert's path over 2 s.
                 bench.call('record')
@@ -221,7 +245,11 @@ def main(argv=None) -> int:
                 rates: list[dict] = []
                 thread = threading.Thread(target=lambda: rates.append(bench.rates(1.5)))
                 thread.start()
-                drag(bench.move_handle, times, points)
+                drag(bench.move_handle, times[:len(times) // 2], points[:len(times) // 2],
+                     hold_s=0.0)
+                shot('record')
+                drag(bench.move_handle, times[len(times) // 2:] - times[len(times) // 2],
+                     points[len(times) // 2:])
                 thread.join()
                 out['guide_commands_hz'] = rates[0]['commands']
                 out['joint_states_hz'] = rates[0]['states']
@@ -231,6 +259,7 @@ def main(argv=None) -> int:
                 wait(lambda: bench.status and bench.status[-1].finished, timeout=120,
                      what='learning to finish', processes=processes)
                 out['learning_s'] = time.monotonic() - t_take
+                shot('learned')
                 final = conversions.weights_from_msg(bench.weights[-1])
                 w = np.array([final[f] for f in task.feature_names])
                 ocp = task.make_ocp()
@@ -245,7 +274,9 @@ def main(argv=None) -> int:
                 n_page = len(bench.diagnostic('teach_ui', 'frames_per_s'))
                 bench.call('execute')
                 ws_before, t0 = len(ws), time.monotonic()
-                time.sleep(4.0)
+                time.sleep(2.0)
+                shot('execute')
+                time.sleep(2.0)
                 out['browser_messages_hz'] = (len(ws) - ws_before) / (time.monotonic() - t0) \
                     if not args.no_browser else None
                 out['mpc_hz'] = bench.diagnostic('mpc_node', 'rate_hz', n_mpc)[1:]
@@ -262,6 +293,8 @@ def main(argv=None) -> int:
                     bench.call('grab')
                     drag(bench.move_handle, np.array([0.0, PUSH_S]),
                          np.stack([here, here + [0.0, 0.0, PUSH_M]]), hold_s=0.2)
+                    if i == 0:
+                        shot('correction')
                     bench.call('release')
                     try:
                         wait(lambda: _count_lines(processes, 'ui', 'correction -> MPC on new '
@@ -274,6 +307,8 @@ def main(argv=None) -> int:
                     wait(lambda: bench.status and bench.status[-1].finished, timeout=120,
                          what='learning to finish', processes=processes)
                 out['correction_latency_s'] = latencies
+            finally:
+                view.close()
         finally:
             if bench is not None:
                 bench.close()
