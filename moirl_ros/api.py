@@ -43,6 +43,11 @@ ALGORITHMS: dict[str, Callable[..., IrlResult]] = {'mo': _mo, 'pi2': _pi2, 'is':
 BASELINE_UPPER_BOUNDS = {'kuka': 1.0, 'kuka_changed': 1.0}
 
 
+#: MO-IRL presets of :func:`learn` (``moirl learn --method``): the task's measured best, or
+#: the paper's Algorithm 1 with its setting for the task.
+METHODS = ('default', 'paper')
+
+
 def baseline_options(algorithm: str, task_name: str):
     """Return the default options of a baseline ('pi2' | 'is') on a task, or None for 'mo'.
 
@@ -112,7 +117,8 @@ class LearnReport:
 def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm: str = 'mo',
           options: MoIrlOptions | None = None, n_rollouts: int = 8,
           callback: Callable[[IterationRecord], None] | None = None,
-          joint_limits: bool = True) -> LearnReport:
+          joint_limits: bool = True, method: str = 'default',
+          obstacle_features: str | None = None) -> LearnReport:
     """Make the task's demonstration, learn from it, score the learned weights.
 
     Args:
@@ -127,14 +133,30 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
         callback: progress, one IterationRecord per iteration.
         joint_limits: False solves an arm task without its joint-limit penalty, as the paper
             does (its demonstration too).
+        method: MO-IRL's preset when options is None: 'default' (the task's measured best)
+            or 'paper' (the paper's Algorithm 1 with its setting for the task,
+            ``task.irl_options('paper')``).
+        obstacle_features: an arm task's obstacle feature layout, 'per_link' or 'per_pair'
+            (the paper's); None keeps the task's (per_link unless the scene file says).
 
     Raises:
-        InvalidOptionsError: unknown algorithm, or joint_limits=False on a task without a
-            robot.
+        InvalidOptionsError: unknown algorithm or method, method 'paper' with another
+            algorithm than 'mo' or with options, joint_limits=False or obstacle_features on
+            a task without a robot.
     """
     if algorithm not in ALGORITHMS:
         raise InvalidOptionsError(f'unknown algorithm {algorithm!r}; known {list(ALGORITHMS)}')
+    if method not in METHODS:
+        raise InvalidOptionsError(f'unknown method {method!r}; known {list(METHODS)}')
+    if method != 'default' and (algorithm != 'mo' or options is not None):
+        raise InvalidOptionsError(f'method {method!r} is a preset of MO-IRL (algorithm mo, '
+                                  'no options given)')
     task_options = {'scene': scene} if scene else {}
+    if obstacle_features is not None:
+        if task_name not in ARM_TASKS:
+            raise InvalidOptionsError(f'task {task_name!r} has no obstacle_features option: '
+                                      f'it has no robot ({", ".join(ARM_TASKS)} have)')
+        task_options['obstacle_features'] = obstacle_features
     if not joint_limits:
         if task_name not in ARM_TASKS:
             raise InvalidOptionsError(f'task {task_name!r} has no joint limits to leave out: '
@@ -148,7 +170,7 @@ def learn(task_name: str, *, scene: str | None = None, seed: int = 0, algorithm:
     if options is None:
         options = baseline_options(algorithm, task_name)
     if options is None and algorithm == 'mo':
-        options = task.irl_options()        # the task's measured-best MO-IRL preset
+        options = task.irl_options(method)  # the task's measured-best or the paper's preset
     kwargs = {'options': options} if options is not None else {}
     t0 = time.perf_counter()
     result = ALGORITHMS[algorithm](demo, features=features, rng=rng, callback=callback,

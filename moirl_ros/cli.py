@@ -72,9 +72,13 @@ def _learn(args) -> dict:
     elif args.task is None:
         raise MoirlError('give a task (pm1, pm2, pm3, kuka, kuka_changed) or --bag BAG')
     else:
+        if args.method != 'default' and args.algorithm not in (None, 'mo'):
+            raise MoirlError(f'--method {args.method}: a preset of MO-IRL; leave out '
+                             f'--algorithm {args.algorithm}')
         report = api.learn(args.task, scene=args.scene, seed=args.seed,
                            algorithm=args.algorithm or 'mo', n_rollouts=args.rollouts,
-                           callback=progress, joint_limits=not args.no_joint_limits)
+                           callback=progress, joint_limits=not args.no_joint_limits,
+                           method=args.method)
     data = report.to_json()
     ev = report.evaluation
     print(f'\n{report.result.message}')
@@ -182,6 +186,9 @@ def add_learn(subparsers) -> None:
     p.add_argument('--no-joint-limits', action='store_true',
                    help='Kuka tasks: solve without the joint-limit penalty, as the paper '
                    'does (the demonstration too)')
+    p.add_argument('--method', choices=('default', 'paper'), default='default',
+                   help="MO-IRL's preset: the task's measured best (default) or the paper's "
+                   'Algorithm 1 with its setting for the task')
     p.set_defaults(func=_cmd_learn)
 
 
@@ -192,7 +199,7 @@ def _cmd_reproduce(args) -> int:
                         algorithms=args.algorithms or reproduce.ALGORITHMS, seed=args.seed,
                         n_rollouts=args.rollouts, render=not args.no_render,
                         progress=lambda line: print(line, flush=True),
-                        joint_limits=not args.no_joint_limits)
+                        joint_limits=not args.no_joint_limits, method=args.method)
     print(f'wrote {args.out}/report.md and {args.out}/report.json')
     return 0
 
@@ -214,6 +221,9 @@ def add_reproduce(subparsers) -> None:
     p.add_argument('--no-render', action='store_true', help='skip the MuJoCo renders')
     p.add_argument('--no-joint-limits', action='store_true',
                    help="the Kuka tasks without their joint limits, as the paper's")
+    p.add_argument('--method', choices=('default', 'paper'), default='default',
+                   help="MO-IRL's preset: the task's measured best (default) or the paper's "
+                   'Algorithm 1 with its setting for each task')
     p.set_defaults(func=_cmd_reproduce)
 
 

@@ -189,7 +189,7 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
 def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
               algorithms: Sequence[str] = ALGORITHMS, seed: int = 0, n_rollouts: int = 8,
               render: bool = True, progress: Callable[[str], None] | None = None,
-              joint_limits: bool = True) -> dict:
+              joint_limits: bool = True, method: str = 'default') -> dict:
     """Run every task with every algorithm and write the report.
 
     Args:
@@ -202,6 +202,7 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
         progress: called with one line per task/algorithm.
         joint_limits: False solves the Kuka tasks without their joint limits, as the paper
             (``moirl learn --no-joint-limits``); the point mass has none either way.
+        method: MO-IRL's preset, 'default' or 'paper' (:data:`moirl_ros.api.METHODS`).
 
     Returns:
         The report.json content.
@@ -209,21 +210,26 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
     for a in algorithms:
         if a not in api.ALGORITHMS:
             raise InvalidOptionsError(f'unknown algorithm {a!r}; known {list(api.ALGORITHMS)}')
+    if method not in api.METHODS:
+        raise InvalidOptionsError(f'unknown method {method!r}; known {list(api.METHODS)}')
     if not joint_limits and not set(tasks) & set(ARM_TASKS):
         raise InvalidOptionsError(f'no joint limits to leave out: none of {list(tasks)} has a '
                                   f'robot ({", ".join(ARM_TASKS)} have)')
     from moirl_ros import plots
     say = progress or (lambda line: None)
     os.makedirs(out_dir, exist_ok=True)
-    data = {'seed': seed, 'joint_limits': joint_limits, 'tasks': {}, 'figures': {},
-            'transfer': {}}
+    data = {'seed': seed, 'joint_limits': joint_limits, 'method': method, 'tasks': {},
+            'figures': {}, 'transfer': {}}
     all_reports = {}
     for name in tasks:
         reports = {}
         entry = {}
         for algo in algorithms:
+            # The paper's tables: its per-pair obstacle features on the Kuka.
+            arm = {'obstacle_features': 'per_pair'} if name in ARM_TASKS else {}
             rep = api.learn(name, seed=seed, algorithm=algo, n_rollouts=n_rollouts,
-                            joint_limits=joint_limits or name not in ARM_TASKS)
+                            joint_limits=joint_limits or name not in ARM_TASKS,
+                            method=method if algo == 'mo' else 'default', **arm)
             reports[algo] = rep
             entry[algo] = _entry(rep, rep.task, algo)
             cv = curves(rep.task, algo, rep.result, rep.demonstration)

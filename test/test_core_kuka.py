@@ -30,9 +30,10 @@ def demo(task):
 
 
 def test_features_as_in_the_paper(task):
-    ocp = task.make_ocp()
+    paper = get_task(task.name, obstacle_features='per_pair')
+    ocp = paper.make_ocp()
     assert (ocp.n_running, ocp.n_features) == (19, 37)
-    assert ocp.feature_names == task.feature_names
+    assert ocp.feature_names == paper.feature_names
     run = [n for n in ocp.feature_names if n.startswith('running/')]
     term = [n for n in ocp.feature_names if n.startswith('terminal/')]
     assert run[:3] == ['running/goal', 'running/xreg', 'running/ureg']
@@ -40,8 +41,100 @@ def test_features_as_in_the_paper(task):
     assert sum(n.startswith('running/obstacle_') for n in run) == 16
     links = {n.split('/')[1].rsplit('_', 1)[0] for n in run[3:]}
     assert links == {f'obstacle_iiwa_link_{i}' for i in (4, 5, 6, 7)}
-    assert np.all((task.expert_weights >= 0) & (task.expert_weights <= 1))  # paper's bounds
+    assert np.all((paper.expert_weights >= 0) & (paper.expert_weights <= 1))  # paper's bounds
     np.testing.assert_allclose(ocp.weights, 1.0)  # neutral, not the expert's
+
+
+LINKS = [f'obstacle_iiwa_link_{i}' for i in (4, 5, 6, 7)]
+
+
+def test_default_features_are_one_per_link_in_every_scene(task, demo):
+    ocp = task.make_ocp()
+    assert task.obstacle_features == 'per_link'
+    assert ocp.feature_names == tuple(
+        [f'running/{n}' for n in ['goal', 'xreg', 'ureg'] + LINKS]
+        + [f'terminal/{n}' for n in ['goal', 'xreg'] + LINKS])
+    # Each link's feature is the sum of its per-pair features; the expert's cost is the same.
+    paper = get_task(task.name, obstacle_features='per_pair')
+    paper_ocp = paper.make_ocp()
+    phi, phi_pairs = ocp.features(demo), paper_ocp.features(demo)
+    for phase in ('running', 'terminal'):
+        for link in LINKS:
+            pairs = [i for i, n in enumerate(paper_ocp.feature_names)
+                     if n.startswith(f'{phase}/{link}_')]
+            assert len(pairs) == 4
+            i = ocp.feature_names.index(f'{phase}/{link}')
+            assert phi[i] == pytest.approx(phi_pairs[pairs].sum(), rel=1e-12, abs=1e-15)
+    assert ocp.cost(demo, task.expert_weights) == pytest.approx(
+        paper_ocp.cost(demo, paper.expert_weights), rel=1e-12)
+    np.testing.assert_allclose(paper.demonstration().xs, demo.xs, atol=1e-9)
+
+
+def test_per_link_features_have_the_same_names_with_other_boxes():
+    base = kuka.SCENES['kuka']
+    names = get_task('kuka').feature_names
+    moved = dict(base, boxes=[dict(b, position=[p + 0.03 for p in b['position']])
+                              for b in base['boxes']])
+    fewer = dict(base, boxes=base['boxes'][:2])
+    more = dict(base, boxes=base['boxes'] + [
+        {'name': 'extra', 'position': [0.3, -0.5, 0.3], 'size': [0.1, 0.1, 0.1]}])
+    none = dict(base, boxes=[], goal=[0.45, 0.3, 0.5])
+    for scene in (moved, fewer, more, none, kuka.SCENES['kuka_changed']):
+        assert get_task('kuka', scene=scene).feature_names == names
+    # Without boxes the obstacle features are zero.
+    empty = get_task('kuka', scene=none)
+    demo = empty.demonstration()
+    phi = empty.make_ocp().features(demo)
+    assert all(phi[i] == 0 for i, n in enumerate(names) if 'obstacle_' in n)
+    assert empty.success(demo)
+
+
+def test_obstacle_features_option_is_checked():
+    with pytest.raises(InvalidOptionsError, match='obstacle_features must be one of'):
+        get_task('kuka', obstacle_features='per_box')
+    with pytest.raises(InvalidSceneError, match='obstacle_features must be one of'):
+        get_task('kuka', scene=dict(kuka.SCENES['kuka'], obstacle_features='pairs'))
+    scene = kuka.builtin_scene('kuka')
+    with pytest.raises(InvalidOptionsError, match='expert weights of its'):
+        get_task('kuka', scene=scene, obstacle_features='per_pair')
+    paper = get_task('kuka', scene=scene.without_expert(), obstacle_features='per_pair')
+    assert len(paper.feature_names) == 37
+    again = kuka.scene_from_dict(kuka.scene_to_dict(paper.scene))
+    assert again.obstacle_features == 'per_pair'
+
+
+def test_per_link_obstacle_gradient_matches_finite_differences():
+    """The summed feature's derivatives through the action model, against central differences."""
+    import crocoddyl
+    task = get_task('kuka')
+    ocp = task.make_ocp()
+    run = ocp.problem.runningModels[0]
+    data = run.createData()
+    w = np.zeros(ocp.n_features)
+    for i, n in enumerate(ocp.feature_names):
+        w[i] = 1.0 if n.startswith('running/obstacle_') else 0.0
+    ocp.set_weights(w)
+    # A configuration near the pillar: several boxes inside the margin of several links.
+    demo = task.demonstration()
+    phi = ocp.knot_features(demo)[0]
+    k = int(np.argmax(phi[:, 3:7].sum(axis=1)))
+    assert phi[k, 3:7].sum() > 0
+    x, u = demo.xs[k].copy(), demo.us[k].copy()
+    x[:7] += 0.01   # closer, off the trajectory's own knot
+    run.calc(data, x, u)
+    run.calcDiff(data, x, u)
+    grad = np.array(data.Lx)
+    assert np.abs(grad).max() > 0
+    eps = 1e-6
+    fd = np.zeros(14)
+    for j in range(14):
+        for s in (1, -1):
+            xp = x.copy()
+            xp[j] += s * eps
+            run.calc(data, xp, u)
+            fd[j] += s * data.cost / (2 * eps)
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-7 * np.abs(fd).max())
+    del crocoddyl
 
 
 def test_demonstration_reaches_without_collision(task, demo):
@@ -320,14 +413,28 @@ def test_rollout_starts_are_free_and_at_rest(task):
 def test_a_demonstration_of_a_scene_with_other_boxes_is_refused_in_a_short_message():
     from moirl_ros.core.errors import InvalidWeightsError
     from moirl_ros.core.irl import MoIrl
-    kuka, changed = get_task('kuka'), get_task('kuka_changed')
+    kuka, changed = (get_task(n, obstacle_features='per_pair') for n in ('kuka', 'kuka_changed'))
     learner = MoIrl(kuka.make_ocp().feature_names)
     with pytest.raises(InvalidWeightsError) as info:
         learner.add_demonstration(changed.demonstration(), features=changed.make_ocp())
     text = str(info.value)
     assert text.startswith("its features are not the learner's: unknown ['running/obstacle_"
                            "iiwa_link_4_back', "), text
-    assert 'and 29 more' in text and 'one node per scene' in text and len(text) < 600, text
-    with pytest.raises(InvalidWeightsError, match=r'and 29 more; the obstacle features are '
-                       r"named by the scene's boxes"):
+    assert 'and 29 more' in text and "'per_link', the default" in text and len(text) < 600, text
+    with pytest.raises(InvalidWeightsError, match=r'and 29 more; with per-pair obstacle '
+                       r"features \(named by the scene's boxes\)"):
         kuka.make_ocp().weights_from_dict(dict.fromkeys(changed.make_ocp().feature_names, 1.0))
+
+
+def test_one_learner_learns_from_demonstrations_in_two_scenes():
+    from moirl_ros.core.irl import MoIrl
+    kuka, changed = get_task('kuka'), get_task('kuka_changed')
+    learner = MoIrl(kuka.feature_names, options=kuka.irl_options())
+    for task in (kuka, changed):
+        ocp = task.make_ocp()
+        learner.add_demonstration(task.demonstration(), features=ocp)
+    record = learner.step()
+    assert record.n_samples >= 2
+    # The weights of one scene set the problem of the other, by name.
+    w = dict(zip(kuka.feature_names, learner.weights))
+    np.testing.assert_allclose(changed.make_ocp().weights_from_dict(w), learner.weights)

@@ -25,9 +25,9 @@ RUNNING = 'running'
 TERMINAL = 'terminal'
 
 
-#: Why feature names differ between two problems of one robot: their boxes (one obstacle
-#: feature per link and box, named by the box).
-_SCENE_HINT = ("; the obstacle features are named by the scene's boxes: weights and "
+#: Why feature names differ between two problems of one robot: per-pair obstacle features
+#: (one per link and box, named by the box; the default is one per link, over all boxes).
+_SCENE_HINT = ("; with per-pair obstacle features (named by the scene's boxes) weights and "
                'demonstrations of a scene with other boxes do not fit this problem')
 
 
@@ -50,15 +50,29 @@ class Feature:
 
     Attributes:
         name: unique within its phase, e.g. 'goal', 'obstacle_0'.
-        cost: the unweighted Crocoddyl cost; FeatureOCP owns the weight.
+        cost: the unweighted Crocoddyl cost, or a tuple of them that share the weight (the
+            feature is their sum, e.g. one link's obstacle terms over every box; an empty
+            tuple is a feature that is always zero, a link in a scene without boxes);
+            FeatureOCP owns the weight.
         unit: typical value of one knot of this feature where it starts to matter (e.g. at an
             obstacle's surface). Used to normalise merits when the demonstration's and
             standing still's values are both zero; 0 means no hint.
     """
 
     name: str
-    cost: crocoddyl.CostModelAbstract
+    cost: crocoddyl.CostModelAbstract | tuple[crocoddyl.CostModelAbstract, ...]
     unit: float = 0.0
+
+    @property
+    def parts(self) -> tuple[crocoddyl.CostModelAbstract, ...]:
+        """The Crocoddyl costs whose sum is the feature."""
+        return tuple(self.cost) if isinstance(self.cost, (tuple, list)) else (self.cost,)
+
+    def part_names(self) -> tuple[str, ...]:
+        """Names of the parts in a CostModelSum: the feature's own, or 'name[k]' of a group."""
+        if not isinstance(self.cost, (tuple, list)):
+            return (self.name,)
+        return tuple(f'{self.name}[{k}]' for k in range(len(self.cost)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,10 +170,12 @@ class FeatureOCP:
 
         self._costs_run = crocoddyl.CostModelSum(state, self.nu)
         for f in self.running:
-            self._costs_run.addCost(f.name, f.cost, 1.0)
+            for part_name, part in zip(f.part_names(), f.parts):
+                self._costs_run.addCost(part_name, part, 1.0)
         self._costs_term = crocoddyl.CostModelSum(state, self.nu)
         for f in self.terminal:
-            self._costs_term.addCost(f.name, f.cost, 1.0)
+            for part_name, part in zip(f.part_names(), f.parts):
+                self._costs_term.addCost(part_name, part, 1.0)
         for p in self.penalties:
             self._costs_run.addCost(p.name, p.cost, 1.0)
             self._costs_term.addCost(p.name, p.cost, 1.0)
@@ -171,16 +187,30 @@ class FeatureOCP:
         self.problem = crocoddyl.ShootingProblem(
             self._x0.copy(), [self._run_model] * self.horizon, self._term_model)
         self.solver = mim_solvers.SolverSQP(self.problem)
-        # Items whose .weight we set (one running model object serves every knot).
-        self._items = [self._costs_run.costs[f.name] for f in self.running] + [
-            self._costs_term.costs[f.name] for f in self.terminal]
+        # Items whose .weight we set, per feature (one running model object serves every
+        # knot).
+        self._items = [[self._costs_run.costs[n] for n in f.part_names()] for f in self.running
+                       ] + [[self._costs_term.costs[n] for n in f.part_names()]
+                            for f in self.terminal]
         self._penalty_items = [(costs.costs[p.name], p.scale) for p in self.penalties
                                for costs in (self._costs_run, self._costs_term)]
-        # Per-knot data of each feature; .cost is the UNWEIGHTED term value.
-        self._run_data = [[d.differential.costs.costs[f.name] for f in self.running]
+        # Per-knot data of each feature's parts, flat, and the feature of each part; .cost is
+        # the UNWEIGHTED term value.
+        run_parts = [n for f in self.running for n in f.part_names()]
+        term_parts = [n for f in self.terminal for n in f.part_names()]
+        self._run_owner = np.array([i for i, f in enumerate(self.running)
+                                    for _ in f.part_names()], dtype=int)
+        self._term_owner = np.array([i for i, f in enumerate(self.terminal)
+                                     for _ in f.part_names()], dtype=int)
+        # One part per feature (no group): the values need no summing.
+        self._one_part = (len(run_parts) == self.n_running
+                          and len(term_parts) == len(self.terminal))
+        # (n_parts, n_running) 0/1: part values -> feature values.
+        self._run_sum = (self._run_owner[:, None] == np.arange(self.n_running)).astype(float)
+        self._run_data = [[d.differential.costs.costs[n] for n in run_parts]
                           for d in self.problem.runningDatas]
-        self._term_data = [self.problem.terminalData.differential.costs.costs[f.name]
-                           for f in self.terminal]
+        self._term_data = [self.problem.terminalData.differential.costs.costs[n]
+                           for n in term_parts]
         self._weights = np.zeros(self.n_features)
         self._last: Trajectory | None = None
         # (trajectory, run, term) of the last OC-callable solution (see oc()); Trajectory
@@ -231,8 +261,9 @@ class FeatureOCP:
     def set_weights(self, w) -> None:
         """Set the weights in place (no rebuild). Raises InvalidWeightsError."""
         w = self.check_weights(w)
-        for item, wi in zip(self._items, w):
-            item.weight = float(wi)
+        for parts, wi in zip(self._items, w):
+            for item in parts:
+                item.weight = float(wi)
         top = float(w.max()) if w.size else 0.0
         for item, scale in self._penalty_items:
             item.weight = scale * top
@@ -344,8 +375,11 @@ class FeatureOCP:
     def _read_knot_values(self) -> tuple[np.ndarray, np.ndarray]:
         """(T, n_running), (n_terminal,) unweighted values the problem's data hold now."""
         run = np.array([[d.cost for d in row] for row in self._run_data]).reshape(
-            self.horizon, self.n_running)
-        term = np.array([d.cost for d in self._term_data])
+            self.horizon, len(self._run_owner))
+        term = np.array([d.cost for d in self._term_data]).reshape(len(self._term_owner))
+        if not self._one_part:
+            run = run @ self._run_sum
+            term = np.bincount(self._term_owner, weights=term, minlength=len(self.terminal))
         run.setflags(write=False)
         term.setflags(write=False)
         return run, term

@@ -457,9 +457,10 @@ class MoIrl:
                                           'another order')
             raise InvalidWeightsError(
                 "its features are not the learner's: "
-                f'{name_difference(features.feature_names, self.feature_names)}; the obstacle '
-                "features are named by the scene's boxes: one learner learns over scenes with "
-                'the same boxes (irl_node: ~/reset, or one node per scene)')
+                f'{name_difference(features.feature_names, self.feature_names)}; per-pair '
+                "obstacle features are named by the scene's boxes: one learner learns over "
+                "scenes with the same boxes (obstacle_features 'per_link', the default, has "
+                'the same features in every scene)')
         validate_trajectory(trajectory, nx=features.nx, nu=features.nu, dt=features.dt,
                             horizon=features.horizon)
         if oc is None:

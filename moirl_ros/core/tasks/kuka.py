@@ -2,14 +2,19 @@
 
 State x = (q, v) in R^14, control u = joint torques in R^7, T = 100, dt = 0.01 s. Features:
 
-  goal                   0.5 ||p_ee(q) - goal||^2
-  xreg                   0.5 ||x - x_start||^2
-  ureg                   0.5 ||u - g(q)||^2                   running only (gravity-compensated)
-  obstacle_<link>_<box>  0.5 min(d(q) - margin, 0)^2          one per (wrist capsule, box)
+  goal              0.5 ||p_ee(q) - goal||^2
+  xreg              0.5 ||x - x_start||^2
+  ureg              0.5 ||u - g(q)||^2                        running only (gravity-compensated)
+  obstacle_<link>   sum_boxes 0.5 min(d_box(q) - margin, 0)^2  one per wrist capsule (default)
 
 d is the exact capsule-box signed distance of moirl_ros.core.residuals (compiled when built)
-under ActivationModelQuadraticBarrier: zero beyond the activation margin. With the last four
-links and four boxes: 3 + 16 = 19 running and 2 + 16 = 18 terminal features, 37 in all.
+under ActivationModelQuadraticBarrier: zero beyond the activation margin. The default
+(``obstacle_features='per_link'``) sums each of the last four links' terms over every box of
+the scene, so the weight vector has the same 13 names in every scene (3 + 4 running, 2 + 4
+terminal) and weights learned in one scene drive the arm in any other. The paper's layout,
+``'per_pair'``, has one feature per (wrist capsule, box), ``obstacle_<link>_<box>``: with four
+boxes 3 + 16 = 19 running and 2 + 16 = 18 terminal features, 37 in all (``moirl reproduce``
+uses it for the paper's tables).
 
 'kuka_changed' moves the obstacles into a window (four boxes framing an opening) and the goal
 behind it, so that the arm must thread its wrist through the opening.
@@ -42,6 +47,9 @@ DEMO_TOL = 1e-8
 DEMO_MAX_ITER = 300
 #: Capsules that get obstacle features: the last four links (paper).
 N_FEATURE_CAPSULES = 4
+#: Layouts of the obstacle features: one per link over all boxes (scene-independent names,
+#: the default), or one per (link, box) as in the paper.
+OBSTACLE_FEATURES = ('per_link', 'per_pair')
 #: Joint perturbation (rad, uniform) of the generalisation starts.
 ROLLOUT_NOISE = 0.15
 #: Weight of the joint-limit penalty per unit of max(w) (ocp.Penalty). Measured with
@@ -76,6 +84,8 @@ class KukaScene:
         horizon: T.
         dt: s.
         expert_weights: {'running/goal': w, ...} for every feature, or None (unknown).
+        obstacle_features: 'per_link' (one feature per wrist link, summed over the boxes) or
+            'per_pair' (one per link and box, the paper's); see OBSTACLE_FEATURES.
     """
 
     name: str
@@ -87,6 +97,7 @@ class KukaScene:
     horizon: int = 100
     dt: float = 0.01
     expert_weights: dict | None = None
+    obstacle_features: str = 'per_link'
 
     def without_expert(self) -> 'KukaScene':
         """Return the same scene with the expert weights removed (what a learner may see)."""
@@ -94,12 +105,28 @@ class KukaScene:
 
 
 # ---------------------------------------------------------------------------- parsing
-def feature_names(robot: RobotModel, boxes) -> tuple[str, ...]:
-    """Feature order of a scene: running goal, xreg, ureg, pairs; terminal goal, xreg, pairs."""
-    pairs = [f'obstacle_{c.link}_{b.name}' for c in robot.capsules[-N_FEATURE_CAPSULES:]
-             for b in boxes]
-    return tuple(f'running/{n}' for n in ['goal', 'xreg', 'ureg'] + pairs) + tuple(
-        f'terminal/{n}' for n in ['goal', 'xreg'] + pairs)
+def check_obstacle_features(layout) -> str:
+    """Return ``layout`` if it is one of OBSTACLE_FEATURES, else raise InvalidOptionsError."""
+    if layout not in OBSTACLE_FEATURES:
+        raise InvalidOptionsError(f'obstacle_features must be one of {OBSTACLE_FEATURES}, got '
+                                  f'{shown(layout)}')
+    return layout
+
+
+def feature_names(robot: RobotModel, boxes, obstacle_features: str = 'per_link'
+                  ) -> tuple[str, ...]:
+    """Feature order of a scene: running goal, xreg, ureg, obstacles; terminal ones but ureg.
+
+    The obstacles are ``obstacle_<link>`` per wrist link ('per_link', whatever the boxes) or
+    ``obstacle_<link>_<box>`` per link and box ('per_pair').
+    """
+    capsules = robot.capsules[-N_FEATURE_CAPSULES:]
+    if check_obstacle_features(obstacle_features) == 'per_link':
+        obstacles = [f'obstacle_{c.link}' for c in capsules]
+    else:
+        obstacles = [f'obstacle_{c.link}_{b.name}' for c in capsules for b in boxes]
+    return tuple(f'running/{n}' for n in ['goal', 'xreg', 'ureg'] + obstacles) + tuple(
+        f'terminal/{n}' for n in ['goal', 'xreg'] + obstacles)
 
 
 def _expand_weights(ew, names: tuple[str, ...]) -> dict:
@@ -107,7 +134,7 @@ def _expand_weights(ew, names: tuple[str, ...]) -> dict:
 
     {'running': {'goal': .., 'obstacle': ..}, 'terminal': {..}} -> {'running/goal': ..}.
 
-    'obstacle' sets every obstacle pair of its phase that is not given explicitly. A flat
+    'obstacle' sets every obstacle feature of its phase that is not given explicitly. A flat
     {'running/goal': ..} mapping is accepted too.
     """
     if not isinstance(ew, Mapping):
@@ -133,7 +160,7 @@ def _expand_weights(ew, names: tuple[str, ...]) -> dict:
 
 _SCENE_KEYS = {'name', 'robot', 'robot_name', 'frame_id', 'goal', 'start', 'q0',
                'start_configuration', 'boxes', 'obstacles', 'margin', 'horizon', 'dt',
-               'expert_weights'}
+               'expert_weights', 'obstacle_features'}
 
 
 def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
@@ -172,13 +199,17 @@ def scene_from_dict(data, *, name: str = 'kuka') -> KukaScene:
     if not isinstance(horizon, int) or not 2 <= horizon <= MAX_KNOTS:
         raise InvalidSceneError(f'horizon must be an integer in [2, {MAX_KNOTS}], got '
                                 f'{shown(horizon)} (a problem takes about 0.34 MB a knot)')
+    layout = data.get('obstacle_features', 'per_link')
+    if layout not in OBSTACLE_FEATURES:
+        raise InvalidSceneError(f'obstacle_features must be one of {OBSTACLE_FEATURES}, got '
+                                f'{shown(layout)}')
     scene = KukaScene(name=scene_name(data.get('name', name)), robot=robot.name, start=q0,
                       goal=finite_vector(data['goal'], 3, 'goal'), boxes=boxes,
                       margin=positive_number(data.get('margin', 0.05), 'margin'), horizon=horizon,
-                      dt=positive_number(data.get('dt', 0.01), 'dt'))
+                      dt=positive_number(data.get('dt', 0.01), 'dt'), obstacle_features=layout)
     if data.get('expert_weights') is not None:
         scene = dataclasses.replace(scene, expert_weights=_expand_weights(
-            data['expert_weights'], feature_names(robot, boxes)))
+            data['expert_weights'], feature_names(robot, boxes, layout)))
     check_scene(scene, robot)
     return scene
 
@@ -196,6 +227,8 @@ def scene_to_dict(scene: KukaScene) -> dict:
             'boxes': [{'name': b.name, 'position': b.position.tolist(),
                        'size': (2.0 * b.half_extents).tolist(),
                        'quaternion': b.quaternion_wxyz.tolist()} for b in scene.boxes]}
+    if scene.obstacle_features != 'per_link':
+        data['obstacle_features'] = scene.obstacle_features
     if scene.expert_weights is not None:
         data['expert_weights'] = dict(scene.expert_weights)
     return data
@@ -397,7 +430,8 @@ class KukaTask(Task):
         check_scene(scene, self.robot)
         self.model = self.robot.model
         self.nq = self.model.nq
-        self.feature_names = feature_names(self.robot, scene.boxes)
+        self.obstacle_features = scene.obstacle_features
+        self.feature_names = feature_names(self.robot, scene.boxes, scene.obstacle_features)
         self.expert_weights = (None if scene.expert_weights is None else
                                np.array([scene.expert_weights[n] for n in self.feature_names]))
         self._demo: Trajectory | None = None
@@ -448,14 +482,19 @@ class KukaTask(Task):
                 feats.append(Feature('ureg', crocoddyl.CostModelResidual(
                     state, crocoddyl.ResidualModelControlGrav(state, nu))))
             for cap in self.feature_capsules:
-                for box in sc.boxes:
-                    res = residuals.capsule_box_residual(state, cap, box, nu=nu,
-                                                         backend=self.residual)
-                    act = crocoddyl.ActivationModelQuadraticBarrier(bounds)
-                    # unit: one knot at the obstacle surface, 0.5 margin^2.
-                    feats.append(Feature(f'obstacle_{cap.link}_{box.name}',
-                                         crocoddyl.CostModelResidual(state, act, res),
-                                         unit=0.5 * sc.margin ** 2))
+                pairs = [crocoddyl.CostModelResidual(
+                    state, crocoddyl.ActivationModelQuadraticBarrier(bounds),
+                    residuals.capsule_box_residual(state, cap, box, nu=nu,
+                                                   backend=self.residual))
+                         for box in sc.boxes]
+                # unit: one knot at one obstacle's surface, 0.5 margin^2.
+                unit = 0.5 * sc.margin ** 2
+                if sc.obstacle_features == 'per_link':
+                    # One weight for the link's terms of every box: the sum is the feature.
+                    feats.append(Feature(f'obstacle_{cap.link}', tuple(pairs), unit=unit))
+                else:
+                    feats += [Feature(f'obstacle_{cap.link}_{box.name}', cost, unit=unit)
+                              for box, cost in zip(sc.boxes, pairs)]
             return feats
 
         def make_differential(costs):
@@ -627,10 +666,12 @@ SCENES = {
 }
 
 
-def builtin_scene(name: str) -> KukaScene:
+def builtin_scene(name: str, *, obstacle_features: str = 'per_link') -> KukaScene:
+    """Return a built-in scene (a key of SCENES) with the given obstacle feature layout."""
     if name not in SCENES:
         raise InvalidSceneError(f'unknown Kuka scene {name!r}; known {list(SCENES)}')
-    return scene_from_dict(SCENES[name])
+    return scene_from_dict(dict(SCENES[name],
+                                obstacle_features=check_obstacle_features(obstacle_features)))
 
 
 def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
@@ -658,7 +699,8 @@ def scene_from_spec(spec, *, name: str | None = None) -> KukaScene:
 
 
 def make_task(name: str, *, scene=None, residual: str = 'auto',
-              joint_limits: float | None = JOINT_LIMIT_SCALE) -> KukaTask:
+              joint_limits: float | None = JOINT_LIMIT_SCALE,
+              obstacle_features: str | None = None) -> KukaTask:
     """Registry hook: 'kuka' | 'kuka_changed'.
 
     Args:
@@ -666,13 +708,33 @@ def make_task(name: str, *, scene=None, residual: str = 'auto',
         scene: a KukaScene, a YAML path, a mapping in the YAML layout, or a SceneSpec.
         residual: capsule-box residual backend, 'auto' | 'native' | 'python'.
         joint_limits: see :class:`KukaTask`.
+        obstacle_features: 'per_link' or 'per_pair' (OBSTACLE_FEATURES); None keeps the
+            scene's (a scene file's ``obstacle_features``, else 'per_link').
+
+    Raises:
+        InvalidOptionsError: unknown obstacle_features, or a KukaScene whose expert weights
+            are of the other layout.
     """
+    layout = None if obstacle_features is None else check_obstacle_features(obstacle_features)
+
+    def with_layout(data, **kw):
+        return scene_from_dict(data if layout is None else dict(data, obstacle_features=layout),
+                               **kw)
     if scene is None:
-        scene = builtin_scene(name)
+        scene = builtin_scene(name, obstacle_features=layout or 'per_link')
     elif isinstance(scene, Mapping):
-        scene = scene_from_dict(scene, name=name)
+        scene = with_layout(scene, name=name)
     elif isinstance(scene, (str, os.PathLike)):
-        scene = scene_from_yaml(scene)
+        scene = load_scene_file(scene, with_layout)
     elif not isinstance(scene, KukaScene):
         scene = scene_from_spec(scene, name=name)
+        if layout is not None:
+            scene = dataclasses.replace(scene, obstacle_features=layout)
+    elif layout is not None and layout != scene.obstacle_features:
+        if scene.expert_weights is not None:
+            raise InvalidOptionsError(
+                f'obstacle_features {layout!r}: scene {scene.name!r} has expert weights of '
+                f'its {scene.obstacle_features!r} features; give the scene as a mapping or '
+                'file to expand them anew')
+        scene = dataclasses.replace(scene, obstacle_features=layout)
     return KukaTask(scene, name=name, residual=residual, joint_limits=joint_limits)
