@@ -7,6 +7,10 @@ Features (Crocoddyl, all compiled):
   xreg      0.5 ||x - (start, 0, 0)||^2       state regularisation about the start
   ureg      0.5 ||u||^2                        running only
   obstacle_i 0.5 (||p - c_i|| - (r_i + l_i))^2 inside the activation margin, else 0
+
+With ``obstacle_features='summed'`` the discs' terms are one feature, ``obstacle``, their sum:
+the same names in every scene, so weights learned in one scene apply in another
+(``moirl generalize``); the default, as in the paper, is one feature per disc.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ import pinocchio as pin
 #: demonstration should be solved to <= 1e-6).
 DEMO_TOL = 1e-8
 DEMO_MAX_ITER = 500
+#: Layouts of the obstacle features: one per disc (the paper's) or one summed over the discs.
+OBSTACLE_FEATURES = ('per_obstacle', 'summed')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +59,7 @@ class PointMassScene:
         mass: kg.
         expert_weights: {'running/goal': w, ...} for every feature, or None (unknown).
         rollout_box: (xmin, xmax, ymin, ymax) where generalisation starts are drawn.
+        obstacle_features: 'per_obstacle' (obstacle_i) or 'summed' (one 'obstacle').
     """
 
     name: str
@@ -64,13 +71,15 @@ class PointMassScene:
     mass: float = 1.0
     expert_weights: dict | None = None
     rollout_box: tuple[float, float, float, float] = (-1.0, 2.0, 1.0, 9.0)
+    obstacle_features: str = 'per_obstacle'
 
     @property
     def horizon(self) -> int:
         return int(round(self.duration / self.dt))
 
     def feature_names(self) -> tuple[str, ...]:
-        obs = [f'obstacle_{i}' for i in range(len(self.obstacles))]
+        obs = (['obstacle'] if self.obstacle_features == 'summed'
+               else [f'obstacle_{i}' for i in range(len(self.obstacles))])
         return tuple(f'running/{n}' for n in ['goal', 'xreg', 'ureg'] + obs) + tuple(
             f'terminal/{n}' for n in ['goal', 'xreg'] + obs)
 
@@ -89,7 +98,7 @@ class PointMassScene:
         if not isinstance(data, dict):
             raise InvalidSceneError(f'a scene must be a mapping, got {type(data).__name__}')
         known = {'name', 'start', 'goal', 'obstacles', 'duration', 'dt', 'mass',
-                 'expert_weights', 'rollout_box'}
+                 'expert_weights', 'rollout_box', 'obstacle_features'}
         unknown = sorted(set(data) - known, key=str)     # YAML keys: not only strings
         if unknown:
             raise InvalidSceneError(f'unknown scene keys {unknown}; known {sorted(known)}')
@@ -120,12 +129,17 @@ class PointMassScene:
             raise InvalidSceneError(f'duration {duration:g} s at dt {dt:g} s gives '
                                     f'{duration / dt:.0f} knots; at most {MAX_KNOTS} are '
                                     'allowed')
+        layout = data.get('obstacle_features', 'per_obstacle')
+        if layout not in OBSTACLE_FEATURES:
+            raise InvalidSceneError(f'obstacle_features must be one of {OBSTACLE_FEATURES}, '
+                                    f'got {shown(layout)}')
         scene = cls(name=scene_name(data.get('name', name or 'scene')),
                     start=vec('start', data['start'], 2), goal=vec('goal', data['goal'], 2),
                     obstacles=tuple(obstacles), duration=duration, dt=dt,
                     mass=positive_number(data.get('mass', 1.0), 'mass'),
                     rollout_box=vec('rollout_box',
-                                    data.get('rollout_box', cls.rollout_box), 4))
+                                    data.get('rollout_box', cls.rollout_box), 4),
+                    obstacle_features=layout)
         xmin, xmax, ymin, ymax = scene.rollout_box
         if not (xmin < xmax and ymin < ymax):
             raise InvalidSceneError(f'rollout_box must be [xmin, xmax, ymin, ymax] with '
@@ -156,8 +170,11 @@ class PointMassScene:
                                         f'{shown(given)}')
             given = dict(given)
             shared = given.pop('obstacle', None)
-            for i in range(len(self.obstacles)):
-                given.setdefault(f'obstacle_{i}', shared)
+            if self.obstacle_features == 'summed':
+                given.setdefault('obstacle', shared)
+            else:
+                for i in range(len(self.obstacles)):
+                    given.setdefault(f'obstacle_{i}', shared)
             for key, value in given.items():
                 out[f'{phase}/{key}'] = value
         return expert_weights_by_name(out, self.feature_names())
@@ -169,6 +186,8 @@ class PointMassScene:
                 'rollout_box': list(self.rollout_box),
                 'obstacles': [{'centre': list(o.centre), 'radius': o.radius,
                                'margin': o.margin} for o in self.obstacles]}
+        if self.obstacle_features != 'per_obstacle':
+            data['obstacle_features'] = self.obstacle_features
         if self.expert_weights is not None:
             data['expert_weights'] = {
                 phase: {k.split('/', 1)[1]: v for k, v in self.expert_weights.items()
@@ -268,16 +287,22 @@ class PointMassTask(Task):
             if not terminal:
                 feats.append(Feature('ureg', crocoddyl.CostModelResidual(
                     state, crocoddyl.ResidualModelControl(state, nu))))
-            for i, ob in enumerate(sc.obstacles):
+            discs = []
+            for ob in sc.obstacles:
                 residual = crocoddyl.ResidualModelFrameTranslation(
                     state, frame, np.array([*ob.centre, 0.0]), nu)
                 # Gauss-Newton Hessian (true_hessian=False): the true one is indefinite
                 # inside the barrier and led SQP to a worse local minimum on PM3.
                 activation = crocoddyl.ActivationModel2NormBarrier(
                     3, ob.radius + ob.margin, False)
-                # unit: one knot on the obstacle's surface, 0.5 l^2.
-                feats.append(Feature(f'obstacle_{i}', crocoddyl.CostModelResidual(
-                    state, activation, residual), unit=0.5 * ob.margin ** 2))
+                discs.append(crocoddyl.CostModelResidual(state, activation, residual))
+            # unit: one knot on an obstacle's surface, 0.5 l^2.
+            if sc.obstacle_features == 'summed':
+                margin = max((ob.margin for ob in sc.obstacles), default=0.5)
+                feats.append(Feature('obstacle', tuple(discs), unit=0.5 * margin ** 2))
+            else:
+                feats += [Feature(f'obstacle_{i}', cost, unit=0.5 * ob.margin ** 2)
+                          for i, (ob, cost) in enumerate(zip(sc.obstacles, discs))]
             return feats
 
         def make_differential(costs):
