@@ -10,7 +10,7 @@ import argparse
 import contextlib
 import sys
 
-from moirl_ros.argtypes import nonnegative_int
+from moirl_ros.argtypes import nonnegative_float, nonnegative_int, positive_int
 from moirl_ros.core.demo import DEFAULT_MIN_KNOTS, MAX_KNOTS
 from moirl_ros.core.errors import InvalidOptionsError, MoirlError
 from moirl_ros.output import check_output_file, dumps_json, IMAGE_SUFFIXES, write_json, writing
@@ -227,6 +227,55 @@ def add_reproduce(subparsers) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
 
+def _cmd_generalize(args) -> int:
+    from moirl_ros import generalize
+
+    if args.out:
+        check_output_file(args.out, what='--out')
+    data = generalize.generalize(
+        args.task, n_train=args.train, n_test=args.test, n_demos=args.demos,
+        n_experts=args.experts, sigma=args.sigma, seed=args.seed, method=args.method,
+        algorithm=args.algorithm, in_scene=args.in_scene,
+        progress=lambda line: print(line, flush=True))
+    print()
+    print(generalize.table(data))
+    if args.out:
+        write_json(args.out, data)
+        print(f'wrote {args.out}')
+    return 0
+
+
+def add_generalize(subparsers) -> None:
+    p = subparsers.add_parser(
+        'generalize', help='learn in random train scenes, score on held-out test scenes',
+        description='Draw seeded random scenes (point mass: discs between start and goal; '
+        "Kuka: boxes over the expert's path), learn one cost from DEMOS expert takes in "
+        'TRAIN scenes and report how often it is usable (cold rollout reaches the goal '
+        'without collision, within the joint limits, cost ratio < 1.1) in TEST scenes it '
+        'never saw; scenes whose expert fails are redrawn and counted.')
+    p.add_argument('--task', required=True, choices=('pm', 'kuka'), help='scene family')
+    p.add_argument('--train', type=nonnegative_int, default=3,
+                   help='train scenes per expert weighting (default 3; 0 with --in-scene)')
+    p.add_argument('--test', type=positive_int, default=10,
+                   help='held-out test scenes per expert weighting (default 10)')
+    p.add_argument('--demos', type=positive_int, default=3,
+                   help='takes learned from, one per train scene (default 3)')
+    p.add_argument('--experts', type=positive_int, default=1,
+                   help='expert weightings: the nominal one, then log-normal perturbations '
+                   '(default 1)')
+    p.add_argument('--sigma', type=nonnegative_float, default=0.5,
+                   help='log-normal sigma of the perturbed experts (default 0.5)')
+    p.add_argument('--seed', type=nonnegative_int, default=0, help='random seed (default 0)')
+    p.add_argument('--method', choices=('default', 'paper'), default='default',
+                   help="MO-IRL's preset (default: the task's measured best)")
+    p.add_argument('--algorithm', choices=('mo', 'is', 'pi2'), default='mo',
+                   help='learner (default mo; is and pi2 need --in-scene)')
+    p.add_argument('--in-scene', action='store_true',
+                   help="learn each test scene's cost from its own take (--train 0 --demos 1)")
+    p.add_argument('--out', metavar='FILE', help='write the scores and summary as JSON')
+    p.set_defaults(func=_cmd_generalize)
+
+
 def _cmd_demo(args) -> int:
     from moirl_ros import teaching_demo
 
@@ -313,7 +362,8 @@ def add_bag_commands(subparsers) -> None:
     register_commands(subparsers)
 
 
-SUBCOMMANDS = [add_learn, add_reproduce, add_demo, add_bag_commands, add_take_info]
+SUBCOMMANDS = [add_learn, add_reproduce, add_generalize, add_demo, add_bag_commands,
+               add_take_info]
 
 
 def build_parser() -> argparse.ArgumentParser:
