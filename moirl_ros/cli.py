@@ -199,7 +199,8 @@ def _cmd_reproduce(args) -> int:
                         algorithms=args.algorithms or reproduce.ALGORITHMS, seed=args.seed,
                         n_rollouts=args.rollouts, render=not args.no_render,
                         progress=lambda line: print(line, flush=True),
-                        joint_limits=not args.no_joint_limits, method=args.method)
+                        joint_limits=not args.no_joint_limits, method=args.method,
+                        fig3_experts=args.fig3_experts)
     print(f'wrote {args.out}/report.md and {args.out}/report.json')
     return 0
 
@@ -224,6 +225,9 @@ def add_reproduce(subparsers) -> None:
     p.add_argument('--method', choices=('default', 'paper'), default='default',
                    help="MO-IRL's preset: the task's measured best (default) or the paper's "
                    'Algorithm 1 with its setting for each task')
+    p.add_argument('--fig3-experts', type=nonnegative_int, default=5,
+                   help="expert weightings of the paper's Fig. 3 ablation panels (a)-(e) on "
+                   'PM2, run when the tasks include pm2 (default 5; 0 leaves them out)')
     p.set_defaults(func=_cmd_reproduce)
 
 

@@ -16,7 +16,8 @@ from typing import Callable, Sequence
 from moirl_ros import api
 from moirl_ros.core.demo import Trajectory
 from moirl_ros.core.errors import InvalidOptionsError, RenderError
-from moirl_ros.core.irl.metrics import evaluate, feature_distance, time_to_usable
+from moirl_ros.core.irl.metrics import evaluate, feature_distance, time_to_usable, usable
+from moirl_ros.core.irl.moirl import FIG3_ORDER, FIG3_PANELS, moirl
 from moirl_ros.core.tasks import ARM_TASKS
 from moirl_ros.output import write_json
 import numpy as np
@@ -161,6 +162,69 @@ def _transfer(source_reports: dict, target_task, *, seed: int) -> dict:
     return out
 
 
+#: The task of the paper's Fig. 3, and the log-normal sigma of its perturbed experts here.
+FIG3_TASK = 'pm2'
+FIG3_SIGMA = 0.5
+
+
+def fig3(*, n_experts: int = 5, seed: int = 0, method: str = 'default',
+         progress: Callable[[str], None] | None = None) -> dict:
+    """The paper's Fig. 3 ablation panels (a)-(e) on PM2, over expert weightings.
+
+    Expert 0 is the task's own, the others each weight times exp(N(0, FIG3_SIGMA^2)). Per
+    panel (moirl_ros.core.irl.moirl.FIG3_PANELS on ``task.irl_options(method)``): usable
+    costs (metrics.usable), runs that reach the goal, runs without collision, and the cost
+    ratio's median and range; then the paper's ordering (FIG3_ORDER), each pair checked as
+    "at least as many usable costs".
+
+    Raises:
+        InvalidOptionsError: n_experts < 1.
+    """
+    from moirl_ros.core import scenes
+    from moirl_ros.core.tasks import get_task
+    from moirl_ros.core.tasks.pointmass import PointMassTask
+
+    if n_experts < 1:
+        raise InvalidOptionsError(f'n_experts must be >= 1, got {n_experts}')
+    say = progress or (lambda line: None)
+    base = get_task(FIG3_TASK)
+    tasks = [base]
+    for e in range(1, n_experts):
+        w = scenes.perturbed_expert(base.scene.expert_weights,
+                                    np.random.default_rng([seed, e]), sigma=FIG3_SIGMA)
+        tasks.append(PointMassTask(dataclasses.replace(base.scene, expert_weights=w),
+                                   name=FIG3_TASK))
+    panels = {}
+    for panel, (ablation, caption) in FIG3_PANELS.items():
+        options = base.irl_options(method).ablation(ablation)
+        ratios, n_usable, reached, free = [], 0, 0, 0
+        for e, task in enumerate(tasks):
+            demo = task.demonstration()
+            result = moirl(demo, features=task.make_ocp(), options=options,
+                           rng=np.random.default_rng([seed, e]))
+            ev = evaluate(task, result.weights, rng=np.random.default_rng(seed), n_rollouts=0,
+                          demo=demo)
+            ratios.append(ev.cost_ratio)
+            n_usable += usable(ev.rollout, ev.cost_ratio)
+            reached += ev.goal_distance < task.goal_tolerance
+            free += ev.collisions == 0
+        panels[panel] = {'ablation': ablation, 'caption': caption, 'experts': len(tasks),
+                         'usable': n_usable, 'reached_target': reached, 'collision_free': free,
+                         'cost_ratio_median': float(np.median(ratios)),
+                         'cost_ratio_min': float(np.min(ratios)),
+                         'cost_ratio_max': float(np.max(ratios))}
+        p = panels[panel]
+        say(f'[fig3 {panel}] {caption:52s} usable {n_usable}/{len(tasks)}  reached {reached}  '
+            f'collision-free {free}  ratio median {p["cost_ratio_median"]:.4f} '
+            f'[{p["cost_ratio_min"]:.4f}, {p["cost_ratio_max"]:.4f}]')
+    order = [{'better': a, 'worse': b,
+              'holds': panels[a]['usable'] >= panels[b]['usable']} for a, b in FIG3_ORDER]
+    say('[fig3] paper ordering: ' + ', '.join(
+        f'{o["better"]} >= {o["worse"]} {"yes" if o["holds"] else "NO"}' for o in order))
+    return {'task': FIG3_TASK, 'method': method, 'experts': n_experts, 'sigma': FIG3_SIGMA,
+            'panels': panels, 'order': order, 'order_holds': all(o['holds'] for o in order)}
+
+
 #: Names of sim_bridge.mujoco_sim.PATH_COLOURS, in order.
 PATH_COLOUR_NAMES = ('red', 'blue', 'green', 'magenta', 'yellow')
 
@@ -189,7 +253,8 @@ def _render_kuka(task, demo: Trajectory, reports: dict, path: str) -> str:
 def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
               algorithms: Sequence[str] = ALGORITHMS, seed: int = 0, n_rollouts: int = 8,
               render: bool = True, progress: Callable[[str], None] | None = None,
-              joint_limits: bool = True, method: str = 'default') -> dict:
+              joint_limits: bool = True, method: str = 'default',
+              fig3_experts: int = 5) -> dict:
     """Run every task with every algorithm and write the report.
 
     Args:
@@ -203,6 +268,8 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
         joint_limits: False solves the Kuka tasks without their joint limits, as the paper
             (``moirl learn --no-joint-limits``); the point mass has none either way.
         method: MO-IRL's preset, 'default' or 'paper' (:data:`moirl_ros.api.METHODS`).
+        fig3_experts: expert weightings of the Fig. 3 ablation panels (:func:`fig3`), run
+            when the tasks include FIG3_TASK; 0 leaves them out.
 
     Returns:
         The report.json content.
@@ -266,6 +333,8 @@ def reproduce(out_dir: str, *, tasks: Sequence[str] = TASKS,
             a: {k: v for k, v in d.items() if k != 'trajectory'} for a, d in tr.items()}
         say('[kuka->kuka_changed] ' + '  '.join(
             f'{LABELS.get(a, a)} ratio {d["cost_ratio"]:.3f}' for a, d in tr.items()))
+    if fig3_experts and FIG3_TASK in tasks:
+        data['fig3'] = fig3(n_experts=fig3_experts, seed=seed, method=method, progress=say)
     write_json(os.path.join(out_dir, 'report.json'), data)
     with open(os.path.join(out_dir, 'report.md'), 'w', encoding='utf-8') as fh:
         fh.write(markdown(data, algorithms))
@@ -393,6 +462,22 @@ def markdown(data: dict, algorithms: Sequence[str] = ALGORITHMS) -> str:
                 f'{e["collisions"]} | {_f(e["joint_limit_violation"], ".3f")} | '
                 f'{_f(e["generalization_success_rate"], ".0%")} | '
                 f'{e["message"]} |')
+    if 'fig3' in data:
+        f3 = data['fig3']
+        lines += ['', f"## Fig. 3: the ablation panels on {f3['task'].upper()}", '',
+                  f"MO-IRL ({f3['method']} options) over {f3['experts']} expert weightings "
+                  f"(the task's, then log-normal sigma {f3['sigma']:g}); usable: the cold "
+                  'rollout reaches the goal without collision at a cost ratio < 1.1.', '',
+                  '| panel | as the paper | usable | reached | collision-free | '
+                  'ratio median [min, max] |', '|---|---|---|---|---|---|']
+        for panel, p in f3['panels'].items():
+            lines.append(f"| ({panel}) | {p['caption']} | {p['usable']}/{p['experts']} | "
+                         f"{p['reached_target']} | {p['collision_free']} | "
+                         f"{p['cost_ratio_median']:.4f} [{p['cost_ratio_min']:.4f}, "
+                         f"{p['cost_ratio_max']:.4f}] |")
+        lines += ['', "The paper's ordering (usable costs): " + ', '.join(
+            f"({o['better']}) >= ({o['worse']}) {'holds' if o['holds'] else 'does NOT hold'}"
+            for o in f3['order']) + '.']
     lines += ['', '## Figures', '']
     for key, value in data['figures'].items():
         if value.endswith('.png'):

@@ -187,22 +187,42 @@ class MoIrlOptions:
                 'normalize_merits': False, 'relative_m1': False, 'stall_window': None}
         return cls(**{**base, **changes})
 
-    ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none')
+    ABLATIONS = ('full', 'no_subsampling', 'no_regularization', 'no_step_acceptance', 'none',
+                 'subsampling_only')
 
     def ablation(self, name: str) -> 'MoIrlOptions':
-        """Return these options without one part (the paper's Fig. 3).
+        """Return these options without one part, or parts (the paper's Fig. 3).
 
         Parts: 'full' (unchanged), 'no_subsampling' (N = 1), 'no_regularization'
         (lambda = beta = 0), 'no_step_acceptance' (alpha = 1 always), 'none' (all three
-        removed).
+        removed), 'subsampling_only' (regularisation and step acceptance removed). The
+        paper's panels are FIG3_PANELS.
         """
         parts = {'full': {}, 'no_subsampling': {'n_subsets': 1},
                  'no_regularization': {'l1': 0.0, 'l2': 0.0},
                  'no_step_acceptance': {'step_acceptance': False}}
         parts['none'] = {k: v for p in list(parts.values()) for k, v in p.items()}
+        parts['subsampling_only'] = {**parts['no_regularization'],
+                                     **parts['no_step_acceptance']}
         if name not in parts:
             raise InvalidOptionsError(f'unknown ablation {name!r}; known {self.ABLATIONS}')
         return self.replace(**parts[name])
+
+
+#: The paper's Fig. 3 (PM2), panel -> (ablation, caption): (a) no step acceptance, no
+#: regularisation, no sub-sampling; (b) (a) with sub-sampling; (c) (b) with step acceptance;
+#: (d) (b) with regularisation; (e) the full method.
+FIG3_PANELS = {
+    'a': ('none', 'no step acceptance, regularisation or sub-sampling'),
+    'b': ('subsampling_only', '(a) with sub-sampling'),
+    'c': ('no_regularization', '(b) with step acceptance'),
+    'd': ('no_step_acceptance', '(b) with regularisation'),
+    'e': ('full', 'the full method'),
+}
+
+#: The paper's ordering of the panels' results (Sec. IV-A): each pair (better, worse) holds
+#: as "at least as many usable costs".
+FIG3_ORDER = (('b', 'a'), ('c', 'b'), ('d', 'b'), ('e', 'c'), ('e', 'd'))
 
 
 def subset_starts(horizon: int, n_subsets: int) -> np.ndarray:
