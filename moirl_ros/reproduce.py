@@ -169,7 +169,7 @@ FIG3_SIGMA = 0.5
 
 def fig3(*, n_experts: int = 5, seed: int = 0, method: str = 'default',
          progress: Callable[[str], None] | None = None) -> dict:
-    """The paper's Fig. 3 ablation panels (a)-(e) on PM2, over expert weightings.
+    """Run the paper's Fig. 3 ablation panels (a)-(e) on PM2, over expert weightings.
 
     Expert 0 is the task's own, the others each weight times exp(N(0, FIG3_SIGMA^2)). Per
     panel (moirl_ros.core.irl.moirl.FIG3_PANELS on ``task.irl_options(method)``): usable
