@@ -95,22 +95,23 @@ def added_box(task) -> dict:
     import pinocchio as pin
     demo = task.demonstration()
     data = task.model.createData()
-    for share in (0.5, 0.4, 0.6, 0.3, 0.7):
-        for cap in task.feature_capsules[::-1]:
-            k = int(round(share * demo.horizon))
-            pin.forwardKinematics(task.model, data, demo.xs[k, :task.nq])
-            a, b = cap.segment(data.oMi[cap.parent_joint])
-            box = {'name': 'added', 'position': (0.5 * (a + b)).tolist(),
-                   'size': [0.1, 0.1, 0.1]}
-            scene = dict(kuka.SCENES['kuka'], boxes=kuka.SCENES['kuka']['boxes'] + [box])
-            try:
-                other = get_task('kuka', scene=scene)
-            except Exception:       # the start or the base collides: the next point
-                continue
-            if other.success(other.demonstration()):
-                _say(f'  box added at {np.round(box["position"], 3).tolist()} (on '
-                     f'{cap.link} at {share:.0%} of the demonstration)')
-                return box
+    for size, lift in ((0.1, 0.0), (0.06, 0.0), (0.06, 0.05), (0.06, -0.05)):
+        for share in (0.5, 0.4, 0.6, 0.3, 0.7):
+            for cap in task.feature_capsules[::-1]:
+                k = int(round(share * demo.horizon))
+                pin.forwardKinematics(task.model, data, demo.xs[k, :task.nq])
+                a, b = cap.segment(data.oMi[cap.parent_joint])
+                box = {'name': 'added', 'position': (0.5 * (a + b) + [0, 0, lift]).tolist(),
+                       'size': [size] * 3}
+                scene = dict(kuka.SCENES['kuka'], boxes=kuka.SCENES['kuka']['boxes'] + [box])
+                try:
+                    other = get_task('kuka', scene=scene)
+                except Exception:       # the start or the base collides: the next point
+                    continue
+                if other.success(other.demonstration()):
+                    _say(f'  box added at {np.round(box["position"], 3).tolist()}, {size} m '
+                         f'(on {cap.link} at {share:.0%} of the demonstration)')
+                    return box
     raise RuntimeError('no added box with a successful expert')
 
 

@@ -21,6 +21,7 @@ from moirl_ros.core import scenes
 from moirl_ros.core.errors import InvalidOptionsError
 from moirl_ros.core.irl.metrics import evaluate, usable
 from moirl_ros.core.irl.moirl import MoIrl
+from moirl_ros.learning import LEARNING_THREADS
 import numpy as np
 
 
@@ -37,6 +38,13 @@ class TestScore:
     limit_violation: float
 
 
+def _problem(task):
+    """Return the task's feature OCP, on one thread as irl_node's (moirl_ros.learning)."""
+    ocp = task.make_ocp()
+    ocp.problem.nthreads = LEARNING_THREADS
+    return ocp
+
+
 def _learn_many(tasks, demos, *, method: str, rng: np.random.Generator):
     """MO-IRL over demonstrations of several scenes into one weight vector.
 
@@ -46,7 +54,7 @@ def _learn_many(tasks, demos, *, method: str, rng: np.random.Generator):
     t0, c0 = time.perf_counter(), time.process_time()
     learner = MoIrl(tasks[0].feature_names, options=tasks[0].irl_options(method), rng=rng)
     for task, demo in zip(tasks, demos):
-        learner.add_demonstration(demo, features=task.make_ocp())
+        learner.add_demonstration(demo, features=_problem(task))
     while not learner.done:
         learner.step()
     result = learner.result()
@@ -60,7 +68,7 @@ def _learn_one(task, demo, *, algorithm: str, method: str, rng: np.random.Genera
     if algorithm == 'mo':
         options = task.irl_options(method)
     t0, c0 = time.perf_counter(), time.process_time()
-    result = api.ALGORITHMS[algorithm](demo, features=task.make_ocp(), rng=rng, callback=None,
+    result = api.ALGORITHMS[algorithm](demo, features=_problem(task), rng=rng, callback=None,
                                        options=options)
     return (result.weights, time.perf_counter() - t0, time.process_time() - c0,
             result.iterations)
