@@ -62,6 +62,9 @@ NODE_NAME = 'hand_guide'
 SCENE_TOPIC = '/moirl/scene'
 #: Sensor and command streams: the newest sample is what matters.
 STREAM = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+#: Joint states: sim_node publishes the samples a late tick owes back to back; a few are kept
+#: so each gets its command (with depth 1, 6 % of them went unanswered, bench_hand_guide).
+STATES = QoSProfile(depth=3, reliability=QoSReliabilityPolicy.RELIABLE)
 #: Weight of the newest gap in the smoothed control period (the largest of it and the newest
 #: gap is what the controller is told).
 PERIOD_SMOOTHING = 0.1
@@ -154,7 +157,7 @@ class HandGuide(Node):
         self.create_subscription(Scene, SCENE_TOPIC, self._on_scene, LATCHED)
         self.create_subscription(PoseStamped, p['handle_topic'], self._on_handle, STREAM)
         self.create_subscription(JointState, p['joint_states_topic'], self._on_joint_state,
-                                 STREAM)
+                                 STATES)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self._set_enabled(p['enabled'])
         g = gains
