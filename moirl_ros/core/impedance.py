@@ -24,7 +24,10 @@ limit a joint gets a critically damped repulsive torque ``M_ii (w_l^2 (margin - 
 min(ddot, 0))``; within ``box_margin`` of a box each capsule gets a force along the box's
 outward normal at the capsule's closest point, ``k_b (margin - d) - D_b min(ddot, 0)``,
 ``D_b`` critical for that point's effective mass, mapped by the point's Jacobian. The handle's
-orientation is not used: only the end effector's position is guided.
+orientation is not used; with ``orientation_frequency`` the end effector keeps the one it had
+when guiding started, on a rotational spring ``J_r^T I_r(q) (w_o^2 log(R_0 R^T) - 2 w_o
+omega)``, and the posture then acts in the null space of the full pose. Each joint above
+``speed_fraction`` of its velocity limit is braked, ``- b M_ii (|qdot| - f qdot_max)+``.
 
 Why these defaults: docs/design/hand_guide.md.
 """
@@ -66,8 +69,17 @@ class ImpedanceGains:
         max_speed: the speed the spring pulls the end effector toward a handle far away
             (m/s), > 0: the spring force is at most D(q) max_speed.
         joint_damping: c (1/s), >= 0: the torque -c M(q) qdot slows every joint at rate c.
+        orientation_frequency: natural frequency of the spring that holds the end effector's
+            orientation at the one it had when guiding started (Hz), critically damped on the
+            rotational inertia of each direction and at most max_frequency, >= 0; 0 leaves
+            the wrist free, the default: held, the wrist's joints turned faster along the
+            expert's path (docs/design/hand_guide.md#orientation).
         posture_frequency: natural frequency of the null-space posture spring, critically
             damped (Hz), >= 0.
+        speed_fraction: fraction of a joint's velocity limit above which it is braked, > 0.
+        speed_damping: rate (1/s) of that brake on the speed above the fraction, >= 0: the
+            wrist's light self-motions near its singularity stay within the velocity limits a
+            recorded take is checked against.
         limit_margin: distance from a joint limit where the repulsion starts (rad), > 0 and
             less than half of every joint's range.
         limit_frequency: natural frequency of the joint-limit repulsion (Hz), >= 0.
@@ -81,7 +93,10 @@ class ImpedanceGains:
     max_frequency: float = 5.0
     max_speed: float = 0.5
     joint_damping: float = 2.0
+    orientation_frequency: float = 0.0
     posture_frequency: float = 0.5
+    speed_fraction: float = 0.5
+    speed_damping: float = 15.0
     limit_margin: float = 0.1
     limit_frequency: float = 6.0
     box_margin: float = 0.05
@@ -89,6 +104,7 @@ class ImpedanceGains:
 
     #: name -> (must be > 0, else >= 0)
     _STRICT = ('stiffness', 'damping_ratio', 'max_force', 'max_frequency', 'max_speed',
+               'speed_fraction',
                'limit_margin', 'box_margin')
 
     def __post_init__(self) -> None:
@@ -219,10 +235,11 @@ class ImpedanceController:
                 'ImpedanceGains', 'limit_margin', self.gains.limit_margin,
                 f'less than half the smallest joint range of {robot.name} ({half_range:.4g} rad)')
         self._effort = np.array(model.effortLimit, dtype=float)
+        self._velocity = np.array(model.velocityLimit, dtype=float)
         self._lower = np.tril_indices(self.nq, -1)
         self._ee = robot.ee_frame_id
         self._boxes: tuple[Box, ...] = tuple(boxes)
-        self._posture = self._vector(robot.q_home if posture is None else posture, 'posture')
+        self.set_posture(robot.q_home if posture is None else posture)
         self.last: ImpedanceTerms | None = None
 
     # ------------------------------------------------------------------ settings
@@ -250,6 +267,8 @@ class ImpedanceController:
             InvalidCommandError: not nq finite numbers.
         """
         self._posture = self._vector(q, 'posture')
+        pin.framesForwardKinematics(self._model, self._data, self._posture)
+        self._orientation = self._data.oMf[self._ee].rotation.copy()
 
     # ------------------------------------------------------------------ control
     def ee_position(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -298,7 +317,8 @@ class ImpedanceController:
         Minv[lower] = Minv.T[lower]
 
         x = data.oMf[self._ee].translation.copy()
-        J = pin.getFrameJacobian(model, data, self._ee, pin.LOCAL_WORLD_ALIGNED)[:3]
+        J6 = pin.getFrameJacobian(model, data, self._ee, pin.LOCAL_WORLD_ALIGNED)
+        J = J6[:3]
         xdot = J @ v
 
         # Handle spring, clamped; damping critical on the effective mass Lambda(q).
@@ -330,12 +350,37 @@ class ImpedanceController:
 
         # Joint damping, as a rate: M qdot so the wrist's 0.001 kg m^2 gets its share only.
         tau -= g_.joint_damping * (M @ v)
+        # A brake on each joint above speed_fraction of its velocity limit.
+        start = g_.speed_fraction * self._velocity
+        excess = np.sign(v) * np.maximum(np.abs(v) - start, 0.0)
+        brake = g_.speed_damping
+        if period is not None and period > 0.0 and math.isfinite(period):
+            brake = min(brake, 0.1 / period)  # a slow loop brakes less, as w above
+        tau -= brake * np.diag(M) * excess
+
+        # The orientation at the start of guiding, on a critically damped rotational spring
+        # per direction's inertia: the wrist no longer swings freely (docs/design/hand_guide.md).
+        task_J = J
+        if g_.orientation_frequency > 0.0:
+            Jr = J6[3:]
+            Ar = Jr @ Minv @ Jr.T
+            ar, Ur = np.linalg.eigh(Ar)
+            inertia = 1.0 / np.maximum(ar, 1.0 / MAX_EFFECTIVE_MASS)
+            wr = min(2.0 * math.pi * g_.orientation_frequency, w_max)
+            error = pin.log3(self._orientation @ data.oMf[self._ee].rotation.T)  # world frame
+            omega = Jr @ v
+            moment = Ur @ (inertia * (wr * wr * (Ur.T @ error)
+                                      - 2.0 * g_.damping_ratio * wr * (Ur.T @ omega)))
+            tau += Jr.T @ moment
+            task_J = J6
 
         # Weak posture in the null space of the end-effector task.
         if g_.posture_frequency > 0.0:
             wp = 2.0 * math.pi * g_.posture_frequency
-            Lam = (U * mass) @ U.T
-            NT = np.eye(self.nq) - J.T @ Lam @ J @ Minv
+            At = task_J @ Minv @ task_J.T
+            at, Ut = np.linalg.eigh(At)
+            Lam = (Ut / np.maximum(at, 1.0 / MAX_EFFECTIVE_MASS)) @ Ut.T
+            NT = np.eye(self.nq) - task_J.T @ Lam @ task_J @ Minv
             tau += NT @ (M @ (wp * wp * (self._posture - q) - 2.0 * wp * v))
 
         # Joint limits: a critically damped push back within the margin, per joint inertia.

@@ -85,8 +85,12 @@ _GAIN_TEXT = {
     'max_speed': 'speed toward a handle far away (m/s, > 0): the spring force is at most '
                  'the damping times this',
     'joint_damping': 'joint damping rate (1/s, >= 0): torque -c M(q) qdot',
+    'orientation_frequency': 'spring holding the orientation at enable (Hz, >= 0; 0 = the '
+                             'wrist free)',
     'posture_frequency': 'null-space posture spring about the configuration at enable (Hz, '
                          '>= 0)',
+    'speed_fraction': 'a joint above this fraction of its velocity limit is braked (> 0)',
+    'speed_damping': 'rate of that brake on the excess speed (1/s, >= 0)',
     'limit_margin': 'joint-limit repulsion starts this far from a limit (rad, > 0)',
     'limit_frequency': 'joint-limit repulsion, critically damped (Hz, >= 0)',
     'box_margin': 'box repulsion starts this far from a box (m, > 0)',
