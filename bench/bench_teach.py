@@ -107,12 +107,13 @@ class Bench:
                 self.diagnostics.setdefault(status.name, []).append(
                     {kv.key: kv.value for kv in status.values})
 
-    def move_handle(self, position):
+    def move_handle(self, position, wxyz=None):
         msg = PoseStamped()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.header.frame_id = 'world'
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
-        msg.pose.orientation.w = 1.0
+        o = msg.pose.orientation   # all zeros: a position only (hand_guide)
+        o.w, o.x, o.y, o.z = (0.0,) * 4 if wxyz is None else map(float, wxyz)
         self.handle.publish(msg)
 
     def call(self, name):
@@ -241,15 +242,14 @@ def main(argv=None) -> int:
                 time.sleep(3.0)   # the first frames in software WebGL
                 # The take: the handle along the expert's path over 2 s.
                 bench.call('record')
-                times, points = expert_handle_path(task, duration_s=2.0)
+                times, points, turns = expert_handle_path(task, duration_s=2.0)
                 rates: list[dict] = []
                 thread = threading.Thread(target=lambda: rates.append(bench.rates(1.5)))
                 thread.start()
-                drag(bench.move_handle, times[:len(times) // 2], points[:len(times) // 2],
-                     hold_s=0.0)
+                half = len(times) // 2
+                drag(bench.move_handle, times[:half], points[:half], turns[:half], hold_s=0.0)
                 shot('record')
-                drag(bench.move_handle, times[len(times) // 2:] - times[len(times) // 2],
-                     points[len(times) // 2:])
+                drag(bench.move_handle, times[half:] - times[half], points[half:], turns[half:])
                 thread.join()
                 out['guide_commands_hz'] = rates[0]['commands']
                 out['joint_states_hz'] = rates[0]['states']

@@ -16,7 +16,7 @@
     max_frequency: 5.0         # Hz, no faster spring (or box repulsion) mode than this
     max_speed: 0.5             # m/s, the end effector's speed toward a handle far away
     joint_damping: 2.0         # 1/s, torque -c M(q) qdot
-    orientation_frequency: 0.0 # Hz, hold the orientation at enable (0: the wrist free)
+    orientation_frequency: 3.0 # Hz, to the handle's orientation (0: the wrist free)
     posture_frequency: 0.5     # Hz, null-space posture about the configuration at enable
     speed_fraction: 0.5        # a joint above this fraction of its velocity limit is braked
     speed_damping: 15.0        # 1/s, the brake's rate on the excess speed

@@ -84,12 +84,14 @@ class Probe:
         assert future.result().success
         return future.result().message
 
-    def send_handle(self, xyz, *, frame: str = 'world') -> None:
+    def send_handle(self, xyz, *, frame: str = 'world', wxyz=(0.0, 0.0, 0.0, 0.0)) -> None:
+        """Publish a handle; all-zero orientation (the default here): position only."""
         msg = PoseStamped()
         msg.header.frame_id = frame
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in xyz)
-        msg.pose.orientation.w = 1.0
+        o = msg.pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in wxyz)
         self.handles.publish(msg)
 
     def close(self) -> None:
@@ -118,7 +120,8 @@ def test_hand_guiding_drags_the_simulated_arm_and_stops_when_disabled(tmp_path, 
     with process([SIM_NODE, '--ros-args', '-p', f'scene_file:={scene}'], log_path=sim_log), \
             process(python_module('moirl_ros.nodes.hand_guide'),
                     log_path=guide_log) as guide:
-        wait_for(lambda: probe.states and probe.ee and probe.enable.service_is_ready()
+        wait_for(lambda: probe.states and probe.ee and probe.enabled
+                 and probe.enable.service_is_ready()
                  and probe.reset.service_is_ready()
                  and probe.handles.get_subscription_count() >= 1
                  and 'avoiding 1 boxes (far)' in log_text(guide_log),
@@ -160,6 +163,9 @@ def test_hand_guiding_drags_the_simulated_arm_and_stops_when_disabled(tmp_path, 
                  what='the NaN handle logged')
         assert f'position [{float(target[0])!r}, nan, {float(target[2])!r}] is not finite' \
             in log_text(guide_log)
+        probe.send_handle(target, wxyz=(0.5, 0.5, 0.5, 0.0))
+        wait_for(lambda: 'is not a unit quaternion' in log_text(guide_log), timeout=5.0,
+                 spin=probe.spin, what='the non-unit orientation logged')
         n = probe.commands
         probe.spin_for(0.5)
         assert probe.commands > n and guide.poll() is None

@@ -86,12 +86,13 @@ class Observer:
         with self.lock:
             where.append(msg)
 
-    def move_handle(self, position: np.ndarray) -> None:
+    def move_handle(self, position: np.ndarray, wxyz: np.ndarray | None = None) -> None:
         msg = PoseStamped()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.header.frame_id = 'world'
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
-        msg.pose.orientation.w = 1.0
+        o = msg.pose.orientation   # all zeros: a position only (hand_guide)
+        o.w, o.x, o.y, o.z = (0.0,) * 4 if wxyz is None else map(float, wxyz)
         self.handle.publish(msg)
 
     def call(self, name: str) -> Trigger.Response:
@@ -167,9 +168,10 @@ def wait_in_page(page, predicate, *, timeout: float, what: str) -> None:
     wait_for(predicate, timeout=timeout, what=what, spin=lambda: page.wait_for_timeout(100))
 
 
-def drag_in_background(page, observer, times: np.ndarray, points: np.ndarray) -> None:
+def drag_in_background(page, observer, times: np.ndarray, points: np.ndarray,
+                       turns: np.ndarray | None = None) -> None:
     """Drag the handle on its own thread, on time, while the page gets its events."""
-    thread = threading.Thread(target=drag, args=(observer.move_handle, times, points))
+    thread = threading.Thread(target=drag, args=(observer.move_handle, times, points, turns))
     thread.start()
     wait_in_page(page, lambda: not thread.is_alive(), timeout=times[-1] + 30.0,
                  what='the drag')
@@ -195,8 +197,8 @@ def test_a_person_teaches_the_arm_through_the_page(loop, page, tmp_path):
                  what='the hand-guiding controller to take the arm')
     with observer.lock:
         q0 = observer.q.copy()
-    times, points = expert_handle_path(task, duration_s=2.0)
-    drag_in_background(page, observer, times, points)
+    times, points, turns = expert_handle_path(task, duration_s=2.0)
+    drag_in_background(page, observer, times, points, turns)
     page.get_by_role('button', name='Stop').click()
     wait_in_page(page, lambda: observer.takes, timeout=15, what='the take on '
                  '/moirl/demonstration')

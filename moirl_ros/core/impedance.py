@@ -24,8 +24,8 @@ limit a joint gets a critically damped repulsive torque ``M_ii (w_l^2 (margin - 
 min(ddot, 0))``; within ``box_margin`` of a box each capsule gets a force along the box's
 outward normal at the capsule's closest point, ``k_b (margin - d) - D_b min(ddot, 0)``,
 ``D_b`` critical for that point's effective mass, mapped by the point's Jacobian. The handle's
-orientation is not used; with ``orientation_frequency`` the end effector keeps the one it had
-when guiding started, on a rotational spring ``J_r^T I_r(q) (w_o^2 log(R_0 R^T) - 2 w_o
+orientation, when it has one, is the target of a rotational spring (``orientation_frequency``;
+without one the wrist is free) ``J_r^T I_r(q) (w_o^2 log(R_0 R^T) - 2 w_o
 omega)``, and the posture then acts in the null space of the full pose. Each joint above
 ``speed_fraction`` of its velocity limit is braked, ``- b M_ii (|qdot| - f qdot_max)+``.
 
@@ -72,8 +72,8 @@ class ImpedanceGains:
         orientation_frequency: natural frequency of the spring that holds the end effector's
             orientation at the one it had when guiding started (Hz), critically damped on the
             rotational inertia of each direction and at most max_frequency, >= 0; 0 leaves
-            the wrist free, the default: held, the wrist's joints turned faster along the
-            expert's path (docs/design/hand_guide.md#orientation).
+            the wrist free, as it is for a handle without an orientation (docs/design/
+            hand_guide.md#orientation-and-joint-speeds).
         posture_frequency: natural frequency of the null-space posture spring, critically
             damped (Hz), >= 0.
         speed_fraction: fraction of a joint's velocity limit above which it is braked, > 0.
@@ -93,7 +93,7 @@ class ImpedanceGains:
     max_frequency: float = 5.0
     max_speed: float = 0.5
     joint_damping: float = 2.0
-    orientation_frequency: float = 0.0
+    orientation_frequency: float = 3.0
     posture_frequency: float = 0.5
     speed_fraction: float = 0.5
     speed_damping: float = 15.0
@@ -267,8 +267,6 @@ class ImpedanceController:
             InvalidCommandError: not nq finite numbers.
         """
         self._posture = self._vector(q, 'posture')
-        pin.framesForwardKinematics(self._model, self._data, self._posture)
-        self._orientation = self._data.oMf[self._ee].rotation.copy()
 
     # ------------------------------------------------------------------ control
     def ee_position(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -278,14 +276,16 @@ class ImpedanceController:
         return self._data.oMf[self._ee].translation.copy()
 
     def torque(self, q: Sequence[float] | np.ndarray, v: Sequence[float] | np.ndarray,
-               handle: Sequence[float] | np.ndarray, *, period: float | None = None
-               ) -> np.ndarray:
+               handle: Sequence[float] | np.ndarray, *, period: float | None = None,
+               orientation: np.ndarray | None = None) -> np.ndarray:
         """Return the hand-guiding torque at state (q, v) for a handle at ``handle``.
 
         Args:
             q: (nq,) joint positions (rad), in the robot's joint order.
             v: (nq,) joint velocities (rad/s).
             handle: (3,) handle position in the world (m).
+            orientation: (3, 3) the handle's orientation in the world, the target of the
+                orientation spring (orientation_frequency); None: the wrist is free.
             period: how long the torque will act (s), when known (the measured control
                 period): max_frequency and limit_frequency are lowered to
                 :data:`SAFE_OMEGA_PERIOD` / (2 pi period), so a loop slowed down (a loaded
@@ -358,16 +358,16 @@ class ImpedanceController:
             brake = min(brake, 0.1 / period)  # a slow loop brakes less, as w above
         tau -= brake * np.diag(M) * excess
 
-        # The orientation at the start of guiding, on a critically damped rotational spring
-        # per direction's inertia: the wrist no longer swings freely (docs/design/hand_guide.md).
+        # The handle's orientation, on a critically damped rotational spring per direction's
+        # inertia: the wrist follows it instead of swinging (docs/design/hand_guide.md).
         task_J = J
-        if g_.orientation_frequency > 0.0:
+        if g_.orientation_frequency > 0.0 and orientation is not None:
             Jr = J6[3:]
             Ar = Jr @ Minv @ Jr.T
             ar, Ur = np.linalg.eigh(Ar)
             inertia = 1.0 / np.maximum(ar, 1.0 / MAX_EFFECTIVE_MASS)
             wr = min(2.0 * math.pi * g_.orientation_frequency, w_max)
-            error = pin.log3(self._orientation @ data.oMf[self._ee].rotation.T)  # world frame
+            error = pin.log3(orientation @ data.oMf[self._ee].rotation.T)  # world frame
             omega = Jr @ v
             moment = Ur @ (inertia * (wr * wr * (Ur.T @ error)
                                       - 2.0 * g_.damping_ratio * wr * (Ur.T @ omega)))

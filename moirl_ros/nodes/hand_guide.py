@@ -51,6 +51,7 @@ from moirl_ros.nodes.runner import make_executor, run_node
 from moirl_ros.robots import load_robot
 from moirl_ros.robots.model import canonical_robot_name
 import numpy as np
+import pinocchio as pin
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from rclpy.time import Time
@@ -85,8 +86,8 @@ _GAIN_TEXT = {
     'max_speed': 'speed toward a handle far away (m/s, > 0): the spring force is at most '
                  'the damping times this',
     'joint_damping': 'joint damping rate (1/s, >= 0): torque -c M(q) qdot',
-    'orientation_frequency': 'spring holding the orientation at enable (Hz, >= 0; 0 = the '
-                             'wrist free)',
+    'orientation_frequency': "spring to the handle's orientation (Hz, >= 0; 0, or a handle "
+                             'with an all-zero quaternion: the wrist free)',
     'posture_frequency': 'null-space posture spring about the configuration at enable (Hz, '
                          '>= 0)',
     'speed_fraction': 'a joint above this fraction of its velocity limit is braked (> 0)',
@@ -144,6 +145,7 @@ class HandGuide(Node):
         self._enabled = False
         self._enable_time: Time | None = None
         self._handle: np.ndarray | None = None     # None: at the end effector on the next state
+        self._handle_rotation: np.ndarray | None = None   # None: the orientation at enable
         self._last_ee_ns: int | None = None
         self._last_state_wall: float | None = None
         self._last_q: np.ndarray | None = None
@@ -200,6 +202,14 @@ class HandGuide(Node):
             self._handle_rejections.reject(f'position {xyz.tolist()} is not finite',
                                            kind='value')
             return
+        o = msg.pose.orientation
+        wxyz = np.array([o.w, o.x, o.y, o.z], dtype=float)
+        norm = float(np.linalg.norm(wxyz))
+        if not np.isfinite(wxyz).all() or (norm != 0.0 and abs(norm - 1.0) > 1e-3):
+            self._handle_rejections.reject(f'orientation {wxyz.tolist()} (w, x, y, z) is not a '
+                                           'unit quaternion (all zeros: position only)',
+                                           kind='orientation')
+            return
         if not self._enabled:
             return
         stamp = Time.from_msg(msg.header.stamp)
@@ -207,6 +217,8 @@ class HandGuide(Node):
                 and stamp < self._enable_time:
             return  # from before the enable: the handle stays where the arm was
         self._handle = xyz
+        self._handle_rotation = None if norm == 0.0 else pin.Quaternion(
+            wxyz[0], wxyz[1], wxyz[2], wxyz[3]).toRotationMatrix()
 
     def _on_enable(self, request, response):
         was = self._enabled
@@ -257,11 +269,13 @@ class HandGuide(Node):
                                           'two joint states): handle put back at the end '
                                           'effector')
             if self._handle is None:
+                self._handle_rotation = None
                 self._handle = self._controller.ee_position(q)
                 self._controller.set_posture(q)
                 self.get_logger().info(f'handle placed at the end effector '
                                        f'{np.round(self._handle, 4).tolist()}')
-            tau = self._controller.torque(q, v, self._handle, period=self._period)
+            tau = self._controller.torque(q, v, self._handle, period=self._period,
+                                          orientation=self._handle_rotation)
             self._command_pub.publish(Float64MultiArray(data=tau.tolist()))
             self._commands += 1
             ee = self._controller.last.ee_position

@@ -302,12 +302,13 @@ class TeachUiNode(Node):
             self._page.log(('**!** ' if error else '') + text)
 
     # ------------------------------------------------------------------ the page
-    def _on_handle(self, position: np.ndarray) -> None:
+    def _on_handle(self, position: np.ndarray, wxyz: np.ndarray) -> None:
         msg = PoseStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self._scene.frame_id if self._scene is not None else 'world'
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
-        msg.pose.orientation.w = 1.0
+        o = msg.pose.orientation
+        o.w, o.x, o.y, o.z = map(float, wxyz)
         self._handle_pub.publish(msg)
 
     def _on_move_goal(self, position: np.ndarray) -> None:

@@ -42,7 +42,7 @@ class PageCallbacks:
     Attributes:
         button: a button was clicked, with its name (one of :data:`BUTTONS`).
         grab: the person grabbed the handle.
-        handle: the handle moved to (3,) world position (m).
+        handle: the handle moved to (3,) world position (m), orientation (4,) (w, x, y, z).
         release: the person let the handle go.
         move_goal: the goal was dragged to (3,) (m).
         move_box: box ``name`` was dragged to (3,) (m).
@@ -50,7 +50,7 @@ class PageCallbacks:
 
     button: Callable[[str], None]
     grab: Callable[[], None]
-    handle: Callable[[np.ndarray], None]
+    handle: Callable[[np.ndarray, np.ndarray], None]
     release: Callable[[], None]
     move_goal: Callable[[np.ndarray], None]
     move_box: Callable[[str, np.ndarray], None]
@@ -143,8 +143,7 @@ class TeachPage:
             self._links.append(s.scene.add_mesh_simple(
                 f'/robot/{capsule.name}', mesh.vertices, mesh.faces,
                 color=ARM_COLOURS['none'], cast_shadow=False, receive_shadow=False))
-        self._handle = s.scene.add_transform_controls(
-            '/handle', scale=0.18, disable_rotations=True, depth_test=False)
+        self._handle = s.scene.add_transform_controls('/handle', scale=0.18, depth_test=False)
         self._handle.on_update(self._on_handle)
         self._goal_gizmo = None
         self._box_gizmos: dict[str, viser.TransformControlsHandle] = {}
@@ -244,10 +243,11 @@ class TeachPage:
     async def _on_handle(self, event) -> None:
         phase = getattr(event, 'phase', 'update')
         position = np.asarray(event.target.position, dtype=float)
+        wxyz = np.asarray(event.target.wxyz, dtype=float)
         if phase == 'start':
             self._dragging = True
             self._cb.grab()
-        self._cb.handle(position)
+        self._cb.handle(position, wxyz)
         if phase == 'end':
             self._dragging = False
             self._cb.release()
@@ -330,8 +330,10 @@ class TeachPage:
                         link.color = colour
                 if not self._dragging:
                     pin.framesForwardKinematics(self.robot.model, self._data, q)
-                    self._handle.position = tuple(
-                        self._data.oMf[self.robot.ee_frame_id].translation)
+                    pose = self._data.oMf[self.robot.ee_frame_id]
+                    x, y, z, w = pin.Quaternion(pose.rotation).coeffs()
+                    self._handle.position = tuple(pose.translation)
+                    self._handle.wxyz = (w, x, y, z)
             for name, points in paths.items():
                 self._draw_path(name, points)
             if scene_dirty:
