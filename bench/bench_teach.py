@@ -47,6 +47,7 @@ import numpy as np
 import pinocchio as pin
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -56,6 +57,8 @@ CHROMIUM_ARGS = ['--no-sandbox', '--disable-background-networking', '--disable-c
                  '--disable-sync', '--no-first-run']
 #: Correction push: up by this (m), over this time (s).
 PUSH_M, PUSH_S = 0.08, 0.7
+#: The scripted take: the expert's path in 8 s, a person's pace (docs/design/hand_guide.md).
+DRAG_S = 8.0
 
 
 class Bench:
@@ -67,12 +70,13 @@ class Bench:
         n = self.node = rclpy.create_node('bench_teach', context=self.context)
         self.lock = threading.Lock()
         self.q = None
+        self._state_due = 0.0
         self.counts = {'states': 0, 'commands': 0}
         self.takes, self.weights, self.status = [], [], []
         self.diagnostics: dict[str, list[dict]] = {}
-        n.create_subscription(JointState, '/joint_states', self._on_state, 10)
+        n.create_subscription(JointState, '/joint_states', self._on_state, 10, raw=True)
         n.create_subscription(Float64MultiArray, '/effort_controller/commands',
-                              lambda _m: self._count('commands'), 10)
+                              lambda _m: self._count('commands'), 10, raw=True)
         n.create_subscription(Demonstration, '/moirl/demonstration',
                               lambda m: self._add(self.takes, m), DEMONSTRATION_QOS)
         n.create_subscription(CostWeights, '/moirl/weights', lambda m: self._add(self.weights, m),
@@ -87,11 +91,18 @@ class Bench:
         self.executor.add_node(n)
         threading.Thread(target=self.executor.spin, daemon=True).start()
 
-    def _on_state(self, msg):
-        q = conversions.joint_state_arrays(msg, require_velocity=False).position
+    def _on_state(self, data: bytes):
+        # Raw, counted; decoded 50 times a second: decoding all 250 took CPU the loop needs.
+        with self.lock:
+            self.counts['states'] += 1
+        now = time.monotonic()
+        if now < self._state_due:
+            return
+        self._state_due = now + 0.02
+        q = conversions.joint_state_arrays(deserialize_message(data, JointState),
+                                           require_velocity=False).position
         with self.lock:
             self.q = q
-            self.counts['states'] += 1
 
     def _count(self, name):
         with self.lock:
@@ -242,7 +253,7 @@ def main(argv=None) -> int:
                 time.sleep(3.0)   # the first frames in software WebGL
                 # The take: the handle along the expert's path over 2 s.
                 bench.call('record')
-                times, points, turns = expert_handle_path(task, duration_s=2.0)
+                times, points, turns = expert_handle_path(task, duration_s=DRAG_S)
                 rates: list[dict] = []
                 thread = threading.Thread(target=lambda: rates.append(bench.rates(1.5)))
                 thread.start()
@@ -253,6 +264,8 @@ def main(argv=None) -> int:
                 thread.join()
                 out['guide_commands_hz'] = rates[0]['commands']
                 out['joint_states_hz'] = rates[0]['states']
+                print(f"during the take: {out['guide_commands_hz']:.0f} commands/s, "
+                      f"{out['joint_states_hz']:.0f} joint states/s", flush=True)
                 bench.call('stop')
                 wait(lambda: bench.takes, timeout=15, what='the take', processes=processes)
                 t_take = time.monotonic()
@@ -309,6 +322,11 @@ def main(argv=None) -> int:
                 out['correction_latency_s'] = latencies
             finally:
                 view.close()
+        except BaseException:
+            for log in sorted((run_dir / 'logs').glob('*.log')):   # what went wrong
+                tail = log.read_text(errors='replace').strip().splitlines()[-4:]
+                print(f'--- {log.name}\n' + '\n'.join(line[:300] for line in tail))
+            raise
         finally:
             if bench is not None:
                 bench.close()

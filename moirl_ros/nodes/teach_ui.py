@@ -42,6 +42,7 @@ import numpy as np
 import pinocchio as pin
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -211,8 +212,11 @@ class TeachUiNode(Node):
             raise InvalidOptionsError(f'parameter port: {port} is in use (another teach_ui?)')
         port = self._page.server.get_port()
 
+        # Raw: 250 joint states a second, of which the page draws 30; decoding each one took a
+        # quarter of a core from the loop's 2 (docs/teaching.md#speed).
         self.create_subscription(JointState, p['joint_states_topic'], self._on_joint_state,
-                                 STREAM)
+                                 STREAM, raw=True)
+        self._state_due = 0.0
         self.create_subscription(Scene, '/moirl/scene', self._on_scene, LATCHED)
         self.create_subscription(JointTrajectory, '/moirl/planned_trajectory', self._on_plan,
                                  STREAM)
@@ -332,7 +336,12 @@ class TeachUiNode(Node):
         self._say(f'scene edit sent to {self.params["sim"]}: {what}')
 
     # ------------------------------------------------------------------ from the nodes
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
+        now = time.monotonic()
+        if now < self._state_due:
+            return
+        self._state_due = now + 0.5 / self.params['page_rate']
+        msg = deserialize_message(data, JointState)
         try:
             q = conversions.joint_state_arrays(msg, joint_names=self._robot.joint_names,
                                                require_velocity=False).position
@@ -340,7 +349,6 @@ class TeachUiNode(Node):
             return  # recorder and MPC report bad joint states; the page draws the last good one
         self._q = q
         self._page.set_joint_positions(q)
-        now = time.monotonic()
         if self._session.mode is Mode.EXECUTING and \
                 now - self._last_execution_t >= EXECUTION_PERIOD_S:
             self._last_execution_t = now
