@@ -286,12 +286,12 @@ def test_undo_while_learning_runs_stops_it_and_a_new_demonstration_learns_on(tmp
 
 
 def test_a_kept_demonstration_is_checked_as_a_learned_one(task):
-    """add(learn=False) refuses what the learner would: another scene's features.
+    """add(learn=False) keeps what the learner would learn from: a take in another scene too.
 
+    The obstacle features are per link, summed over the boxes: the same names in every scene.
     ~/learn then learns from the kept ones with no surprise.
     """
     from moirl_ros import conversions
-    from moirl_ros.core.errors import InvalidWeightsError
     from moirl_ros.learning import DemonstrationLearner
 
     learning = DemonstrationLearner(task='kuka', oc_max_iter=3)
@@ -302,8 +302,8 @@ def test_a_kept_demonstration_is_checked_as_a_learned_one(task):
     other = conversions.demonstration_to_msg(
         changed.demonstration(), scene_msg=conversions.scene_to_msg(changed.scene),
         joint_names=changed.robot.joint_names, demo_id='elsewhere')
-    with pytest.raises(InvalidWeightsError, match="its features are not the learner's"):
-        learning.add(other, learn=False)
-    assert learning.pending_ids == ['kept'] and learning.seen_ids == {'kept'}
+    assert learning.add(other, learn=False) is not None
+    assert learning.pending_ids == ['kept', 'elsewhere']
+    assert learning.seen_ids == {'kept', 'elsewhere'}
     assert learning.learn_pending() == []
-    assert learning.n_learned == 1 and learning.busy and learning.pending_ids == []
+    assert learning.n_learned == 2 and learning.busy and learning.pending_ids == []
