@@ -627,3 +627,22 @@ def plan_to_msg(plan: Trajectory, *, joint_names, stamp=None):
             positions=x[:nq].tolist(), velocities=x[nq:].tolist(), effort=tau.tolist(),
             time_from_start=Duration(sec=sec, nanosec=nanosec)))
     return msg
+
+
+def handle_to_msg(position, wxyz=None, *, frame_id: str, stamp):
+    """geometry_msgs/PoseStamped of the hand-guiding handle (hand_guide's /moirl/handle).
+
+    Args:
+        position: (3,) m.
+        wxyz: (4,) unit quaternion (w, x, y, z), or None: a position only (all zeros).
+        frame_id: the scene's frame.
+        stamp: builtin_interfaces/Time.
+    """
+    from geometry_msgs.msg import PoseStamped
+
+    msg = PoseStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
+    o = msg.pose.orientation
+    o.w, o.x, o.y, o.z = (0.0,) * 4 if wxyz is None else map(float, wxyz)
+    return msg

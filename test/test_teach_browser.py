@@ -101,13 +101,8 @@ class Observer:
             where.append(msg)
 
     def move_handle(self, position: np.ndarray, wxyz: np.ndarray | None = None) -> None:
-        msg = PoseStamped()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        msg.header.frame_id = 'world'
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
-        o = msg.pose.orientation   # all zeros: a position only (hand_guide)
-        o.w, o.x, o.y, o.z = (0.0,) * 4 if wxyz is None else map(float, wxyz)
-        self.handle.publish(msg)
+        self.handle.publish(conversions.handle_to_msg(
+            position, wxyz, frame_id='world', stamp=self.node.get_clock().now().to_msg()))
 
     def call(self, name: str) -> Trigger.Response:
         client = self.services[name]

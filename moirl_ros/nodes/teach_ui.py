@@ -307,13 +307,9 @@ class TeachUiNode(Node):
 
     # ------------------------------------------------------------------ the page
     def _on_handle(self, position: np.ndarray, wxyz: np.ndarray) -> None:
-        msg = PoseStamped()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self._scene.frame_id if self._scene is not None else 'world'
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
-        o = msg.pose.orientation
-        o.w, o.x, o.y, o.z = map(float, wxyz)
-        self._handle_pub.publish(msg)
+        self._handle_pub.publish(conversions.handle_to_msg(
+            position, wxyz, frame_id=self._scene.frame_id if self._scene is not None else 'world',
+            stamp=self.get_clock().now().to_msg()))
 
     def _on_move_goal(self, position: np.ndarray) -> None:
         if self._scene is not None:
